@@ -1,0 +1,16 @@
+#![doc = include_str!("../README.md")]
+#![forbid(unsafe_code)]
+
+pub mod error;
+pub mod experiment;
+pub mod learner;
+pub mod math;
+pub mod policy;
+pub mod task;
+
+pub use error::{Error, Result};
+
+/// The types most programs need.
+pub mod prelude {
+    pub use crate::error::{Error, Result};
+}

@@ -1,0 +1,60 @@
+//! Tasks: what turns a context and an action into a reward.
+//!
+//! A task never sees the learner. The run loop asks it for contexts, hands it actions and
+//! collects [`Evaluation`]s.
+
+use nalgebra::DVector;
+use rand::Rng;
+
+use crate::Result;
+
+/// One named part of a reward (e.g. `via_point_cost_50`), so that results can report them apart.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct RewardTerm {
+    /// What the term measures.
+    pub name: &'static str,
+    /// Its contribution to the reward (already signed: costs are negative).
+    pub value: f64,
+}
+
+/// The outcome of one episode.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Evaluation {
+    /// The scalar return the learners maximise: the sum of `terms`.
+    pub reward: f64,
+    /// The reward's parts, with names.
+    pub terms: Vec<RewardTerm>,
+}
+
+impl Evaluation {
+    /// An evaluation whose reward is the sum of its terms.
+    #[must_use]
+    pub fn from_terms(terms: Vec<RewardTerm>) -> Self {
+        let reward = terms.iter().map(|t| t.value).sum();
+        Self { reward, terms }
+    }
+}
+
+/// An episodic contextual task: a context s ~ μ(s), an action a, a reward R(s, a).
+pub trait Task: Sync {
+    /// Per-thread mutable state (a simulator, buffers). `()` for pure tasks.
+    type Worker: Send;
+
+    /// Short name used in results (`"gaussian"`, `"reach"`).
+    fn name(&self) -> &'static str;
+    /// Dimension of the context s.
+    fn context_dim(&self) -> usize;
+    /// Dimension of the action a.
+    fn action_dim(&self) -> usize;
+    /// A fresh worker for one thread.
+    fn worker(&self) -> Result<Self::Worker>;
+    /// Draws a context from the task's context distribution.
+    fn sample_context<R: Rng + ?Sized>(&self, rng: &mut R) -> DVector<f64>;
+    /// Runs one episode.
+    fn evaluate(
+        &self,
+        worker: &mut Self::Worker,
+        context: &DVector<f64>,
+        action: &DVector<f64>,
+    ) -> Result<Evaluation>;
+}
