@@ -1,1 +1,198 @@
+//! Learners: episodic contextual REPS, HiREPS and LHiREPS (EM and non-EM).
+//!
+//! Each learner is a pure update `fit(old policy, batch) -> new policy` with a report of what
+//! the duals did; hyperparameters are validated once by [`Algorithm::validate`].
 
+mod batch;
+mod gating_step;
+mod hireps;
+mod lhireps;
+mod option_step;
+mod reps;
+mod solve;
+
+pub use batch::{Batch, PreparedBatch};
+pub use gating_step::{gating_update, GatingDual, GatingReport};
+pub use hireps::{HiReps, HiRepsConfig};
+pub use lhireps::{LHiReps, LHiRepsConfig, LHiRepsVariant};
+pub use option_step::OptionReport;
+pub use reps::{Reps, RepsConfig};
+
+use serde::{Deserialize, Serialize};
+
+use crate::policy::MixedOptions;
+use crate::Result;
+
+/// How a refitted option's covariance is regularised (SPEC.md §1: symmetrised, floored,
+/// regularised so that its Cholesky factor always exists).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FitConfig {
+    /// Pseudo-samples of the old covariance mixed into the ML estimate. Default 0: the published
+    /// pure weighted-ML update.
+    pub covariance_prior_weight: f64,
+    /// Added to the covariance's diagonal (raised automatically until Cholesky succeeds).
+    /// Default 1e-12.
+    pub covariance_floor: f64,
+}
+
+impl Default for FitConfig {
+    fn default() -> Self {
+        Self {
+            covariance_prior_weight: 0.0,
+            covariance_floor: 1e-12,
+        }
+    }
+}
+
+impl FitConfig {
+    fn validate(&self) -> Result<()> {
+        check_non_negative("covariance_prior_weight", self.covariance_prior_weight)?;
+        check_non_negative("covariance_floor", self.covariance_floor)
+    }
+}
+
+/// A policy update and what it did.
+#[derive(Debug, Clone)]
+pub struct Update {
+    /// The new policy.
+    pub policy: MixedOptions,
+    /// Diagnostics.
+    pub report: UpdateReport,
+}
+
+/// What an update did: multipliers, realised KLs, dead options.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct UpdateReport {
+    /// KL realised by the sample weights (mean over live options for LHiREPS).
+    pub kl_weights: f64,
+    /// E_s KL(π_new(o, a|s) ‖ π_old(o, a|s)) over the batch's contexts, from the parametric policies.
+    pub kl_policy: f64,
+    /// The κ used (entropy bound on the responsibilities); NaN for REPS.
+    pub kappa: f64,
+    /// One report per option (REPS: the single option).
+    pub options: Vec<OptionReport>,
+    /// The gating step (LHiREPS only).
+    pub gating: Option<GatingReport>,
+    /// Options whose weights vanished and that kept their parameters.
+    pub dead_options: usize,
+    /// Multipliers that ended at a bound, by name (`eta[3]`, `xi[0]`, `beta`…).
+    pub at_bound: Vec<String>,
+    /// Anything the user should know (a dual that needed κ raised, a gating kept unchanged…).
+    pub warnings: Vec<String>,
+}
+
+/// A policy-search learner.
+pub trait Learner: Send + Sync {
+    /// Short name used in results.
+    fn name(&self) -> &'static str;
+    /// One update from a batch drawn from `policy`.
+    fn update(&self, policy: &MixedOptions, batch: &Batch) -> Result<Update>;
+}
+
+/// The learners, as a serialisable choice.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "algo", rename_all = "kebab-case")]
+pub enum Algorithm {
+    /// Episodic contextual REPS (one option).
+    Reps(RepsConfig),
+    /// HiREPS.
+    Hireps(HiRepsConfig),
+    /// LHiREPS, EM or non-EM.
+    Lhireps(LHiRepsConfig),
+}
+
+impl Algorithm {
+    /// Checks every hyperparameter once.
+    pub fn validate(&self) -> Result<()> {
+        match self {
+            Self::Reps(c) => c.validate(),
+            Self::Hireps(c) => c.validate(),
+            Self::Lhireps(c) => c.validate(),
+        }
+    }
+
+    /// The name used on the command line and in results (`reps`, `hireps`, `lhireps-em`, `lhireps`).
+    #[must_use]
+    pub fn label(&self) -> &'static str {
+        match self {
+            Self::Reps(_) => "reps",
+            Self::Hireps(_) => "hireps",
+            Self::Lhireps(c) => match c.variant {
+                LHiRepsVariant::Em => "lhireps-em",
+                LHiRepsVariant::NonEm => "lhireps",
+            },
+        }
+    }
+
+    /// The learner with SPEC defaults for a command-line name.
+    pub fn from_label(label: &str) -> Result<Self> {
+        Ok(match label {
+            "reps" => Self::Reps(RepsConfig::default()),
+            "hireps" => Self::Hireps(HiRepsConfig::default()),
+            "lhireps-em" => Self::Lhireps(LHiRepsConfig {
+                variant: LHiRepsVariant::Em,
+                ..LHiRepsConfig::default()
+            }),
+            "lhireps" => Self::Lhireps(LHiRepsConfig::default()),
+            other => {
+                return Err(crate::Error::invalid(
+                    "algo",
+                    other,
+                    "one of reps, hireps, lhireps-em, lhireps",
+                ))
+            }
+        })
+    }
+}
+
+impl Learner for Algorithm {
+    fn name(&self) -> &'static str {
+        self.label()
+    }
+
+    fn update(&self, policy: &MixedOptions, batch: &Batch) -> Result<Update> {
+        match self {
+            Self::Reps(c) => Reps::new(*c).update(policy, batch),
+            Self::Hireps(c) => HiReps::new(*c).update(policy, batch),
+            Self::Lhireps(c) => LHiReps::new(*c).update(policy, batch),
+        }
+    }
+}
+
+pub(crate) fn check_non_negative(name: &'static str, value: f64) -> Result<()> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(crate::Error::invalid(name, value, "must be finite and ≥ 0"))
+    }
+}
+
+pub(crate) fn check_positive(name: &'static str, value: f64) -> Result<()> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(crate::Error::invalid(name, value, "must be finite and > 0"))
+    }
+}
+
+/// E_s KL(new(o, a|s) ‖ old(o, a|s)) = E_s [KL(π_new(o|s) ‖ π_old(o|s)) + Σ_o π_new(o|s) KL(π_new(a|s,o) ‖ π_old(a|s,o))].
+#[must_use]
+pub fn policy_kl(new: &MixedOptions, old: &MixedOptions, prepared: &PreparedBatch) -> f64 {
+    let mut total = 0.0;
+    let mut new_log = Vec::new();
+    for i in 0..prepared.n {
+        let phi1: Vec<f64> = prepared.option_features.row(i).iter().copied().collect();
+        let phi2: Vec<f64> = prepared.gating_features.row(i).iter().copied().collect();
+        new.gating.log_probabilities_into(&phi2, &mut new_log);
+        for o in 0..new.len() {
+            let p = new_log[o].exp();
+            if p == 0.0 {
+                continue;
+            }
+            total += p * (new_log[o] - prepared.log_gating[(i, o)]);
+            total += p * new.options[o].kl_to(&old.options[o], &phi1);
+        }
+    }
+    total / prepared.n as f64
+}

@@ -1,1 +1,97 @@
+//! Numerical building blocks: log-sum-exp, softmax, the REPS-family dual and its solver,
+//! weighted regression and Gaussian fits.
 
+mod dual;
+mod newton;
+mod regression;
+
+pub use dual::{DualEvaluation, DualProblem, Group};
+pub use newton::{minimize, NewtonOptions, NewtonOutcome};
+pub use regression::{weighted_gaussian_fit, weighted_least_squares, GaussianFit};
+
+/// `log Σ exp(xᵢ)`, computed with the maximum subtracted. `-inf` for an empty slice or all `-inf`.
+#[must_use]
+pub fn log_sum_exp(values: &[f64]) -> f64 {
+    let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if !max.is_finite() {
+        return max;
+    }
+    let sum: f64 = values.iter().map(|v| (v - max).exp()).sum();
+    max + sum.ln()
+}
+
+/// Replaces log-weights by normalised weights `exp(xᵢ − LSE(x))`; returns the log-sum-exp.
+/// All `-inf` input gives all-zero weights and returns `-inf`.
+pub fn softmax_in_place(values: &mut [f64]) -> f64 {
+    let lse = log_sum_exp(values);
+    if !lse.is_finite() {
+        values.iter_mut().for_each(|v| *v = 0.0);
+        return lse;
+    }
+    values.iter_mut().for_each(|v| *v = (*v - lse).exp());
+    lse
+}
+
+/// `Σ pᵢ log(pᵢ/qᵢ)` for two discrete distributions given as probabilities (terms with pᵢ = 0 vanish).
+#[must_use]
+pub fn kl_divergence(p: &[f64], q: &[f64]) -> f64 {
+    p.iter()
+        .zip(q)
+        .filter(|(p, _)| **p > 0.0)
+        .map(|(p, q)| p * (p.ln() - q.ln()))
+        .sum()
+}
+
+/// Shannon entropy `−Σ pᵢ log pᵢ` in nats.
+#[must_use]
+pub fn entropy(p: &[f64]) -> f64 {
+    -p.iter()
+        .filter(|p| **p > 0.0)
+        .map(|p| p * p.ln())
+        .sum::<f64>()
+}
+
+/// Mean and population standard deviation; `(NaN, NaN)` for an empty slice.
+#[must_use]
+pub fn mean_std(values: &[f64]) -> (f64, f64) {
+    if values.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_sum_exp_is_stable_for_large_values() {
+        let v = [1000.0, 1000.0];
+        assert!((log_sum_exp(&v) - (1000.0 + 2f64.ln())).abs() < 1e-12);
+        let v = [-1000.0, -1000.0];
+        assert!((log_sum_exp(&v) - (-1000.0 + 2f64.ln())).abs() < 1e-12);
+        assert_eq!(log_sum_exp(&[]), f64::NEG_INFINITY);
+        assert_eq!(log_sum_exp(&[f64::NEG_INFINITY]), f64::NEG_INFINITY);
+    }
+
+    #[test]
+    fn softmax_sums_to_one() {
+        let mut v = [1.0, 2.0, 3.0, -1e300];
+        softmax_in_place(&mut v);
+        assert!((v.iter().sum::<f64>() - 1.0).abs() < 1e-15);
+        assert!(v[2] > v[1] && v[1] > v[0] && v[3] == 0.0);
+    }
+
+    #[test]
+    fn kl_and_entropy_of_known_distributions() {
+        let u = [0.25; 4];
+        assert!((entropy(&u) - 4f64.ln()).abs() < 1e-15);
+        assert_eq!(kl_divergence(&u, &u), 0.0);
+        let p = [1.0, 0.0, 0.0, 0.0];
+        assert!((kl_divergence(&p, &u) - 4f64.ln()).abs() < 1e-15);
+        assert_eq!(entropy(&p), 0.0);
+    }
+}

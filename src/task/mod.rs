@@ -6,7 +6,11 @@
 use nalgebra::DVector;
 use rand::Rng;
 
+use crate::policy::MixedOptions;
 use crate::Result;
+
+pub mod gaussian;
+pub use gaussian::{GaussianTask, GaussianTaskConfig};
 
 /// One named part of a reward (e.g. `via_point_cost_50`), so that results can report them apart.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -57,4 +61,38 @@ pub trait Task: Sync {
         context: &DVector<f64>,
         action: &DVector<f64>,
     ) -> Result<Evaluation>;
+
+    /// The policy learning starts from (SPEC.md's initial options for this task).
+    fn initial_policy<R: Rng + ?Sized>(&self, options: usize, rng: &mut R) -> Result<MixedOptions>;
+
+    /// Divides rewards for reporting (the task's maximum reward), when the task knows it.
+    fn reward_normaliser(&self) -> Option<f64> {
+        None
+    }
+
+    /// Cheap per-iteration metrics of a policy; `live[o]` says whether option o has non-zero
+    /// probability. Default: none.
+    fn policy_metrics(&self, _policy: &MixedOptions, _live: &[bool]) -> Vec<Metric> {
+        Vec::new()
+    }
+
+    /// Metrics computed once on the trained policy (may run episodes). Default: none.
+    fn final_metrics(
+        &self,
+        _worker: &mut Self::Worker,
+        _policy: &MixedOptions,
+        _live: &[bool],
+        _rng: &mut dyn rand::Rng,
+    ) -> Result<Vec<Metric>> {
+        Ok(Vec::new())
+    }
+}
+
+/// A named scalar a task computes about a policy (diversity, reward on an altered task …).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Metric {
+    /// Column name in results.
+    pub name: &'static str,
+    /// Value.
+    pub value: f64,
 }

@@ -1,0 +1,228 @@
+//! A batch of samples, and the quantities every learner derives from it once.
+
+use nalgebra::DMatrix;
+
+use crate::math::{entropy, log_sum_exp, mean_std};
+use crate::policy::MixedOptions;
+use crate::{Error, Result};
+
+/// N samples (s, o, a, R) drawn from the policy before the update. Reused samples of the
+/// previous iteration enter unweighted (SPEC.md §1): the learner treats the batch as drawn from
+/// the current policy q.
+#[derive(Debug, Clone, Default)]
+pub struct Batch {
+    /// N × dim(s).
+    pub contexts: DMatrix<f64>,
+    /// N × dim(a).
+    pub actions: DMatrix<f64>,
+    /// N rewards.
+    pub rewards: Vec<f64>,
+    /// The option that generated each sample.
+    pub options: Vec<usize>,
+}
+
+impl Batch {
+    /// Number of samples.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// Whether the batch holds no sample.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+
+    /// Context of sample `i` as a slice-friendly vector.
+    #[must_use]
+    pub fn context(&self, i: usize) -> Vec<f64> {
+        self.contexts.row(i).iter().copied().collect()
+    }
+
+    /// Checks shapes and that every reward is finite.
+    pub fn validate(&self, policy: &MixedOptions) -> Result<()> {
+        let n = self.len();
+        if n < 2 {
+            return Err(Error::invalid(
+                "batch size",
+                n,
+                "a batch needs at least 2 samples",
+            ));
+        }
+        if self.contexts.nrows() != n || self.actions.nrows() != n || self.options.len() != n {
+            return Err(Error::ShapeMismatch {
+                what: "batch",
+                expected: format!("{n} rows everywhere"),
+                got: format!(
+                    "contexts {}, actions {}, options {}",
+                    self.contexts.nrows(),
+                    self.actions.nrows(),
+                    self.options.len()
+                ),
+            });
+        }
+        if self.actions.ncols() != policy.action_dim() {
+            return Err(Error::ShapeMismatch {
+                what: "batch actions",
+                expected: format!(
+                    "{} columns (the policy's action dimension)",
+                    policy.action_dim()
+                ),
+                got: format!("{}", self.actions.ncols()),
+            });
+        }
+        if let Some((index, &value)) = self
+            .rewards
+            .iter()
+            .enumerate()
+            .find(|(_, r)| !r.is_finite())
+        {
+            return Err(Error::NonFiniteReward { index, value });
+        }
+        if self
+            .contexts
+            .iter()
+            .chain(self.actions.iter())
+            .any(|v| !v.is_finite())
+        {
+            return Err(Error::NonFinite {
+                what: "batch contexts or actions",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// What the learners compute from a batch and the old policy before any dual.
+#[derive(Debug, Clone)]
+pub struct PreparedBatch {
+    /// N.
+    pub n: usize,
+    /// K.
+    pub k: usize,
+    /// Rewards standardised to mean 0 and standard deviation 1 (all 0 when they are equal).
+    /// REPS-family weights are invariant to this affine map, and it makes η's scale and its
+    /// bounds meaningful for rewards of any size (FACTS.md).
+    pub rewards: Vec<f64>,
+    /// The standard deviation the rewards were divided by (0 when they were all equal).
+    pub reward_scale: f64,
+    /// φ₁(sᵢ), N × d₁.
+    pub option_features: DMatrix<f64>,
+    /// φ₂(sᵢ), N × d₂ (with the bias when φ₂ has one).
+    pub gating_features: DMatrix<f64>,
+    /// The baseline features: φ₂ without its constant, N × d_b. The constant is dropped because
+    /// the normalisation constraint already fixes it (its multiplier would be free).
+    pub baseline_features: DMatrix<f64>,
+    /// log q(o|sᵢ), N × K.
+    pub log_gating: DMatrix<f64>,
+    /// log q(o|sᵢ,aᵢ), N × K.
+    pub log_responsibilities: DMatrix<f64>,
+    /// q(o|sᵢ,aᵢ), N × K.
+    pub responsibilities: DMatrix<f64>,
+    /// The observed expected entropy of q(o|s,a) over the batch (the default κ).
+    pub observed_entropy: f64,
+}
+
+impl PreparedBatch {
+    /// Validates the batch and derives everything from it.
+    pub fn new(policy: &MixedOptions, batch: &Batch) -> Result<Self> {
+        batch.validate(policy)?;
+        let n = batch.len();
+        let k = policy.len();
+        let (mean, std) = mean_std(&batch.rewards);
+        let equal = !(std > 1e-14 * mean.abs().max(f64::MIN_POSITIVE));
+        let rewards = if equal {
+            vec![0.0; n]
+        } else {
+            batch.rewards.iter().map(|r| (r - mean) / std).collect()
+        };
+        let ds = batch.contexts.ncols();
+        let d1 = policy.option_features.dim(ds);
+        let d2 = policy.gating_features.dim(ds);
+        let bias = usize::from(policy.gating_features.has_bias());
+        let mut option_features = DMatrix::zeros(n, d1);
+        let mut gating_features = DMatrix::zeros(n, d2);
+        let mut log_gating = DMatrix::zeros(n, k);
+        let mut log_responsibilities = DMatrix::zeros(n, k);
+        let mut buf = Vec::with_capacity(k);
+        for i in 0..n {
+            let s = batch.context(i);
+            let a: Vec<f64> = batch.actions.row(i).iter().copied().collect();
+            let phi1 = policy.option_features.of(&s);
+            let phi2 = policy.gating_features.of(&s);
+            for (j, v) in phi1.iter().enumerate() {
+                option_features[(i, j)] = *v;
+            }
+            for (j, v) in phi2.iter().enumerate() {
+                gating_features[(i, j)] = *v;
+            }
+            policy.gating.log_probabilities_into(&phi2, &mut buf);
+            for o in 0..k {
+                log_gating[(i, o)] = buf[o];
+            }
+            let resp = policy.log_responsibilities(&s, &a);
+            for o in 0..k {
+                log_responsibilities[(i, o)] = resp[o];
+            }
+        }
+        let responsibilities = log_responsibilities.map(f64::exp);
+        let observed_entropy = (0..n)
+            .map(|i| entropy(&responsibilities.row(i).iter().copied().collect::<Vec<_>>()))
+            .sum::<f64>()
+            / n as f64;
+        let baseline_features = gating_features.columns(bias, d2 - bias).into_owned();
+        Ok(Self {
+            n,
+            k,
+            rewards,
+            reward_scale: if equal { 0.0 } else { std },
+            option_features,
+            gating_features,
+            baseline_features,
+            log_gating,
+            log_responsibilities,
+            responsibilities,
+            observed_entropy,
+        })
+    }
+
+    /// log q(o) = log mean_i q(o|sᵢ,aᵢ): the option's prior under the sampling distribution.
+    #[must_use]
+    pub fn log_prior(&self, option: usize) -> f64 {
+        let col: Vec<f64> = self
+            .log_responsibilities
+            .column(option)
+            .iter()
+            .copied()
+            .collect();
+        log_sum_exp(&col) - (self.n as f64).ln()
+    }
+
+    /// Samples with q(o|s,a) > 1e-10 (the thesis's "effective samples", figs 5.16/5.17).
+    #[must_use]
+    pub fn effective_samples(&self, option: usize) -> usize {
+        self.responsibilities
+            .column(option)
+            .iter()
+            .filter(|q| **q > 1e-10)
+            .count()
+    }
+
+    /// Mean of the baseline features weighted by `weights` (normalised inside).
+    #[must_use]
+    pub fn weighted_baseline_mean(&self, weights: &[f64]) -> Vec<f64> {
+        let total: f64 = weights.iter().sum();
+        (0..self.baseline_features.ncols())
+            .map(|c| {
+                self.baseline_features
+                    .column(c)
+                    .iter()
+                    .zip(weights)
+                    .map(|(f, w)| f * w)
+                    .sum::<f64>()
+                    / total
+            })
+            .collect()
+    }
+}

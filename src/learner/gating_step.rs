@@ -1,0 +1,284 @@
+//! The LHiREPS gating step (thesis §4.4, appendix A.5): a KL bound ε and an expected-entropy
+//! lower bound α, with the closed-form direct update θ̄_o ← (η θ̄_o + θ_o)/(η + β).
+//!
+//! Two duals, both derived again from A.5 (τ = η + β):
+//! - **exact** (default): the expectation over states is the batch's states and the sum over
+//!   options is exact, `g = τ mean_s log Σ_o q(o|s)^{η/τ} exp(R_so/τ) + ηε − αβ`;
+//! - **sampled** (the thesis's A.5 approximation): one (s, o) pair per sample,
+//!   `g = τ log mean_i q(oᵢ|sᵢ)^{−β/τ} exp(R_{sᵢoᵢ}/τ) + ηε − αβ`.
+//!
+//! Both are instances of [`DualProblem`] in (τ, β). Measured (tests/bounds.rs, and FACTS.md):
+//! the exact form meets KL = ε and H = α to solver precision; the sampled form misses both
+//! (it optimises a Monte-Carlo estimate of a sum it could compute exactly), so exact is the
+//! default.
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use crate::math::{entropy, kl_divergence, minimize, DualProblem, Group, NewtonOptions};
+use crate::policy::SoftmaxGating;
+use crate::{Error, Result};
+
+/// Which gating dual to minimise.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GatingDual {
+    /// The per-state form that sums exactly over the K options (default).
+    Exact,
+    /// The thesis's sampled form (A.5).
+    Sampled,
+}
+
+/// What the gating step did.
+#[derive(Debug, Clone, Serialize)]
+pub struct GatingReport {
+    /// η (in reward units).
+    pub eta: f64,
+    /// β (in reward units); 0 when the entropy bound was inactive.
+    pub beta: f64,
+    /// E_s KL(π_new(·|s) ‖ q(·|s)) over the batch's states.
+    pub kl: f64,
+    /// E_s H[π_new(·|s)] over the batch's states.
+    pub entropy: f64,
+    /// The entropy bound α.
+    pub alpha: f64,
+    /// The entropy bound was active (β > 0).
+    pub beta_active: bool,
+    /// η ended at its box.
+    pub eta_at_bound: bool,
+    /// The dual could not be solved (β ran away): the gating was kept unchanged.
+    pub kept_old_gating: bool,
+    /// Which dual was used.
+    pub dual: GatingDual,
+}
+
+/// Builds the dual in (τ, β): `g = τε − (ε + α)β + Σ_g π_g τ LSE(m + (R − β log q)/τ)`.
+fn build(
+    features: &DMatrix<f64>,
+    option_reward: &DMatrix<f64>,
+    log_gating: &DMatrix<f64>,
+    sampled_options: &[usize],
+    epsilon: f64,
+    alpha: f64,
+    dual: GatingDual,
+) -> DualProblem {
+    let (n, k) = (log_gating.nrows(), log_gating.ncols());
+    let reward = |i: usize, o: usize| -> f64 {
+        option_reward
+            .row(o)
+            .iter()
+            .zip(features.row(i).iter())
+            .map(|(t, f)| t * f)
+            .sum()
+    };
+    match dual {
+        GatingDual::Exact => {
+            let mut base = Vec::with_capacity(n * k);
+            let mut rewards = Vec::with_capacity(n * k);
+            let mut design = Vec::with_capacity(n * k);
+            let mut groups = Vec::with_capacity(n);
+            for i in 0..n {
+                for o in 0..k {
+                    let lq = log_gating[(i, o)];
+                    base.push(lq);
+                    rewards.push(reward(i, o));
+                    design.push(-lq);
+                }
+                groups.push(Group {
+                    start: i * k,
+                    end: (i + 1) * k,
+                    weight: 1.0 / n as f64,
+                    log_norm: 0.0,
+                });
+            }
+            let mut p =
+                DualProblem::single_group(epsilon, vec![-(epsilon + alpha)], base, rewards, design);
+            p.groups = groups;
+            p
+        }
+        GatingDual::Sampled => {
+            let rewards = (0..n).map(|i| reward(i, sampled_options[i])).collect();
+            let design = (0..n)
+                .map(|i| -log_gating[(i, sampled_options[i])])
+                .collect();
+            DualProblem::single_group(
+                epsilon,
+                vec![-(epsilon + alpha)],
+                vec![0.0; n],
+                rewards,
+                design,
+            )
+        }
+    }
+}
+
+/// Solves the dual in (η, β) > 0 through τ = η + β; `beta_free = false` holds β at 0.
+fn solve(
+    problem: &DualProblem,
+    eta0: f64,
+    beta0: f64,
+    beta_free: bool,
+) -> Option<crate::math::NewtonOutcome> {
+    let objective = |x: &[f64]| {
+        let (eta, beta) = (x[0], if beta_free { x[1] } else { 0.0 });
+        let e = problem.evaluate(eta + beta, &[beta])?;
+        // Chain rule from (τ, β) to (η, β): τ_η = 1, τ_β = 1.
+        let (gt, gb) = (e.gradient[0], e.gradient[1]);
+        let (htt, htb, hbb) = (e.hessian[(0, 0)], e.hessian[(0, 1)], e.hessian[(1, 1)]);
+        if beta_free {
+            let g = DVector::from_vec(vec![gt, gt + gb]);
+            let h =
+                DMatrix::from_row_slice(2, 2, &[htt, htt + htb, htt + htb, htt + 2.0 * htb + hbb]);
+            Some((e.value, g, h))
+        } else {
+            Some((
+                e.value,
+                DVector::from_element(1, gt),
+                DMatrix::from_element(1, 1, htt),
+            ))
+        }
+    };
+    if beta_free {
+        minimize(
+            objective,
+            &[eta0, beta0],
+            &[true, true],
+            NewtonOptions::default(),
+        )
+    } else {
+        minimize(objective, &[eta0], &[true], NewtonOptions::default())
+    }
+}
+
+/// The gating after the direct update, and its expected KL to `old` and expected entropy.
+fn directly_updated(
+    old: &SoftmaxGating,
+    option_reward: &DMatrix<f64>,
+    features: &DMatrix<f64>,
+    log_gating: &DMatrix<f64>,
+    eta: f64,
+    beta: f64,
+) -> (SoftmaxGating, f64, f64) {
+    let parameters = (&old.parameters * eta + option_reward) / (eta + beta);
+    let new = SoftmaxGating { parameters };
+    let n = features.nrows();
+    let (mut kl, mut h) = (0.0, 0.0);
+    let mut logp = Vec::new();
+    for i in 0..n {
+        let phi: Vec<f64> = features.row(i).iter().copied().collect();
+        new.log_probabilities_into(&phi, &mut logp);
+        let p: Vec<f64> = logp.iter().map(|l| l.exp()).collect();
+        let q: Vec<f64> = log_gating.row(i).iter().map(|l| l.exp()).collect();
+        kl += kl_divergence(&p, &q);
+        h += entropy(&p);
+    }
+    (new, kl / n as f64, h / n as f64)
+}
+
+/// The gating update: `option_reward` holds θ_o (K × d₂) of R_so = θ_oᵀφ₂(s) on standardised
+/// rewards, `features` φ₂(sᵢ) (N × d₂), `log_gating` log q(o|sᵢ) (N × K), `sampled_options` the
+/// option of each sample (used by the sampled dual). `reward_scale` converts η, β to reward units.
+#[allow(clippy::too_many_arguments)]
+pub fn gating_update(
+    old: &SoftmaxGating,
+    option_reward: &DMatrix<f64>,
+    features: &DMatrix<f64>,
+    log_gating: &DMatrix<f64>,
+    sampled_options: &[usize],
+    epsilon: f64,
+    alpha: f64,
+    dual: GatingDual,
+    reward_scale: f64,
+) -> Result<(SoftmaxGating, GatingReport)> {
+    let k = old.options();
+    if alpha >= (k as f64).ln() {
+        return Err(Error::InfeasibleBound {
+            name: "alpha",
+            value: alpha,
+            reason: format!(
+                "the expected entropy of {k} options cannot exceed log K = {:.4}",
+                (k as f64).ln()
+            ),
+        });
+    }
+    let mut report = GatingReport {
+        eta: f64::NAN,
+        beta: 0.0,
+        kl: 0.0,
+        entropy: f64::NAN,
+        alpha,
+        beta_active: false,
+        eta_at_bound: false,
+        kept_old_gating: false,
+        dual,
+    };
+    // When no state distinguishes the options there is nothing to learn: keep q.
+    let spread = (0..features.nrows())
+        .map(|i| {
+            let r: Vec<f64> = (0..k)
+                .map(|o| {
+                    option_reward
+                        .row(o)
+                        .iter()
+                        .zip(features.row(i).iter())
+                        .map(|(t, f)| t * f)
+                        .sum()
+                })
+                .collect();
+            r.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+                - r.iter().copied().fold(f64::INFINITY, f64::min)
+        })
+        .fold(0.0, f64::max);
+    if !(spread > 1e-9) {
+        let unchanged = DMatrix::zeros(option_reward.nrows(), option_reward.ncols());
+        let (_, _, h) = directly_updated(old, &unchanged, features, log_gating, 1.0, 0.0);
+        report.entropy = h;
+        report.kept_old_gating = true;
+        return Ok((old.clone(), report));
+    }
+    let problem = build(
+        features,
+        option_reward,
+        log_gating,
+        sampled_options,
+        epsilon,
+        alpha,
+        dual,
+    );
+    let first = solve(&problem, 1.0, 0.0, false).ok_or_else(|| Error::DualFailed {
+        dual: "gating".into(),
+        reason: "not finite at the start".into(),
+    })?;
+    let eta = first.x[0];
+    let (gating, kl, h) = directly_updated(old, option_reward, features, log_gating, eta, 0.0);
+    if h >= alpha - 1e-9 {
+        report.eta = eta * reward_scale;
+        report.kl = kl;
+        report.entropy = h;
+        report.eta_at_bound = first.at_bound[0];
+        return Ok((gating, report));
+    }
+    let second = solve(&problem, eta, 0.1 * eta, true);
+    match second {
+        Some(out) if out.converged && !out.at_bound[1] => {
+            let (eta, beta) = (out.x[0], out.x[1]);
+            let (gating, kl, h) =
+                directly_updated(old, option_reward, features, log_gating, eta, beta);
+            report.eta = eta * reward_scale;
+            report.beta = beta * reward_scale;
+            report.kl = kl;
+            report.entropy = h;
+            report.beta_active = true;
+            report.eta_at_bound = out.at_bound[0];
+            Ok((gating, report))
+        }
+        _ => {
+            // A runaway β (α unreachable within the KL ball): keep the old gating and say so.
+            let unchanged = DMatrix::zeros(option_reward.nrows(), option_reward.ncols());
+            let (_, _, h) = directly_updated(old, &unchanged, features, log_gating, 1.0, 0.0);
+            report.entropy = h;
+            report.kept_old_gating = true;
+            Ok((old.clone(), report))
+        }
+    }
+}

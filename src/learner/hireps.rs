@@ -1,0 +1,213 @@
+//! HiREPS (thesis §2.3): one dual over the joint p(a, s, o) with fixed responsibilities p̃.
+//!
+//! Derived again: with the KL bound `KL(p(a,s,o) ‖ q(a,s) p̃(o|s,a)) ≤ ε` and the entropy bound
+//! `κ ≥ −Σ_o ∫ p(a,s,o) log p̃(o|s,a)` (the thesis drops the minus sign), the solution is
+//! `p(a,s,o) ∝ q(a,s) p̃^(1+ξ/η) exp((R − θᵀφ)/η)` and the dual, with samples,
+//! `g(η, θ, ξ) = ηε + κξ + θᵀφ̂ + η log( (1/N) Σᵢ Σ_o exp((1+ξ/η) log p̃ᵢₒ + (Rᵢ − θᵀφᵢ)/η) )`
+//! (the thesis writes `θᵀφ(s)` for `θᵀφ̂`). p̃^(1+ξ/η) is evaluated as exp((1+ξ/η)·log p̃).
+
+use serde::{Deserialize, Serialize};
+
+use super::reps::check_epsilon_feasible;
+use super::solve::solve_dual;
+use super::{
+    check_positive, policy_kl, Batch, FitConfig, Learner, OptionReport, PreparedBatch, Update,
+    UpdateReport,
+};
+use crate::math::DualProblem;
+use crate::policy::MixedOptions;
+use crate::{Error, Result};
+use nalgebra::DMatrix;
+
+/// HiREPS hyperparameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HiRepsConfig {
+    /// KL bound ε. Default 0.5.
+    pub epsilon: f64,
+    /// Entropy bound κ on the responsibilities; `None` (default) = the batch's observed
+    /// expected entropy of q(o|s,a) (thesis §5.1).
+    pub kappa: Option<f64>,
+    /// Ridge on θ (standardised rewards). Default 1e-9.
+    pub baseline_ridge: f64,
+    /// Covariance regularisation of the refits.
+    pub fit: FitConfig,
+}
+
+impl Default for HiRepsConfig {
+    fn default() -> Self {
+        Self {
+            epsilon: 0.5,
+            kappa: None,
+            baseline_ridge: 1e-9,
+            fit: FitConfig::default(),
+        }
+    }
+}
+
+impl HiRepsConfig {
+    /// Checks the hyperparameters.
+    pub fn validate(&self) -> Result<()> {
+        check_positive("epsilon", self.epsilon)?;
+        if let Some(k) = self.kappa {
+            super::check_non_negative("kappa", k)?;
+        }
+        super::check_non_negative("baseline_ridge", self.baseline_ridge)?;
+        self.fit.validate()
+    }
+}
+
+/// The HiREPS learner.
+#[derive(Debug, Clone, Copy)]
+pub struct HiReps {
+    config: HiRepsConfig,
+}
+
+impl HiReps {
+    /// HiREPS with `config`.
+    #[must_use]
+    pub fn new(config: HiRepsConfig) -> Self {
+        Self { config }
+    }
+
+    /// The joint weights p(aᵢ, sᵢ, o) as an N × K matrix summing to one, (η, θ…, ξ), κ and
+    /// which of η, ξ ended at a bound.
+    pub fn weights(
+        &self,
+        prepared: &PreparedBatch,
+    ) -> Result<(DMatrix<f64>, Vec<f64>, f64, [bool; 2])> {
+        let (n, k) = (prepared.n, prepared.k);
+        check_epsilon_feasible(self.config.epsilon, n)?;
+        let kappa = self.config.kappa.unwrap_or(prepared.observed_entropy);
+        let db = prepared.baseline_features.ncols();
+        let m = db + 1; // θ…, ξ
+        let mut base = Vec::with_capacity(n * k);
+        let mut reward = Vec::with_capacity(n * k);
+        let mut design = Vec::with_capacity(n * k * m);
+        for i in 0..n {
+            for o in 0..k {
+                let l = prepared.log_responsibilities[(i, o)];
+                base.push(l);
+                reward.push(prepared.rewards[i]);
+                design.extend(prepared.baseline_features.row(i).iter().map(|f| -f));
+                design.push(l);
+            }
+        }
+        let mut linear = prepared.weighted_baseline_mean(&vec![1.0; n]);
+        linear.push(kappa);
+        let mut problem =
+            DualProblem::single_group(self.config.epsilon, linear, base, reward, design);
+        // Σ_o p̃ᵢₒ = 1: the base masses sum to N.
+        problem.groups[0].log_norm = (n as f64).ln();
+        problem.ridge = vec![self.config.baseline_ridge; m];
+        problem.ridge[m - 1] = 0.0;
+        let mut positive = vec![false; m + 1];
+        positive[0] = true;
+        positive[m] = true;
+        let mut start = vec![0.0; m + 1];
+        start[0] = 1.0;
+        // Active set: first with ξ = 0; keep it if the entropy bound already holds.
+        let mut free = vec![true; m + 1];
+        free[m] = false;
+        let (mut x, mut outcome) = solve_dual(&problem, &start, &free, &positive, "hireps")?;
+        let grad_xi = problem
+            .evaluate(x[0], &x[1..])
+            .map_or(f64::NAN, |e| e.gradient[m]);
+        let mut xi_at_bound = false;
+        if grad_xi < -1e-9 {
+            let mut start = x.clone();
+            start[m] = 0.1 * x[0];
+            let (x2, o2) = solve_dual(&problem, &start, &vec![true; m + 1], &positive, "hireps")?;
+            xi_at_bound = o2.at_bound[m];
+            x = x2;
+            outcome = o2;
+        }
+        if !outcome.converged && outcome.gradient_norm > 1e-6 {
+            return Err(Error::DualFailed {
+                dual: "hireps".into(),
+                reason: format!(
+                    "gradient {:.3e} after {} iterations",
+                    outcome.gradient_norm, outcome.iterations
+                ),
+            });
+        }
+        let w = problem.weights(x[0], &x[1..]);
+        Ok((
+            DMatrix::from_row_slice(n, k, &w),
+            x,
+            kappa,
+            [outcome.at_bound[0], xi_at_bound],
+        ))
+    }
+}
+
+impl Learner for HiReps {
+    fn name(&self) -> &'static str {
+        "hireps"
+    }
+
+    fn update(&self, policy: &MixedOptions, batch: &Batch) -> Result<Update> {
+        let prepared = PreparedBatch::new(policy, batch)?;
+        let (n, k) = (prepared.n, prepared.k);
+        let (weights, x, kappa, bounds) = self.weights(&prepared)?;
+        let xi = *x.last().expect("ξ is the last multiplier");
+        // Realised KL(p(a,s,o) ‖ q(a,s) p̃(o|s,a)).
+        let mut kl = 0.0;
+        for i in 0..n {
+            for o in 0..k {
+                let w = weights[(i, o)];
+                if w > 0.0 {
+                    kl += w * (w.ln() + (n as f64).ln() - prepared.log_responsibilities[(i, o)]);
+                }
+            }
+        }
+        let mut new = policy.clone();
+        let mut report = UpdateReport {
+            kl_weights: kl,
+            kappa,
+            ..UpdateReport::default()
+        };
+        for o in 0..k {
+            let column: Vec<f64> = weights.column(o).iter().copied().collect();
+            let mass: f64 = column.iter().sum();
+            let effective = prepared.effective_samples(o);
+            let refit = if mass > 1e-12 && effective > 0 {
+                policy.options[o].refit(
+                    &prepared.option_features,
+                    &batch.actions,
+                    &column,
+                    self.config.fit.covariance_prior_weight,
+                    self.config.fit.covariance_floor,
+                )
+            } else {
+                None
+            };
+            let dead = refit.is_none();
+            if let Some(option) = refit {
+                new.options[o] = option;
+            }
+            report.dead_options += usize::from(dead);
+            report.options.push(OptionReport {
+                eta: x[0] * prepared.reward_scale,
+                xi: xi * prepared.reward_scale,
+                kappa,
+                kl_weights: kl,
+                effective_samples: effective,
+                dead,
+                ..OptionReport::default()
+            });
+        }
+        new.gating = policy.gating.refit(&prepared.gating_features, &weights);
+        if bounds[0] {
+            report.at_bound.push("eta".into());
+        }
+        if bounds[1] {
+            report.at_bound.push("xi".into());
+        }
+        report.kl_policy = policy_kl(&new, policy, &prepared);
+        Ok(Update {
+            policy: new,
+            report,
+        })
+    }
+}

@@ -1,0 +1,260 @@
+//! LHiREPS (thesis §4): per-option REPS-like steps with the responsibility-entropy bound, option
+//! reward estimation R_so = θ_oᵀφ₂(s), and the gating step under a KL and an entropy bound.
+
+use nalgebra::DMatrix;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::gating_step::{gating_update, GatingDual};
+use super::option_step::option_step;
+use super::reps::check_epsilon_feasible;
+use super::{
+    check_positive, policy_kl, Batch, FitConfig, Learner, PreparedBatch, Update, UpdateReport,
+};
+use crate::math::weighted_least_squares;
+use crate::policy::MixedOptions;
+use crate::{Error, Result};
+
+/// The option step's treatment of the responsibilities.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LHiRepsVariant {
+    /// Responsibilities fixed at the old policy's (EM, appendix A.4).
+    Em,
+    /// p̂ as a variable with the equality constraint and the ζ line search (§4.2). Default.
+    NonEm,
+}
+
+/// LHiREPS hyperparameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LHiRepsConfig {
+    /// EM or non-EM. Default non-EM.
+    pub variant: LHiRepsVariant,
+    /// KL bound ε_o of every option step. Default 0.5.
+    pub option_epsilon: f64,
+    /// KL bound ε of the gating step. Default 0.5.
+    pub gating_epsilon: f64,
+    /// Entropy bound κ on the responsibilities; `None` (default) = the observed expected entropy.
+    pub kappa: Option<f64>,
+    /// Gating entropy lower bound α; `None` (default) = midway between log(K−1) and log K.
+    pub alpha: Option<f64>,
+    /// Which gating dual. Default exact (see [`GatingDual`]).
+    pub gating_dual: GatingDual,
+    /// Non-EM alternations of (dual, ζ line search, p̂ update) per option. Default 10.
+    pub non_em_iterations: usize,
+    /// How often κ may be raised when the entropy bound cannot be met. Default 20.
+    pub kappa_retries: usize,
+    /// Ridge on θ (standardised rewards). Default 1e-9.
+    pub baseline_ridge: f64,
+    /// Covariance regularisation of the refits.
+    pub fit: FitConfig,
+}
+
+impl Default for LHiRepsConfig {
+    fn default() -> Self {
+        Self {
+            variant: LHiRepsVariant::NonEm,
+            option_epsilon: 0.5,
+            gating_epsilon: 0.5,
+            kappa: None,
+            alpha: None,
+            gating_dual: GatingDual::Exact,
+            non_em_iterations: 10,
+            kappa_retries: 20,
+            baseline_ridge: 1e-9,
+            fit: FitConfig::default(),
+        }
+    }
+}
+
+impl LHiRepsConfig {
+    /// Checks the hyperparameters that do not depend on K (α is checked against K at update).
+    pub fn validate(&self) -> Result<()> {
+        check_positive("option_epsilon", self.option_epsilon)?;
+        check_positive("gating_epsilon", self.gating_epsilon)?;
+        if let Some(k) = self.kappa {
+            super::check_non_negative("kappa", k)?;
+        }
+        if let Some(a) = self.alpha {
+            super::check_non_negative("alpha", a)?;
+        }
+        if self.variant == LHiRepsVariant::NonEm && self.non_em_iterations == 0 {
+            return Err(Error::invalid(
+                "non_em_iterations",
+                0,
+                "the non-EM variant needs at least 1 alternation",
+            ));
+        }
+        super::check_non_negative("baseline_ridge", self.baseline_ridge)?;
+        self.fit.validate()
+    }
+
+    /// α for K options: the configured value, or midway between log(K−1) and log K.
+    #[must_use]
+    pub fn alpha_for(&self, options: usize) -> f64 {
+        self.alpha.unwrap_or_else(|| {
+            let k = options as f64;
+            if options <= 1 {
+                0.0
+            } else {
+                0.5 * ((k - 1.0).ln() + k.ln())
+            }
+        })
+    }
+}
+
+/// The LHiREPS learner.
+#[derive(Debug, Clone, Copy)]
+pub struct LHiReps {
+    config: LHiRepsConfig,
+}
+
+impl LHiReps {
+    /// LHiREPS with `config`.
+    #[must_use]
+    pub fn new(config: LHiRepsConfig) -> Self {
+        Self { config }
+    }
+
+    /// The option steps alone: per option the weights p(aᵢ, sᵢ|o) (N × K, columns summing to one
+    /// or zero for a dead option) and the reports.
+    pub fn option_weights(
+        &self,
+        prepared: &PreparedBatch,
+    ) -> Result<(DMatrix<f64>, Vec<super::OptionReport>, f64)> {
+        check_epsilon_feasible(self.config.option_epsilon, prepared.n)?;
+        let kappa = self.config.kappa.unwrap_or(prepared.observed_entropy);
+        let steps: Vec<_> = (0..prepared.k)
+            .into_par_iter()
+            .map(|j| option_step(prepared, j, &self.config, kappa))
+            .collect::<Result<_>>()?;
+        let mut weights = DMatrix::zeros(prepared.n, prepared.k);
+        let mut reports = Vec::with_capacity(prepared.k);
+        for (j, step) in steps.into_iter().enumerate() {
+            weights.column_mut(j).copy_from_slice(&step.weights);
+            reports.push(step.report);
+        }
+        Ok((weights, reports, kappa))
+    }
+}
+
+impl Learner for LHiReps {
+    fn name(&self) -> &'static str {
+        match self.config.variant {
+            LHiRepsVariant::Em => "lhireps-em",
+            LHiRepsVariant::NonEm => "lhireps",
+        }
+    }
+
+    fn update(&self, policy: &MixedOptions, batch: &Batch) -> Result<Update> {
+        let k = policy.len();
+        let alpha = self.config.alpha_for(k);
+        if k > 1 && alpha >= (k as f64).ln() {
+            return Err(Error::InfeasibleBound {
+                name: "alpha",
+                value: alpha,
+                reason: format!(
+                    "must be below log K = {:.4} for K = {k} options",
+                    (k as f64).ln()
+                ),
+            });
+        }
+        let prepared = PreparedBatch::new(policy, batch)?;
+        let (weights, option_reports, kappa) = self.option_weights(&prepared)?;
+        let mut new = policy.clone();
+        let mut report = UpdateReport {
+            kappa,
+            ..UpdateReport::default()
+        };
+        let d2 = prepared.gating_features.ncols();
+        let min_reward = prepared
+            .rewards
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min);
+        let mut option_reward = DMatrix::zeros(k, d2);
+        let mut kl_sum = 0.0;
+        let mut live = 0usize;
+        for (j, mut r) in option_reports.into_iter().enumerate() {
+            let column: Vec<f64> = weights.column(j).iter().copied().collect();
+            let refit = if r.dead {
+                None
+            } else {
+                policy.options[j].refit(
+                    &prepared.option_features,
+                    &batch.actions,
+                    &column,
+                    self.config.fit.covariance_prior_weight,
+                    self.config.fit.covariance_floor,
+                )
+            };
+            match refit {
+                Some(option) => new.options[j] = option,
+                None => r.dead = true,
+            }
+            // Option reward estimation (§4.3): weighted least squares of R on φ₂ with p(a,s|o).
+            let theta = if r.dead {
+                None
+            } else {
+                let targets = DMatrix::from_column_slice(prepared.n, 1, &prepared.rewards);
+                weighted_least_squares(&prepared.gating_features, &targets, &column, 1e-10)
+            };
+            match theta {
+                Some(t) => option_reward.row_mut(j).copy_from(&t.transpose()),
+                None => {
+                    // No sample speaks for the option: score it as the worst reward seen, so the
+                    // gating does not favour it (the entropy bound still keeps it alive).
+                    if prepared.gating_features.ncols() > 0 && policy.gating_features.has_bias() {
+                        option_reward[(j, 0)] = min_reward;
+                    }
+                }
+            }
+            if r.eta_at_bound {
+                report.at_bound.push(format!("eta[{j}]"));
+            }
+            if r.kappa_raises > 0 {
+                report.warnings.push(format!(
+                    "option {j}: κ raised {} times to {:.4}",
+                    r.kappa_raises, r.kappa
+                ));
+            }
+            if r.dead {
+                report.dead_options += 1;
+            } else {
+                kl_sum += r.kl_weights;
+                live += 1;
+            }
+            report.options.push(r);
+        }
+        report.kl_weights = if live > 0 { kl_sum / live as f64 } else { 0.0 };
+        if k > 1 {
+            let (gating, g) = gating_update(
+                &policy.gating,
+                &option_reward,
+                &prepared.gating_features,
+                &prepared.log_gating,
+                &batch.options,
+                self.config.gating_epsilon,
+                alpha,
+                self.config.gating_dual,
+                prepared.reward_scale,
+            )?;
+            if g.kept_old_gating {
+                report.warnings.push(
+                    "gating dual unsolvable (runaway β or no reward spread): gating kept".into(),
+                );
+            }
+            if g.eta_at_bound {
+                report.at_bound.push("gating eta".into());
+            }
+            new.gating = gating;
+            report.gating = Some(g);
+        }
+        report.kl_policy = policy_kl(&new, policy, &prepared);
+        Ok(Update {
+            policy: new,
+            report,
+        })
+    }
+}

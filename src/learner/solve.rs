@@ -1,0 +1,45 @@
+//! Solving a [`DualProblem`] with some multipliers held fixed (the active-set step for ξ and β).
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::math::{minimize, DualProblem, NewtonOptions, NewtonOutcome};
+use crate::{Error, Result};
+
+/// Minimises `problem` over the variables marked `free` (η is index 0; the rest follow the
+/// problem's multipliers), starting from `start` (fixed entries keep their value). `positive`
+/// marks variables optimised in log-coordinates.
+pub(crate) fn solve_dual(
+    problem: &DualProblem,
+    start: &[f64],
+    free: &[bool],
+    positive: &[bool],
+    name: &str,
+) -> Result<(Vec<f64>, NewtonOutcome)> {
+    let idx: Vec<usize> = (0..start.len()).filter(|&i| free[i]).collect();
+    let mut full = start.to_vec();
+    let x0: Vec<f64> = idx.iter().map(|&i| start[i]).collect();
+    let pos: Vec<bool> = idx.iter().map(|&i| positive[i]).collect();
+    let outcome = minimize(
+        |x| {
+            let mut point = start.to_vec();
+            for (k, &i) in idx.iter().enumerate() {
+                point[i] = x[k];
+            }
+            let e = problem.evaluate(point[0], &point[1..])?;
+            let g = DVector::from_iterator(idx.len(), idx.iter().map(|&i| e.gradient[i]));
+            let h = DMatrix::from_fn(idx.len(), idx.len(), |a, b| e.hessian[(idx[a], idx[b])]);
+            Some((e.value, g, h))
+        },
+        &x0,
+        &pos,
+        NewtonOptions::default(),
+    )
+    .ok_or_else(|| Error::DualFailed {
+        dual: name.to_string(),
+        reason: "the dual is not finite at the starting point".into(),
+    })?;
+    for (k, &i) in idx.iter().enumerate() {
+        full[i] = outcome.x[k];
+    }
+    Ok((full, outcome))
+}

@@ -1,0 +1,293 @@
+//! The dual function shared by every learner of the REPS family.
+//!
+//! All of REPS, HiREPS, the LHiREPS option step and the LHiREPS gating step minimise a dual of
+//! the form (derived again from the thesis, §2.2, §2.3, A.2 and A.5):
+//!
+//! ```text
+//! g(η, v) = η ε + bᵀv + ½ vᵀ diag(ρ) v + η Σ_g π_g [ LSE_{k∈g}( m_k + c_k(v)/η ) − log n_g ],
+//! c_k(v) = r_k + J_k v,
+//! ```
+//!
+//! over *atoms* k (samples, or sample–option pairs) partitioned into groups g (one group for
+//! the sampled duals; one group per state for the exact gating dual). `m_k` is the log of the
+//! atom's base mass under the old distribution, `r_k` its (normalised) reward, `J_k` the row
+//! that turns the remaining multipliers `v` (θ, ξ, β …) into a reward offset, and `b` the
+//! multipliers' constant terms (φ̂, κ, −α …). The dual is jointly convex in (η, v) for η > 0:
+//! each group term is the perspective of a log-sum-exp of an affine map.
+//!
+//! The solution's weights are `w_k ∝ exp(m_k + c_k/η)` within each group, and
+//! `∂g/∂η = ε − Σ_g π_g KL(w_g ‖ base_g)`, so a converged, active KL bound is met exactly.
+
+use nalgebra::{DMatrix, DVector};
+
+/// A dual of the family above, with its data laid out for fast evaluation.
+#[derive(Debug, Clone)]
+pub struct DualProblem {
+    /// The KL bound ε.
+    pub epsilon: f64,
+    /// `b`: the constant coefficient of each multiplier in `v`.
+    pub linear: Vec<f64>,
+    /// `ρ`: a ridge on each multiplier (0 for none); regularises a baseline θ.
+    pub ridge: Vec<f64>,
+    /// `m_k`: log base mass per atom (`-inf` for an atom without mass).
+    pub base: Vec<f64>,
+    /// `r_k`: reward per atom.
+    pub reward: Vec<f64>,
+    /// `J`: row-major, `atoms × linear.len()`.
+    pub design: Vec<f64>,
+    /// Groups as `(start, end, weight π_g, log n_g)` over contiguous atom ranges.
+    pub groups: Vec<Group>,
+}
+
+/// A contiguous range of atoms normalised together.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Group {
+    /// First atom.
+    pub start: usize,
+    /// One past the last atom.
+    pub end: usize,
+    /// π_g, the group's weight in the dual.
+    pub weight: f64,
+    /// log n_g: the log-normaliser of the base masses (log N for a sample mean).
+    pub log_norm: f64,
+}
+
+/// Value and derivatives of the dual at one point, in the natural coordinates (η, v).
+#[derive(Debug, Clone)]
+pub struct DualEvaluation {
+    /// g(η, v).
+    pub value: f64,
+    /// ∇g, η first.
+    pub gradient: DVector<f64>,
+    /// ∇²g, η first.
+    pub hessian: DMatrix<f64>,
+}
+
+impl DualProblem {
+    /// A problem over `atoms` atoms in one group normalised by the atom count (a sample mean).
+    #[must_use]
+    pub fn single_group(
+        epsilon: f64,
+        linear: Vec<f64>,
+        base: Vec<f64>,
+        reward: Vec<f64>,
+        design: Vec<f64>,
+    ) -> Self {
+        let n = base.len();
+        let ridge = vec![0.0; linear.len()];
+        Self {
+            epsilon,
+            linear,
+            ridge,
+            base,
+            reward,
+            design,
+            groups: vec![Group {
+                start: 0,
+                end: n,
+                weight: 1.0,
+                log_norm: (n as f64).ln(),
+            }],
+        }
+    }
+
+    /// Number of multipliers besides η.
+    #[must_use]
+    pub fn multipliers(&self) -> usize {
+        self.linear.len()
+    }
+
+    /// Number of atoms.
+    #[must_use]
+    pub fn atoms(&self) -> usize {
+        self.base.len()
+    }
+
+    /// The reward offsets `c_k = r_k + J_k v` into `out`.
+    fn offsets(&self, v: &[f64], out: &mut [f64]) {
+        let m = self.multipliers();
+        for (k, c) in out.iter_mut().enumerate() {
+            let row = &self.design[k * m..(k + 1) * m];
+            *c = self.reward[k] + row.iter().zip(v).map(|(j, v)| j * v).sum::<f64>();
+        }
+    }
+
+    /// The normalised weights `w_k` at (η, v), each group summing to one (or to zero when the
+    /// group has no mass).
+    #[must_use]
+    pub fn weights(&self, eta: f64, v: &[f64]) -> Vec<f64> {
+        let mut w = vec![0.0; self.atoms()];
+        self.offsets(v, &mut w);
+        for (wk, mk) in w.iter_mut().zip(&self.base) {
+            *wk = mk + *wk / eta;
+        }
+        for g in &self.groups {
+            super::softmax_in_place(&mut w[g.start..g.end]);
+        }
+        w
+    }
+
+    /// `Σ_g π_g KL(w_g ‖ base_g)`: the KL that weights `w` realise against the base masses.
+    #[must_use]
+    pub fn realised_kl(&self, weights: &[f64]) -> f64 {
+        self.groups
+            .iter()
+            .map(|g| {
+                let kl: f64 = (g.start..g.end)
+                    .filter(|&k| weights[k] > 0.0)
+                    .map(|k| weights[k] * (weights[k].ln() - self.base[k] + g.log_norm))
+                    .sum();
+                g.weight * kl
+            })
+            .sum()
+    }
+
+    /// Evaluates g, ∇g and ∇²g at (η, v). `None` when the value is not finite.
+    #[must_use]
+    pub fn evaluate(&self, eta: f64, v: &[f64]) -> Option<DualEvaluation> {
+        let m = self.multipliers();
+        let dim = m + 1;
+        let mut value = eta * self.epsilon;
+        let mut gradient = DVector::zeros(dim);
+        let mut hessian = DMatrix::zeros(dim, dim);
+        gradient[0] = self.epsilon;
+        for i in 0..m {
+            value += self.linear[i] * v[i] + 0.5 * self.ridge[i] * v[i] * v[i];
+            gradient[i + 1] = self.linear[i] + self.ridge[i] * v[i];
+            hessian[(i + 1, i + 1)] = self.ridge[i];
+        }
+        let mut offsets = vec![0.0; self.atoms()];
+        self.offsets(v, &mut offsets);
+        // Per-group weighted moments of (c, J): mean and second moments, combined into covariances.
+        let mut mean_j = vec![0.0; m];
+        let mut mean_cj = vec![0.0; m];
+        let mut mean_jj = vec![0.0; m * m];
+        let mut exponent = Vec::new();
+        for g in &self.groups {
+            exponent.clear();
+            exponent.extend((g.start..g.end).map(|k| self.base[k] + offsets[k] / eta));
+            let lse = super::log_sum_exp(&exponent);
+            if lse == f64::NEG_INFINITY {
+                continue; // a group without mass contributes nothing
+            }
+            if !lse.is_finite() {
+                return None;
+            }
+            mean_j.iter_mut().for_each(|x| *x = 0.0);
+            mean_cj.iter_mut().for_each(|x| *x = 0.0);
+            mean_jj.iter_mut().for_each(|x| *x = 0.0);
+            let (mut mean_c, mut mean_cc) = (0.0, 0.0);
+            for (idx, k) in (g.start..g.end).enumerate() {
+                let w = (exponent[idx] - lse).exp();
+                if w == 0.0 {
+                    continue;
+                }
+                let c = offsets[k];
+                mean_c += w * c;
+                mean_cc += w * c * c;
+                let row = &self.design[k * m..(k + 1) * m];
+                for a in 0..m {
+                    let wja = w * row[a];
+                    mean_j[a] += wja;
+                    mean_cj[a] += wja * c;
+                    for b in a..m {
+                        mean_jj[a * m + b] += wja * row[b];
+                    }
+                }
+            }
+            let pi = g.weight;
+            let group_value = lse - g.log_norm;
+            value += pi * eta * group_value;
+            gradient[0] += pi * (group_value - mean_c / eta);
+            let var_c = (mean_cc - mean_c * mean_c).max(0.0);
+            hessian[(0, 0)] += pi * var_c / (eta * eta * eta);
+            for a in 0..m {
+                gradient[a + 1] += pi * mean_j[a];
+                let cov_cj = mean_cj[a] - mean_c * mean_j[a];
+                hessian[(0, a + 1)] -= pi * cov_cj / (eta * eta);
+                for b in a..m {
+                    let cov = mean_jj[a * m + b] - mean_j[a] * mean_j[b];
+                    hessian[(a + 1, b + 1)] += pi * cov / eta;
+                }
+            }
+        }
+        for a in 0..dim {
+            for b in 0..a {
+                hessian[(a, b)] = hessian[(b, a)];
+            }
+        }
+        value.is_finite().then_some(DualEvaluation {
+            value,
+            gradient,
+            hessian,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn problem() -> DualProblem {
+        // 5 atoms, 2 multipliers, two groups of unequal size and weight.
+        let base = vec![-0.3, -1.2, -0.7, -0.1, -2.0];
+        let reward = vec![1.0, -0.5, 0.3, 2.0, 0.1];
+        let design = vec![0.2, -1.0, 1.5, 0.3, -0.4, 0.8, 1.0, 0.1, 0.0, -2.0];
+        let mut p = DualProblem::single_group(0.4, vec![0.3, -0.2], base, reward, design);
+        p.ridge = vec![0.05, 0.0];
+        p.groups = vec![
+            Group {
+                start: 0,
+                end: 2,
+                weight: 0.3,
+                log_norm: 0.1,
+            },
+            Group {
+                start: 2,
+                end: 5,
+                weight: 0.7,
+                log_norm: 3f64.ln(),
+            },
+        ];
+        p
+    }
+
+    #[test]
+    fn gradient_and_hessian_match_finite_differences() {
+        let p = problem();
+        let x = [0.8, 0.4, -0.3];
+        let eval = |x: &[f64]| p.evaluate(x[0], &x[1..]).unwrap();
+        let e = eval(&x);
+        let h = 1e-6;
+        for i in 0..3 {
+            let mut xp = x;
+            let mut xm = x;
+            xp[i] += h;
+            xm[i] -= h;
+            let (fp, fm) = (eval(&xp), eval(&xm));
+            let fd = (fp.value - fm.value) / (2.0 * h);
+            assert!(
+                (fd - e.gradient[i]).abs() < 1e-7,
+                "grad {i}: {fd} vs {}",
+                e.gradient[i]
+            );
+            for j in 0..3 {
+                let fd = (fp.gradient[j] - fm.gradient[j]) / (2.0 * h);
+                assert!(
+                    (fd - e.hessian[(i, j)]).abs() < 1e-6,
+                    "hess {i}{j}: {fd} vs {}",
+                    e.hessian[(i, j)]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn eta_derivative_is_epsilon_minus_realised_kl() {
+        let p = problem();
+        let v = [0.4, -0.3];
+        let e = p.evaluate(0.8, &v).unwrap();
+        let w = p.weights(0.8, &v);
+        assert!((e.gradient[0] - (p.epsilon - p.realised_kl(&w))).abs() < 1e-12);
+    }
+}

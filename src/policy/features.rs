@@ -1,0 +1,86 @@
+//! Feature maps φ(s) of the context.
+
+use serde::{Deserialize, Serialize};
+
+/// A fixed feature map of the context s (applied element-wise to every context dimension).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Features {
+    /// φ(s) = () — no features (context-free options: the bias alone).
+    None,
+    /// φ(s) = (1).
+    Bias,
+    /// φ(s) = (s).
+    Linear,
+    /// φ(s) = (1, s).
+    Affine,
+    /// φ(s) = (1, s, s²), s² taken element-wise.
+    Quadratic,
+}
+
+impl Features {
+    /// Length of φ(s) for a context of dimension `context_dim`.
+    #[must_use]
+    pub fn dim(self, context_dim: usize) -> usize {
+        match self {
+            Self::None => 0,
+            Self::Bias => 1,
+            Self::Linear => context_dim,
+            Self::Affine => 1 + context_dim,
+            Self::Quadratic => 1 + 2 * context_dim,
+        }
+    }
+
+    /// Whether φ(s) starts with the constant 1.
+    #[must_use]
+    pub fn has_bias(self) -> bool {
+        matches!(self, Self::Bias | Self::Affine | Self::Quadratic)
+    }
+
+    /// Appends φ(s) to `out`.
+    pub fn extend(self, context: &[f64], out: &mut Vec<f64>) {
+        if self.has_bias() {
+            out.push(1.0);
+        }
+        match self {
+            Self::None | Self::Bias => {}
+            Self::Linear | Self::Affine => out.extend_from_slice(context),
+            Self::Quadratic => {
+                out.extend_from_slice(context);
+                out.extend(context.iter().map(|s| s * s));
+            }
+        }
+    }
+
+    /// φ(s) as a new vector.
+    #[must_use]
+    pub fn of(self, context: &[f64]) -> Vec<f64> {
+        let mut out = Vec::with_capacity(self.dim(context.len()));
+        self.extend(context, &mut out);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn feature_values_and_dimensions() {
+        let s = [0.5];
+        assert_eq!(Features::None.of(&s), Vec::<f64>::new());
+        assert_eq!(Features::Bias.of(&s), vec![1.0]);
+        assert_eq!(Features::Linear.of(&s), vec![0.5]);
+        assert_eq!(Features::Affine.of(&s), vec![1.0, 0.5]);
+        assert_eq!(Features::Quadratic.of(&s), vec![1.0, 0.5, 0.25]);
+        for f in [
+            Features::None,
+            Features::Bias,
+            Features::Linear,
+            Features::Affine,
+            Features::Quadratic,
+        ] {
+            assert_eq!(f.of(&[1.0, 2.0]).len(), f.dim(2));
+        }
+    }
+}

@@ -1,0 +1,178 @@
+//! The softmax gating π(o|s) ∝ exp(θ̄_oᵀ φ₂(s)).
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use crate::math::log_sum_exp;
+
+/// Log-probabilities are floored here so that a dead option stays finite in every sum
+/// (exp(−1e4) is 0 in f64 anyway).
+pub const LOG_PROBABILITY_FLOOR: f64 = -1.0e4;
+
+/// A softmax gating over K options with linear scores θ̄_oᵀ φ₂(s).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SoftmaxGating {
+    /// θ̄: one row per option, one column per gating feature.
+    pub parameters: DMatrix<f64>,
+}
+
+impl SoftmaxGating {
+    /// The uniform gating (θ̄ = 0).
+    #[must_use]
+    pub fn uniform(options: usize, features: usize) -> Self {
+        Self {
+            parameters: DMatrix::zeros(options, features),
+        }
+    }
+
+    /// Number of options K.
+    #[must_use]
+    pub fn options(&self) -> usize {
+        self.parameters.nrows()
+    }
+
+    /// log π(o|s) for every option, floored at [`LOG_PROBABILITY_FLOOR`].
+    pub fn log_probabilities_into(&self, features: &[f64], out: &mut Vec<f64>) {
+        out.clear();
+        out.extend((0..self.options()).map(|o| {
+            self.parameters
+                .row(o)
+                .iter()
+                .zip(features)
+                .map(|(t, f)| t * f)
+                .sum::<f64>()
+        }));
+        let lse = log_sum_exp(out);
+        out.iter_mut()
+            .for_each(|v| *v = (*v - lse).max(LOG_PROBABILITY_FLOOR));
+    }
+
+    /// log π(o|s) as a new vector.
+    #[must_use]
+    pub fn log_probabilities(&self, features: &[f64]) -> Vec<f64> {
+        let mut out = Vec::with_capacity(self.options());
+        self.log_probabilities_into(features, &mut out);
+        out
+    }
+
+    /// Weighted maximum likelihood (HiREPS's gating M-step):
+    /// `max_θ̄ Σᵢ Σ_o wᵢₒ log π(o|sᵢ)`, rows of `features` are φ₂(sᵢ), `weights` is N × K.
+    ///
+    /// With a constant feature only, the optimum is closed form (θ̄_o = log Σᵢ wᵢₒ), which lets
+    /// an option whose weights vanish reach probability 0, as in the thesis. Otherwise a few
+    /// Newton steps of multinomial logistic regression with a tiny ridge, warm-started at `self`.
+    #[must_use]
+    pub fn refit(&self, features: &DMatrix<f64>, weights: &DMatrix<f64>) -> Self {
+        let k = self.options();
+        let d = features.ncols();
+        let totals: Vec<f64> = (0..k).map(|o| weights.column(o).sum()).collect();
+        let constant = d == 1 && features.column(0).iter().all(|v| *v == 1.0);
+        if constant {
+            let logs: Vec<f64> = totals
+                .iter()
+                .map(|t| t.ln().max(LOG_PROBABILITY_FLOOR))
+                .collect();
+            let lse = log_sum_exp(&logs);
+            return Self {
+                parameters: DMatrix::from_iterator(k, 1, logs.iter().map(|l| l - lse)),
+            };
+        }
+        let n = features.nrows();
+        let dim = k * d;
+        let ridge = 1e-8;
+        let mut theta = self.parameters.clone();
+        let mut logp = Vec::with_capacity(k);
+        for _ in 0..50 {
+            let mut grad = DVector::<f64>::zeros(dim);
+            let mut hess = DMatrix::<f64>::zeros(dim, dim);
+            for i in 0..n {
+                let phi: Vec<f64> = features.row(i).iter().copied().collect();
+                let wi: f64 = weights.row(i).sum();
+                if wi == 0.0 {
+                    continue;
+                }
+                Self {
+                    parameters: theta.clone(),
+                }
+                .log_probabilities_into(&phi, &mut logp);
+                let p: Vec<f64> = logp.iter().map(|l| l.exp()).collect();
+                for o in 0..k {
+                    let r = weights[(i, o)] - wi * p[o];
+                    for a in 0..d {
+                        grad[o * d + a] += r * phi[a];
+                    }
+                    for o2 in 0..k {
+                        let c = wi * p[o] * (if o == o2 { 1.0 } else { 0.0 } - p[o2]);
+                        for a in 0..d {
+                            for b in 0..d {
+                                hess[(o * d + a, o2 * d + b)] += c * phi[a] * phi[b];
+                            }
+                        }
+                    }
+                }
+            }
+            for j in 0..dim {
+                grad[j] -= ridge * theta[(j / d, j % d)];
+                hess[(j, j)] += ridge;
+            }
+            if grad.amax() < 1e-10 {
+                break;
+            }
+            let Some(chol) = hess.clone().cholesky() else {
+                break;
+            };
+            let step = chol.solve(&grad);
+            for j in 0..dim {
+                theta[(j / d, j % d)] += step[j];
+            }
+        }
+        // Scores are defined up to a shared offset per feature: centre them for readability.
+        for a in 0..d {
+            let mean = theta.column(a).mean();
+            theta.column_mut(a).add_scalar_mut(-mean);
+        }
+        Self { parameters: theta }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn uniform_gating_has_equal_probabilities() {
+        let g = SoftmaxGating::uniform(4, 3);
+        let lp = g.log_probabilities(&[1.0, 0.2, 0.04]);
+        assert!(lp.iter().all(|l| (l - (0.25f64).ln()).abs() < 1e-15));
+    }
+
+    #[test]
+    fn constant_feature_refit_is_the_weight_share() {
+        let g = SoftmaxGating::uniform(3, 1);
+        let f = DMatrix::from_element(2, 1, 1.0);
+        let w = DMatrix::from_row_slice(2, 3, &[0.1, 0.3, 0.0, 0.1, 0.5, 0.0]);
+        let lp = g.refit(&f, &w).log_probabilities(&[1.0]);
+        assert!((lp[0].exp() - 0.2).abs() < 1e-12);
+        assert!((lp[1].exp() - 0.8).abs() < 1e-12);
+        assert_eq!(lp[2], LOG_PROBABILITY_FLOOR);
+    }
+
+    #[test]
+    fn logistic_refit_matches_state_dependent_targets() {
+        // Option 0 where s < 0, option 1 where s > 0, soft targets.
+        let n = 200;
+        let mut f = DMatrix::zeros(n, 2);
+        let mut w = DMatrix::zeros(n, 2);
+        for i in 0..n {
+            let s = -1.0 + 2.0 * i as f64 / (n - 1) as f64;
+            f[(i, 0)] = 1.0;
+            f[(i, 1)] = s;
+            let p1 = 1.0 / (1.0 + (-3.0 * s).exp());
+            w[(i, 0)] = 1.0 - p1;
+            w[(i, 1)] = p1;
+        }
+        let g = SoftmaxGating::uniform(2, 2).refit(&f, &w);
+        let diff = g.parameters[(1, 1)] - g.parameters[(0, 1)];
+        assert!((diff - 3.0).abs() < 1e-4, "{diff}");
+    }
+}

@@ -1,0 +1,302 @@
+//! The linear-Gaussian option policy N(a | b + A φ₁(s), Σ).
+
+use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::{Error, Result};
+
+/// A Gaussian policy whose mean is linear in features: N(a | b + A φ₁(s), Σ), full covariance.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(try_from = "LinearGaussianData", into = "LinearGaussianData")]
+pub struct LinearGaussian {
+    bias: DVector<f64>,
+    gain: DMatrix<f64>,
+    covariance: DMatrix<f64>,
+    cholesky: DMatrix<f64>,
+    log_det: f64,
+}
+
+#[derive(Serialize, Deserialize)]
+struct LinearGaussianData {
+    bias: DVector<f64>,
+    gain: DMatrix<f64>,
+    covariance: DMatrix<f64>,
+}
+
+impl TryFrom<LinearGaussianData> for LinearGaussian {
+    type Error = Error;
+    fn try_from(d: LinearGaussianData) -> Result<Self> {
+        Self::new(d.bias, d.gain, d.covariance)
+    }
+}
+
+impl From<LinearGaussian> for LinearGaussianData {
+    fn from(p: LinearGaussian) -> Self {
+        Self {
+            bias: p.bias,
+            gain: p.gain,
+            covariance: p.covariance,
+        }
+    }
+}
+
+const LN_2PI: f64 = 1.837_877_066_409_345_5;
+
+impl LinearGaussian {
+    /// A policy from its parameters. Errors when shapes disagree, a value is not finite or Σ is
+    /// not positive definite.
+    pub fn new(bias: DVector<f64>, gain: DMatrix<f64>, covariance: DMatrix<f64>) -> Result<Self> {
+        let d = bias.len();
+        if gain.nrows() != d || covariance.shape() != (d, d) {
+            return Err(Error::ShapeMismatch {
+                what: "linear-Gaussian option",
+                expected: format!("bias {d}, gain {d}×k, covariance {d}×{d}"),
+                got: format!(
+                    "gain {}×{}, covariance {}×{}",
+                    gain.nrows(),
+                    gain.ncols(),
+                    covariance.nrows(),
+                    covariance.ncols()
+                ),
+            });
+        }
+        if bias
+            .iter()
+            .chain(gain.iter())
+            .chain(covariance.iter())
+            .any(|v| !v.is_finite())
+        {
+            return Err(Error::NonFinite {
+                what: "linear-Gaussian option parameters",
+            });
+        }
+        let symmetric = (&covariance + covariance.transpose()) * 0.5;
+        let chol = Cholesky::new(symmetric.clone()).ok_or(Error::NotPositiveDefinite {
+            what: "option covariance",
+        })?;
+        let l = chol.l();
+        let log_det = 2.0 * l.diagonal().iter().map(|v| v.ln()).sum::<f64>();
+        if !log_det.is_finite() {
+            return Err(Error::NotPositiveDefinite {
+                what: "option covariance",
+            });
+        }
+        Ok(Self {
+            bias,
+            gain,
+            covariance: symmetric,
+            cholesky: l,
+            log_det,
+        })
+    }
+
+    /// A context-free option N(mean, Σ) with `features` zero-initialised gain columns.
+    pub fn isotropic(mean: DVector<f64>, variance: f64, features: usize) -> Result<Self> {
+        let d = mean.len();
+        Self::new(
+            mean,
+            DMatrix::zeros(d, features),
+            DMatrix::from_diagonal_element(d, d, variance),
+        )
+    }
+
+    /// Action dimension.
+    #[must_use]
+    pub fn action_dim(&self) -> usize {
+        self.bias.len()
+    }
+
+    /// Number of option features φ₁.
+    #[must_use]
+    pub fn feature_dim(&self) -> usize {
+        self.gain.ncols()
+    }
+
+    /// b.
+    #[must_use]
+    pub fn bias(&self) -> &DVector<f64> {
+        &self.bias
+    }
+
+    /// A.
+    #[must_use]
+    pub fn gain(&self) -> &DMatrix<f64> {
+        &self.gain
+    }
+
+    /// Σ.
+    #[must_use]
+    pub fn covariance(&self) -> &DMatrix<f64> {
+        &self.covariance
+    }
+
+    /// log det Σ.
+    #[must_use]
+    pub fn log_det(&self) -> f64 {
+        self.log_det
+    }
+
+    /// The mean b + A φ₁(s).
+    #[must_use]
+    pub fn mean(&self, features: &[f64]) -> DVector<f64> {
+        let mut m = self.bias.clone();
+        for (j, f) in features.iter().enumerate() {
+            m.axpy(*f, &self.gain.column(j), 1.0);
+        }
+        m
+    }
+
+    /// Draws an action.
+    pub fn sample<R: Rng + ?Sized>(&self, features: &[f64], rng: &mut R) -> DVector<f64> {
+        let z = DVector::from_iterator(
+            self.action_dim(),
+            (0..self.action_dim()).map(|_| StandardNormal.sample(rng)),
+        );
+        self.mean(features) + &self.cholesky * z
+    }
+
+    /// log N(a | b + A φ₁(s), Σ).
+    #[must_use]
+    pub fn log_density(&self, features: &[f64], action: &[f64]) -> f64 {
+        let mean = self.mean(features);
+        let mut r = DVector::from_iterator(
+            action.len(),
+            action.iter().zip(mean.iter()).map(|(a, m)| a - m),
+        );
+        // Forward substitution with the lower Cholesky factor: ‖L⁻¹(a − μ)‖².
+        let l = &self.cholesky;
+        let d = r.len();
+        for i in 0..d {
+            let mut v = r[i];
+            for k in 0..i {
+                v -= l[(i, k)] * r[k];
+            }
+            r[i] = v / l[(i, i)];
+        }
+        -0.5 * (d as f64 * LN_2PI + self.log_det + r.norm_squared())
+    }
+
+    /// KL(self(·|s) ‖ other(·|s)) at the features φ₁(s).
+    #[must_use]
+    pub fn kl_to(&self, other: &Self, features: &[f64]) -> f64 {
+        let d = self.action_dim() as f64;
+        let chol_other = Cholesky::<f64, Dyn>::new(other.covariance.clone());
+        let Some(chol_other) = chol_other else {
+            return f64::INFINITY;
+        };
+        let trace = chol_other.solve(&self.covariance).trace();
+        let diff = other.mean(features) - self.mean(features);
+        let maha = diff.dot(&chol_other.solve(&diff));
+        0.5 * (trace + maha - d + other.log_det - self.log_det)
+    }
+
+    /// Refits the option by weighted maximum likelihood on rows `φ₁(sᵢ)` / `aᵢ` with weights `wᵢ`.
+    ///
+    /// The covariance is symmetrised, shrunk towards the old one with `prior_weight` pseudo-samples
+    /// (0 = pure ML), and floored by `floor` on the diagonal, with the floor raised until the
+    /// Cholesky factor exists. `None` when the weights carry no mass (the caller keeps `self`).
+    #[must_use]
+    pub fn refit(
+        &self,
+        features: &DMatrix<f64>,
+        actions: &DMatrix<f64>,
+        weights: &[f64],
+        prior_weight: f64,
+        floor: f64,
+    ) -> Option<Self> {
+        let n = weights.len();
+        let k = self.feature_dim();
+        let mut inputs = DMatrix::zeros(n, k + 1);
+        inputs.column_mut(0).fill(1.0);
+        if k > 0 {
+            inputs.view_mut((0, 1), (n, k)).copy_from(features);
+        }
+        let fit = crate::math::weighted_gaussian_fit(&inputs, actions, weights, 1e-12)?;
+        let bias = fit.weights.row(0).transpose();
+        let gain = fit.weights.rows(1, k).transpose();
+        let ess = fit.effective_samples;
+        let mut covariance = if prior_weight > 0.0 {
+            (fit.covariance * ess + &self.covariance * prior_weight) / (ess + prior_weight)
+        } else {
+            fit.covariance
+        };
+        let scale = covariance
+            .diagonal()
+            .iter()
+            .copied()
+            .fold(0.0, f64::max)
+            .max(1.0);
+        let mut jitter = floor;
+        for _ in 0..40 {
+            let mut c = covariance.clone();
+            for i in 0..c.nrows() {
+                c[(i, i)] += jitter;
+            }
+            if let Ok(p) = Self::new(bias.clone(), gain.clone(), c) {
+                return Some(p);
+            }
+            jitter = (jitter * 10.0).max(1e-14 * scale);
+        }
+        covariance.fill(0.0);
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn log_density_matches_the_closed_form_in_one_dimension() {
+        let p = LinearGaussian::new(
+            DVector::from_vec(vec![1.0]),
+            DMatrix::from_row_slice(1, 1, &[2.0]),
+            DMatrix::from_row_slice(1, 1, &[4.0]),
+        )
+        .unwrap();
+        // mean = 1 + 2·0.5 = 2, σ = 2: log N(3 | 2, 4)
+        let expected = -0.5 * (LN_2PI + 4f64.ln() + 0.25);
+        assert!((p.log_density(&[0.5], &[3.0]) - expected).abs() < 1e-12);
+    }
+
+    #[test]
+    fn refit_recovers_the_sampling_distribution() {
+        let truth = LinearGaussian::new(
+            DVector::from_vec(vec![1.0, -2.0]),
+            DMatrix::from_row_slice(2, 1, &[0.5, 3.0]),
+            DMatrix::from_row_slice(2, 2, &[1.0, 0.3, 0.3, 0.5]),
+        )
+        .unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let n = 20_000;
+        let mut feats = DMatrix::zeros(n, 1);
+        let mut acts = DMatrix::zeros(n, 2);
+        for i in 0..n {
+            let s: f64 = rand::RngExt::random_range(&mut rng, -1.0..1.0);
+            feats[(i, 0)] = s;
+            let a = truth.sample(&[s], &mut rng);
+            acts.row_mut(i).copy_from(&a.transpose());
+        }
+        let fit = truth.refit(&feats, &acts, &vec![1.0; n], 0.0, 0.0).unwrap();
+        assert!((fit.bias() - truth.bias()).amax() < 0.05);
+        assert!((fit.gain() - truth.gain()).amax() < 0.05);
+        assert!((fit.covariance() - truth.covariance()).amax() < 0.05);
+        assert!(fit.kl_to(&truth, &[0.3]) < 1e-3);
+        assert_eq!(truth.kl_to(&truth, &[0.3]), 0.0);
+    }
+
+    #[test]
+    fn rejects_bad_parameters() {
+        let bad = LinearGaussian::new(
+            DVector::from_vec(vec![0.0]),
+            DMatrix::zeros(1, 0),
+            DMatrix::from_row_slice(1, 1, &[-1.0]),
+        );
+        assert!(matches!(bad, Err(Error::NotPositiveDefinite { .. })));
+        let nan = LinearGaussian::isotropic(DVector::from_vec(vec![f64::NAN]), 1.0, 0);
+        assert!(matches!(nan, Err(Error::NonFinite { .. })));
+    }
+}

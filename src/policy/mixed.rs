@@ -1,0 +1,167 @@
+//! The "mixed options" policy: a softmax gating π(o|s) over linear-Gaussian options π(a|s,o).
+use nalgebra::DVector;
+
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use super::{Features, LinearGaussian, SoftmaxGating, LOG_PROBABILITY_FLOOR};
+use crate::math::log_sum_exp;
+use crate::{Error, Result};
+
+/// π(o, a | s) = π(o|s) π(a|s,o).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct MixedOptions {
+    /// φ₁: the options' features (the bias b is separate).
+    pub option_features: Features,
+    /// φ₂: the gating's features (also the learners' baseline features).
+    pub gating_features: Features,
+    /// The gating π(o|s).
+    pub gating: SoftmaxGating,
+    /// The options π(a|s,o).
+    pub options: Vec<LinearGaussian>,
+}
+
+impl MixedOptions {
+    /// A mixed-options policy with a uniform gating. Errors when the options disagree in shape.
+    pub fn new(
+        option_features: Features,
+        gating_features: Features,
+        options: Vec<LinearGaussian>,
+        context_dim: usize,
+    ) -> Result<Self> {
+        let Some(first) = options.first() else {
+            return Err(Error::invalid(
+                "options",
+                0,
+                "at least one option is needed",
+            ));
+        };
+        let (da, df) = (first.action_dim(), option_features.dim(context_dim));
+        if let Some(bad) = options
+            .iter()
+            .find(|o| o.action_dim() != da || o.feature_dim() != df)
+        {
+            return Err(Error::ShapeMismatch {
+                what: "mixed-options policy",
+                expected: format!("every option with {da} actions and {df} features"),
+                got: format!(
+                    "{} actions and {} features",
+                    bad.action_dim(),
+                    bad.feature_dim()
+                ),
+            });
+        }
+        let gating = SoftmaxGating::uniform(options.len(), gating_features.dim(context_dim));
+        Ok(Self {
+            option_features,
+            gating_features,
+            gating,
+            options,
+        })
+    }
+
+    /// Number of options K.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.options.len()
+    }
+
+    /// Whether there are no options (never true for a constructed policy).
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.options.is_empty()
+    }
+
+    /// Action dimension.
+    #[must_use]
+    pub fn action_dim(&self) -> usize {
+        self.options[0].action_dim()
+    }
+
+    /// Draws an option and an action for context `s`.
+    pub fn sample<R: Rng + ?Sized>(&self, context: &[f64], rng: &mut R) -> (usize, DVector<f64>) {
+        let logp = self
+            .gating
+            .log_probabilities(&self.gating_features.of(context));
+        let u: f64 = rand::RngExt::random(rng);
+        let mut acc = 0.0;
+        let mut option = logp.len() - 1;
+        for (o, l) in logp.iter().enumerate() {
+            acc += l.exp();
+            if u < acc {
+                option = o;
+                break;
+            }
+        }
+        let action = self.options[option].sample(&self.option_features.of(context), rng);
+        (option, action)
+    }
+
+    /// log q(o | s, a) for every option: the responsibilities, computed in log space.
+    #[must_use]
+    pub fn log_responsibilities(&self, context: &[f64], action: &[f64]) -> Vec<f64> {
+        let phi1 = self.option_features.of(context);
+        let mut joint = self
+            .gating
+            .log_probabilities(&self.gating_features.of(context));
+        for (l, option) in joint.iter_mut().zip(&self.options) {
+            *l += option.log_density(&phi1, action);
+        }
+        let lse = log_sum_exp(&joint);
+        joint
+            .iter_mut()
+            .for_each(|l| *l = (*l - lse).max(LOG_PROBABILITY_FLOOR));
+        joint
+    }
+
+    /// p(o) = mean over `contexts` of π(o|s).
+    #[must_use]
+    pub fn option_probabilities<'a>(
+        &self,
+        contexts: impl IntoIterator<Item = &'a [f64]>,
+    ) -> Vec<f64> {
+        let mut total = vec![0.0; self.len()];
+        let mut n = 0usize;
+        for s in contexts {
+            for (t, l) in total
+                .iter_mut()
+                .zip(self.gating.log_probabilities(&self.gating_features.of(s)))
+            {
+                *t += l.exp();
+            }
+            n += 1;
+        }
+        total.iter_mut().for_each(|t| *t /= n.max(1) as f64);
+        total
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn two_options() -> MixedOptions {
+        let o = |m: f64| LinearGaussian::isotropic(DVector::from_vec(vec![m]), 1.0, 0).unwrap();
+        MixedOptions::new(Features::None, Features::Bias, vec![o(-3.0), o(3.0)], 0).unwrap()
+    }
+
+    #[test]
+    fn responsibilities_follow_bayes_rule() {
+        let p = two_options();
+        let r = p.log_responsibilities(&[], &[0.0]);
+        assert!((r[0].exp() - 0.5).abs() < 1e-12);
+        let r = p.log_responsibilities(&[], &[3.0]);
+        // N(3|3,1)/ (N(3|3,1) + N(3|-3,1)) = 1/(1+e^{-18})
+        assert!((r[1].exp() - 1.0 / (1.0 + (-18f64).exp())).abs() < 1e-12);
+        assert!((r[0] - (-18.0 - (1.0 + (-18f64).exp()).ln())).abs() < 1e-9);
+    }
+
+    #[test]
+    fn sampling_uses_the_gating() {
+        let mut p = two_options();
+        p.gating.parameters[(0, 0)] = LOG_PROBABILITY_FLOOR;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        assert!((0..100).all(|_| p.sample(&[], &mut rng).0 == 1));
+    }
+}
