@@ -150,6 +150,26 @@ fn solve(
     }
 }
 
+/// β with η = 0: the dual at τ = β, `v = β`, with the chain rule τ_β = 1.
+fn solve_beta_only(problem: &DualProblem) -> Option<f64> {
+    let out = minimize(
+        |x: &[f64]| {
+            let e = problem.evaluate(x[0], &[x[0]])?;
+            let (gt, gb) = (e.gradient[0], e.gradient[1]);
+            let h = e.hessian[(0, 0)] + 2.0 * e.hessian[(0, 1)] + e.hessian[(1, 1)];
+            Some((
+                e.value,
+                DVector::from_element(1, gt + gb),
+                DMatrix::from_element(1, 1, h),
+            ))
+        },
+        &[1.0],
+        &[true],
+        NewtonOptions::default(),
+    )?;
+    (out.converged && !out.at_bound[0]).then_some(out.x[0])
+}
+
 /// The gating after the direct update, and its expected KL to `old` and expected entropy.
 fn directly_updated(
     old: &SoftmaxGating,
@@ -259,9 +279,16 @@ pub fn gating_update(
         return Ok((gating, report));
     }
     let second = solve(&problem, eta, 0.1 * eta, true);
-    match second {
-        Some(out) if out.converged && !out.at_bound[1] => {
-            let (eta, beta) = (out.x[0], out.x[1]);
+    let solution = match second {
+        Some(out) if out.converged && !out.at_bound[1] && !out.at_bound[0] => {
+            Some((out.x[0], out.x[1], false))
+        }
+        // η at its lower box: the KL bound is inactive, the entropy bound alone decides, and
+        // η = 0 exactly (π ∝ exp(R_so/β)). Solve for β with η held at 0.
+        _ => solve_beta_only(&problem).map(|beta| (0.0, beta, true)),
+    };
+    match solution {
+        Some((eta, beta, eta_zero)) => {
             let (gating, kl, h) =
                 directly_updated(old, option_reward, features, log_gating, eta, beta);
             report.eta = eta * reward_scale;
@@ -269,10 +296,10 @@ pub fn gating_update(
             report.kl = kl;
             report.entropy = h;
             report.beta_active = true;
-            report.eta_at_bound = out.at_bound[0];
+            report.eta_at_bound = eta_zero;
             Ok((gating, report))
         }
-        _ => {
+        None => {
             // A runaway β (α unreachable within the KL ball): keep the old gating and say so.
             let unchanged = DMatrix::zeros(option_reward.nrows(), option_reward.ncols());
             let (_, _, h) = directly_updated(old, &unchanged, features, log_gating, 1.0, 0.0);

@@ -24,6 +24,9 @@ use crate::math::{log_sum_exp, DualProblem};
 use crate::policy::LOG_PROBABILITY_FLOOR;
 use crate::{Error, Result};
 
+/// p/p̂ in ζ* is capped at exp(50): a floored p̂ ≈ 0 must not turn ζ into infinity.
+const MAX_LOG_RATIO: f64 = 50.0;
+
 /// What one option's dual did.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct OptionReport {
@@ -115,6 +118,11 @@ struct Solved {
 }
 
 /// Active set on ξ, and κ raised when the entropy bound cannot be met within the KL bound.
+///
+/// Each round first solves with ξ = 0 and keeps that solution when the entropy bound already
+/// holds (ξ = 0 is then the exact multiplier); otherwise it solves with ξ > 0. When ξ runs to
+/// its box or the solver stalls, κ is raised by 10 % (at least 0.01) and the round repeats
+/// (thesis §4.2).
 fn solve(
     problem: &mut DualProblem,
     start: &[f64],
@@ -130,39 +138,36 @@ fn solve(
     free[m] = false;
     let mut first = start.to_vec();
     first[m] = 0.0;
-    let (x, outcome) = solve_dual(problem, &first, &free, &positive, name)?;
-    let grad_xi = problem
-        .evaluate(x[0], &x[1..])
-        .map_or(f64::NAN, |e| e.gradient[m]);
-    if grad_xi >= -1e-9 {
-        check_converged(&outcome, name)?;
-        return Ok(Solved {
-            eta_at_bound: outcome.at_bound[0],
-            x,
-            xi_active: false,
-            kappa_raises: 0,
-        });
-    }
-    let mut start = x;
-    start[m] = if start[m] > 0.0 {
-        start[m]
-    } else {
-        0.1 * start[0]
-    };
     for raises in 0..=retries {
-        let (x, outcome) = solve_dual(problem, &start, &vec![true; m + 1], &positive, name)?;
-        if outcome.converged && !outcome.at_bound[m] {
+        let (x, outcome) = solve_dual(problem, &first, &free, &positive, name)?;
+        let grad_xi = problem
+            .evaluate(x[0], &x[1..])
+            .map_or(f64::NAN, |e| e.gradient[m]);
+        if grad_xi >= -1e-9 * (1.0 + kappa.abs()) {
+            check_converged(&outcome, name)?;
             return Ok(Solved {
                 eta_at_bound: outcome.at_bound[0],
                 x,
+                xi_active: false,
+                kappa_raises: raises,
+            });
+        }
+        let mut with_xi = x.clone();
+        with_xi[m] = if start[m] > 0.0 { start[m] } else { 0.1 * x[0] };
+        let (x2, outcome) = solve_dual(problem, &with_xi, &vec![true; m + 1], &positive, name)?;
+        if outcome.converged && !outcome.at_bound[m] {
+            return Ok(Solved {
+                eta_at_bound: outcome.at_bound[0],
+                x: x2,
                 xi_active: true,
                 kappa_raises: raises,
             });
         }
-        // The bound cannot be met within the KL ball: raise κ and retry (thesis §4.2).
-        let step = 0.1 * kappa.abs().max(1e-2);
+        // The bound cannot be met within the KL ball: raise κ and retry.
+        let step = 0.1 * kappa.abs().max(1e-1);
         *kappa += step;
         problem.linear[m - 1] += step; // ξ's constant term is the last one
+        first = x;
     }
     Err(Error::DualFailed {
         dual: name.to_string(),
@@ -185,20 +190,21 @@ fn check_converged(outcome: &crate::math::NewtonOutcome, name: &str) -> Result<(
     Ok(())
 }
 
-/// p(o|sᵢ,aᵢ) after the step: option j's new p(a,s|o_j)·q(o_j) against the others' old mass.
-fn new_log_responsibilities(prepared: &PreparedBatch, j: usize, weights: &[f64], out: &mut [f64]) {
+/// log p(o|sᵢ,aᵢ) after the step: option j's new p(a,s|o_j)·q(o_j) against the others' old
+/// mass, from the log-weights so that an underflowing weight keeps a finite responsibility.
+fn new_log_responsibilities(
+    prepared: &PreparedBatch,
+    j: usize,
+    log_weights: &[f64],
+    out: &mut [f64],
+) {
     let (n, k) = (prepared.n, prepared.k);
-    let ln_qj = prepared.log_prior(j);
-    let ln_n = (n as f64).ln();
+    let shift = prepared.log_prior(j) + (n as f64).ln();
     let mut row = vec![0.0; k];
     for i in 0..n {
         for o in 0..k {
             row[o] = if o == j {
-                if weights[i] > 0.0 {
-                    weights[i].ln() + ln_n + ln_qj
-                } else {
-                    f64::NEG_INFINITY
-                }
+                log_weights[i] + shift
             } else {
                 prepared.log_responsibilities[(i, o)]
             };
@@ -303,13 +309,13 @@ pub(crate) fn option_step(
         raises += solved.kappa_raises;
         let x = solved.x;
         let (eta, xi) = (x[0], x[m]);
-        let weights = problem.weights(eta, &x[1..]);
+        let log_weights = problem.log_weights(eta, &x[1..]);
         let mut fresh = vec![0.0; n * k];
-        new_log_responsibilities(prepared, j, &weights, &mut fresh);
+        new_log_responsibilities(prepared, j, &log_weights, &mut fresh);
         // ζ* = −ξ p/p̂ and the search direction d = ζ* − ζ.
         let old_zeta = zeta.clone().unwrap_or_else(|| vec![0.0; n * k]);
         let direction: Vec<f64> = (0..n * k)
-            .map(|idx| -xi * (fresh[idx] - log_hat[idx]).exp() - old_zeta[idx])
+            .map(|idx| -xi * (fresh[idx] - log_hat[idx]).min(MAX_LOG_RATIO).exp() - old_zeta[idx])
             .collect();
         let qj = prepared.log_prior(j).exp();
         let mut exponent = Vec::with_capacity(n);
@@ -347,8 +353,8 @@ pub(crate) fn option_step(
             &log_hat,
             Some(&new_zeta),
         );
-        let weights = rebuilt.weights(eta, &x[1..]);
-        new_log_responsibilities(prepared, j, &weights, &mut fresh);
+        let log_weights = rebuilt.log_weights(eta, &x[1..]);
+        new_log_responsibilities(prepared, j, &log_weights, &mut fresh);
         let change = fresh
             .iter()
             .zip(&log_hat)

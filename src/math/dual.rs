@@ -116,13 +116,22 @@ impl DualProblem {
     /// group has no mass).
     #[must_use]
     pub fn weights(&self, eta: f64, v: &[f64]) -> Vec<f64> {
+        let mut w = self.log_weights(eta, v);
+        w.iter_mut().for_each(|l| *l = l.exp());
+        w
+    }
+
+    /// `log w_k`, finite wherever the base mass is (even where `w_k` underflows to 0).
+    #[must_use]
+    pub fn log_weights(&self, eta: f64, v: &[f64]) -> Vec<f64> {
         let mut w = vec![0.0; self.atoms()];
         self.offsets(v, &mut w);
         for (wk, mk) in w.iter_mut().zip(&self.base) {
             *wk = mk + *wk / eta;
         }
         for g in &self.groups {
-            super::softmax_in_place(&mut w[g.start..g.end]);
+            let lse = super::log_sum_exp(&w[g.start..g.end]);
+            w[g.start..g.end].iter_mut().for_each(|l| *l -= lse);
         }
         w
     }
@@ -158,56 +167,75 @@ impl DualProblem {
         }
         let mut offsets = vec![0.0; self.atoms()];
         self.offsets(v, &mut offsets);
-        // Per-group weighted moments of (c, J): mean and second moments, combined into covariances.
+        // Per group, offsets are taken relative to the atom with the largest exponent and the
+        // moments are centred (two passes): near convergence η is often 1e-7 of the reward
+        // scale, and raw second moments would cancel to zero.
         let mut mean_j = vec![0.0; m];
-        let mut mean_cj = vec![0.0; m];
-        let mut mean_jj = vec![0.0; m * m];
+        let mut cov_cj = vec![0.0; m];
+        let mut cov_jj = vec![0.0; m * m];
         let mut exponent = Vec::new();
+        let mut weight = Vec::new();
         for g in &self.groups {
             exponent.clear();
             exponent.extend((g.start..g.end).map(|k| self.base[k] + offsets[k] / eta));
-            let lse = super::log_sum_exp(&exponent);
-            if lse == f64::NEG_INFINITY {
+            let Some(top) = (0..exponent.len())
+                .filter(|&i| exponent[i].is_finite() || exponent[i] == f64::INFINITY)
+                .max_by(|&a, &b| exponent[a].total_cmp(&exponent[b]))
+            else {
                 continue; // a group without mass contributes nothing
+            };
+            let reference = offsets[g.start + top];
+            for (idx, k) in (g.start..g.end).enumerate() {
+                exponent[idx] = self.base[k] + (offsets[k] - reference) / eta;
             }
+            let lse = super::log_sum_exp(&exponent);
             if !lse.is_finite() {
                 return None;
             }
+            weight.clear();
+            weight.extend(exponent.iter().map(|e| (e - lse).exp()));
             mean_j.iter_mut().for_each(|x| *x = 0.0);
-            mean_cj.iter_mut().for_each(|x| *x = 0.0);
-            mean_jj.iter_mut().for_each(|x| *x = 0.0);
-            let (mut mean_c, mut mean_cc) = (0.0, 0.0);
+            let mut mean_d = 0.0;
             for (idx, k) in (g.start..g.end).enumerate() {
-                let w = (exponent[idx] - lse).exp();
+                let w = weight[idx];
                 if w == 0.0 {
                     continue;
                 }
-                let c = offsets[k];
-                mean_c += w * c;
-                mean_cc += w * c * c;
+                mean_d += w * (offsets[k] - reference);
                 let row = &self.design[k * m..(k + 1) * m];
                 for a in 0..m {
-                    let wja = w * row[a];
-                    mean_j[a] += wja;
-                    mean_cj[a] += wja * c;
+                    mean_j[a] += w * row[a];
+                }
+            }
+            cov_cj.iter_mut().for_each(|x| *x = 0.0);
+            cov_jj.iter_mut().for_each(|x| *x = 0.0);
+            let mut var_c = 0.0;
+            for (idx, k) in (g.start..g.end).enumerate() {
+                let w = weight[idx];
+                if w == 0.0 {
+                    continue;
+                }
+                let dc = offsets[k] - reference - mean_d;
+                var_c += w * dc * dc;
+                let row = &self.design[k * m..(k + 1) * m];
+                for a in 0..m {
+                    let wja = w * (row[a] - mean_j[a]);
+                    cov_cj[a] += wja * dc;
                     for b in a..m {
-                        mean_jj[a * m + b] += wja * row[b];
+                        cov_jj[a * m + b] += wja * (row[b] - mean_j[b]);
                     }
                 }
             }
             let pi = g.weight;
-            let group_value = lse - g.log_norm;
-            value += pi * eta * group_value;
-            gradient[0] += pi * (group_value - mean_c / eta);
-            let var_c = (mean_cc - mean_c * mean_c).max(0.0);
+            // η·LSE(m + c/η) = c_ref + η·LSE(m + (c − c_ref)/η).
+            value += pi * (reference + eta * (lse - g.log_norm));
+            gradient[0] += pi * (lse - g.log_norm - mean_d / eta);
             hessian[(0, 0)] += pi * var_c / (eta * eta * eta);
             for a in 0..m {
                 gradient[a + 1] += pi * mean_j[a];
-                let cov_cj = mean_cj[a] - mean_c * mean_j[a];
-                hessian[(0, a + 1)] -= pi * cov_cj / (eta * eta);
+                hessian[(0, a + 1)] -= pi * cov_cj[a] / (eta * eta);
                 for b in a..m {
-                    let cov = mean_jj[a * m + b] - mean_j[a] * mean_j[b];
-                    hessian[(a + 1, b + 1)] += pi * cov / eta;
+                    hessian[(a + 1, b + 1)] += pi * cov_jj[a * m + b] / eta;
                 }
             }
         }

@@ -162,7 +162,14 @@ where
                 })
                 .collect();
             if let Some((ft, gt, ht)) = eval_u(&trial) {
-                if ft <= f + 1e-4 * t * slope || (ft < f && t < 1e-3) {
+                // Near the optimum of a dual with a large constant part, f stops resolving the
+                // progress: then a step that shrinks the gradient is accepted as well.
+                let within_noise = (ft - f).abs() <= 1e-13 * (1.0 + f.abs());
+                let armijo = ft <= f + 1e-4 * t * slope;
+                if armijo
+                    || (ft < f && t < 1e-3)
+                    || (within_noise && free_norm(&trial, &gt) < free_norm(&u, &g))
+                {
                     accepted = Some((trial, ft, gt, ht));
                     break;
                 }

@@ -89,10 +89,10 @@ pub trait Task: Sync {
 }
 
 /// A named scalar a task computes about a policy (diversity, reward on an altered task …).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Metric {
     /// Column name in results.
-    pub name: &'static str,
+    pub name: std::borrow::Cow<'static, str>,
     /// Value.
     pub value: f64,
 }

@@ -1,0 +1,456 @@
+//! The one run loop: sample → evaluate → update, per trial; trials in parallel.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::{DMatrix, DVector};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::records::{to_csv, to_json, write_atomic, MetricsRow, OptionRow};
+use super::RunConfig;
+use crate::learner::{Batch, Learner};
+use crate::math::mean_std;
+use crate::policy::MixedOptions;
+use crate::task::{Metric, Task};
+use crate::{Error, Result};
+
+/// Hooks into the loop; every method defaults to doing nothing.
+pub trait Observer: Sync {
+    /// After each iteration of a trial.
+    fn iteration(&self, _row: &MetricsRow) {}
+    /// After a trial finished (or was loaded on resume).
+    fn trial_done(&self, _trial: &TrialResult) {}
+}
+
+/// The observer that observes nothing.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoObserver;
+impl Observer for NoObserver {}
+
+/// Everything one trial produced.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrialResult {
+    /// Trial index.
+    pub trial: usize,
+    /// One row per iteration.
+    pub rows: Vec<MetricsRow>,
+    /// One row per iteration × option.
+    pub option_rows: Vec<OptionRow>,
+    /// The trained policy.
+    pub policy: MixedOptions,
+    /// Metrics of the trained policy (task metrics, `active_options`, `best_option_reward`).
+    pub final_metrics: Vec<Metric>,
+}
+
+/// One iteration's new samples.
+struct Samples {
+    contexts: Vec<DVector<f64>>,
+    actions: Vec<DVector<f64>>,
+    options: Vec<usize>,
+    rewards: Vec<f64>,
+}
+
+fn draw<T: Task>(
+    task: &T,
+    policy: &MixedOptions,
+    n: usize,
+    rng: &mut ChaCha8Rng,
+) -> Result<Samples> {
+    let mut contexts = Vec::with_capacity(n);
+    let mut actions = Vec::with_capacity(n);
+    let mut options = Vec::with_capacity(n);
+    for _ in 0..n {
+        let s = task.sample_context(rng);
+        let (o, a) = policy.sample(s.as_slice(), rng);
+        contexts.push(s);
+        actions.push(a);
+        options.push(o);
+    }
+    // Episodes are deterministic given (s, a), so evaluating them in parallel keeps the bits.
+    let rewards = contexts
+        .par_iter()
+        .zip(actions.par_iter())
+        .map_init(
+            || task.worker(),
+            |worker, (s, a)| match worker {
+                Ok(w) => task.evaluate(w, s, a).map(|e| e.reward),
+                Err(e) => Err(Error::invalid("task worker", task.name(), e.to_string())),
+            },
+        )
+        .collect::<Result<Vec<f64>>>()?;
+    Ok(Samples {
+        contexts,
+        actions,
+        options,
+        rewards,
+    })
+}
+
+fn to_batch(parts: &[&Samples], context_dim: usize, action_dim: usize) -> Batch {
+    let n: usize = parts.iter().map(|p| p.rewards.len()).sum();
+    let mut batch = Batch {
+        contexts: DMatrix::zeros(n, context_dim),
+        actions: DMatrix::zeros(n, action_dim),
+        rewards: Vec::with_capacity(n),
+        options: Vec::with_capacity(n),
+    };
+    let mut i = 0;
+    for p in parts {
+        for k in 0..p.rewards.len() {
+            batch
+                .contexts
+                .row_mut(i)
+                .copy_from(&p.contexts[k].transpose());
+            batch
+                .actions
+                .row_mut(i)
+                .copy_from(&p.actions[k].transpose());
+            i += 1;
+        }
+        batch.rewards.extend_from_slice(&p.rewards);
+        batch.options.extend_from_slice(&p.options);
+    }
+    batch
+}
+
+fn metric(metrics: &[Metric], name: &str) -> f64 {
+    metrics
+        .iter()
+        .find(|m| m.name == name)
+        .map_or(f64::NAN, |m| m.value)
+}
+
+/// p(o) over `contexts` and which options are live (p(o) > 1e-10).
+fn live_options(policy: &MixedOptions, batch: &Batch) -> (Vec<f64>, Vec<bool>) {
+    let contexts: Vec<Vec<f64>> = (0..batch.len()).map(|i| batch.context(i)).collect();
+    let p = policy.option_probabilities(contexts.iter().map(Vec::as_slice));
+    let live = p.iter().map(|p| *p > 1e-10).collect();
+    (p, live)
+}
+
+fn mean_of(values: impl Iterator<Item = f64>) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for v in values.filter(|v| v.is_finite()) {
+        sum += v;
+        n += 1;
+    }
+    if n == 0 {
+        f64::NAN
+    } else {
+        sum / n as f64
+    }
+}
+
+/// Runs one trial: `config.iterations` updates from the task's initial policy.
+pub fn run_trial<T: Task>(
+    task: &T,
+    config: &RunConfig,
+    trial: usize,
+    observer: &dyn Observer,
+) -> Result<TrialResult> {
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    rng.set_stream(trial as u64);
+    let mut policy = task.initial_policy(config.options, &mut rng)?;
+    let algo = config.algorithm.label().to_string();
+    let scale = task.reward_normaliser().unwrap_or(1.0);
+    let k = config.options;
+    let mut previous: Option<Samples> = None;
+    let mut rows = Vec::with_capacity(config.iterations);
+    let mut option_rows = Vec::with_capacity(config.iterations * k);
+    let mut last_batch = Batch::default();
+    for iteration in 0..config.iterations {
+        let fresh = draw(task, &policy, config.samples, &mut rng)?;
+        let batch = match (&previous, config.reuse_previous) {
+            (Some(prev), true) => to_batch(&[prev, &fresh], task.context_dim(), task.action_dim()),
+            _ => to_batch(&[&fresh], task.context_dim(), task.action_dim()),
+        };
+        let (probabilities, live) = live_options(&policy, &batch);
+        let task_metrics = task.policy_metrics(&policy, &live);
+        let update = config.algorithm.update(&policy, &batch)?;
+        let report = &update.report;
+        let live_reports: Vec<_> = report.options.iter().filter(|o| !o.dead).collect();
+        let gating = report.gating.as_ref();
+        for o in 0..k {
+            let mean_reward = mean_of(
+                fresh
+                    .rewards
+                    .iter()
+                    .zip(&fresh.options)
+                    .filter(|(_, oo)| **oo == o)
+                    .map(|(r, _)| r / scale),
+            );
+            let r = report.options.get(o);
+            option_rows.push(OptionRow {
+                algo: algo.clone(),
+                options: k,
+                trial,
+                iteration,
+                option: o,
+                mean_reward,
+                gating_probability: probabilities[o],
+                effective_samples: r.map_or(batch.len(), |r| r.effective_samples),
+                eta: r.map_or(f64::NAN, |r| r.eta),
+                xi: r.map_or(f64::NAN, |r| r.xi),
+                kappa: r.map_or(f64::NAN, |r| r.kappa),
+                kl_weights: r.map_or(f64::NAN, |r| r.kl_weights),
+                dead: r.is_some_and(|r| r.dead),
+            });
+        }
+        let row = MetricsRow {
+            algo: algo.clone(),
+            options: k,
+            trial,
+            iteration,
+            best_option_reward: f64::NAN, // filled in once the last iteration names the best option
+            active_options: live.iter().filter(|l| **l).count(),
+            diversity: metric(&task_metrics, "diversity"),
+            effective_samples: report.options.iter().map(|o| o.effective_samples).sum(),
+            mean_reward: mean_of(fresh.rewards.iter().map(|r| r / scale)),
+            kl_weights: report.kl_weights,
+            kl_policy: report.kl_policy,
+            best_option_reward_without_best_mode: metric(
+                &task_metrics,
+                "best_option_reward_without_best_mode",
+            ),
+            best_option_reward_without_two_best_modes: metric(
+                &task_metrics,
+                "best_option_reward_without_two_best_modes",
+            ),
+            kappa: report.kappa,
+            eta: mean_of(live_reports.iter().map(|o| o.eta)),
+            xi: mean_of(live_reports.iter().map(|o| o.xi)),
+            gating_eta: gating.map_or(f64::NAN, |g| g.eta),
+            gating_beta: gating.map_or(f64::NAN, |g| g.beta),
+            gating_kl: gating.map_or(f64::NAN, |g| g.kl),
+            gating_entropy: gating.map_or(f64::NAN, |g| g.entropy),
+            dead_options: report.dead_options,
+            at_bound: report.at_bound.join(";"),
+            warnings: report.warnings.len(),
+        };
+        observer.iteration(&row);
+        rows.push(row);
+        policy = update.policy;
+        previous = Some(fresh);
+        last_batch = batch;
+    }
+    // The best option is the one with the highest mean reward in the last iteration.
+    let last = &option_rows[(config.iterations - 1) * k..];
+    let best = last
+        .iter()
+        .filter(|r| r.mean_reward.is_finite())
+        .max_by(|a, b| a.mean_reward.total_cmp(&b.mean_reward))
+        .map(|r| r.option);
+    if let Some(best) = best {
+        for (it, row) in rows.iter_mut().enumerate() {
+            row.best_option_reward = option_rows[it * k + best].mean_reward;
+        }
+    }
+    let (_, live) = live_options(&policy, &last_batch);
+    let mut final_metrics = task.policy_metrics(&policy, &live);
+    let mut worker = task.worker()?;
+    final_metrics.extend(task.final_metrics(&mut worker, &policy, &live, &mut rng)?);
+    final_metrics.push(Metric {
+        name: "active_options".into(),
+        value: live.iter().filter(|l| **l).count() as f64,
+    });
+    final_metrics.push(Metric {
+        name: "best_option_reward".into(),
+        value: rows.last().map_or(f64::NAN, |r| r.best_option_reward),
+    });
+    let result = TrialResult {
+        trial,
+        rows,
+        option_rows,
+        policy,
+        final_metrics,
+    };
+    observer.trial_done(&result);
+    Ok(result)
+}
+
+/// Mean and standard deviation over trials.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct Stat {
+    /// Mean over trials (NaN values skipped).
+    pub mean: f64,
+    /// Population standard deviation over trials.
+    pub std: f64,
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Summary {
+    /// Task name.
+    pub task: String,
+    /// Learner label.
+    pub algo: String,
+    /// K.
+    pub options: usize,
+    /// Trials.
+    pub trials: usize,
+    /// Iterations.
+    pub iterations: usize,
+    /// Final-iteration metrics over trials.
+    #[serde(rename = "final")]
+    pub final_metrics: BTreeMap<String, Stat>,
+}
+
+/// Everything a run produced.
+#[derive(Debug, Clone)]
+pub struct ExperimentResult {
+    /// Trials in order.
+    pub trials: Vec<TrialResult>,
+    /// The summary.
+    pub summary: Summary,
+}
+
+/// Summarises trials: mean ± std of each final metric.
+#[must_use]
+pub fn summarize(task: &str, config: &RunConfig, trials: &[TrialResult]) -> Summary {
+    let mut names: Vec<String> = Vec::new();
+    for t in trials {
+        for m in &t.final_metrics {
+            if !names.iter().any(|n| *n == m.name) {
+                names.push(m.name.to_string());
+            }
+        }
+    }
+    let final_metrics = names
+        .into_iter()
+        .map(|name| {
+            let values: Vec<f64> = trials
+                .iter()
+                .map(|t| metric(&t.final_metrics, &name))
+                .filter(|v| v.is_finite())
+                .collect();
+            let (mean, std) = mean_std(&values);
+            (name, Stat { mean, std })
+        })
+        .collect();
+    Summary {
+        task: task.to_string(),
+        algo: config.algorithm.label().to_string(),
+        options: config.options,
+        trials: config.trials,
+        iterations: config.iterations,
+        final_metrics,
+    }
+}
+
+/// Where a run writes, and how.
+#[derive(Debug, Clone, Default)]
+pub struct Output {
+    /// Results directory; `None` = keep results in memory only.
+    pub dir: Option<PathBuf>,
+    /// Reuse trials already finished in `dir/trials/` instead of running them again.
+    pub resume: bool,
+    /// Show a progress bar on stderr.
+    pub progress: bool,
+}
+
+#[derive(Serialize)]
+struct RunRecord<'a> {
+    task: &'a str,
+    task_config: &'a serde_json::Value,
+    config: &'a RunConfig,
+    seed: u64,
+    crate_version: &'static str,
+}
+
+fn trial_path(dir: &Path, trial: usize) -> PathBuf {
+    dir.join("trials").join(format!("trial-{trial:03}.json"))
+}
+
+/// Runs every trial (in parallel, one task worker per thread), writing each trial's results as
+/// it finishes, then `metrics.csv`, `options.csv`, `policies.json` and `summary.json`.
+pub fn run_experiment<T: Task>(
+    task: &T,
+    task_config: &serde_json::Value,
+    config: &RunConfig,
+    output: &Output,
+    observer: &dyn Observer,
+) -> Result<ExperimentResult> {
+    config.validate()?;
+    if let Some(dir) = &output.dir {
+        std::fs::create_dir_all(dir.join("trials")).map_err(|e| Error::io(dir, e))?;
+        let record = RunRecord {
+            task: task.name(),
+            task_config,
+            config,
+            seed: config.seed,
+            crate_version: env!("CARGO_PKG_VERSION"),
+        };
+        write_atomic(&dir.join("run.json"), &to_json(&record, "run.json")?)?;
+    }
+    let bar = if output.progress {
+        let bar = ProgressBar::new((config.trials * config.iterations) as u64);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{msg} [{elapsed_precise}] {wide_bar} {pos}/{len} iterations, ETA {eta}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        bar.set_message(format!(
+            "{} {} K={}",
+            task.name(),
+            config.algorithm.label(),
+            config.options
+        ));
+        bar
+    } else {
+        ProgressBar::hidden()
+    };
+    struct Counting<'a> {
+        bar: &'a ProgressBar,
+        inner: &'a dyn Observer,
+    }
+    impl Observer for Counting<'_> {
+        fn iteration(&self, row: &MetricsRow) {
+            self.bar.inc(1);
+            self.inner.iteration(row);
+        }
+        fn trial_done(&self, trial: &TrialResult) {
+            self.inner.trial_done(trial);
+        }
+    }
+    let counting = Counting {
+        bar: &bar,
+        inner: observer,
+    };
+    let trials: Vec<TrialResult> = (0..config.trials)
+        .into_par_iter()
+        .map(|t| {
+            if let (Some(dir), true) = (&output.dir, output.resume) {
+                let path = trial_path(dir, t);
+                if let Ok(bytes) = std::fs::read(&path) {
+                    if let Ok(done) = serde_json::from_slice::<TrialResult>(&bytes) {
+                        bar.inc(config.iterations as u64);
+                        observer.trial_done(&done);
+                        return Ok(done);
+                    }
+                }
+            }
+            let result = run_trial(task, config, t, &counting)?;
+            if let Some(dir) = &output.dir {
+                write_atomic(&trial_path(dir, t), &to_json(&result, "trial")?)?;
+            }
+            Ok(result)
+        })
+        .collect::<Result<_>>()?;
+    bar.finish_and_clear();
+    let summary = summarize(task.name(), config, &trials);
+    if let Some(dir) = &output.dir {
+        let rows: Vec<&MetricsRow> = trials.iter().flat_map(|t| &t.rows).collect();
+        let option_rows: Vec<&OptionRow> = trials.iter().flat_map(|t| &t.option_rows).collect();
+        write_atomic(&dir.join("metrics.csv"), &to_csv(&rows)?)?;
+        write_atomic(&dir.join("options.csv"), &to_csv(&option_rows)?)?;
+        let policies: Vec<&MixedOptions> = trials.iter().map(|t| &t.policy).collect();
+        write_atomic(&dir.join("policies.json"), &to_json(&policies, "policies")?)?;
+        write_atomic(&dir.join("summary.json"), &to_json(&summary, "summary")?)?;
+    }
+    Ok(ExperimentResult { trials, summary })
+}
