@@ -6,6 +6,7 @@ pub mod experiment;
 pub mod learner;
 pub mod math;
 pub mod policy;
+pub mod robot;
 pub mod task;
 
 pub use error::{Error, Result};

@@ -1,0 +1,267 @@
+//! The analytic backend: [`ChainDynamics`] integrated by semi-implicit Euler, with the tracking
+//! law of [`super::controller`] solved implicitly.
+//!
+//! One step with feedforward `τ_ff`, PD target `q* = q_r + dt q̇_r` and bias `h = C q̇ + g`:
+//! `(M + dt (Kd + D) + dt² Kp) q̈ = τ_ff + Kp (q* − q − dt q̇) + Kd (q̇_r − q̇) − D q̇ − h`,
+//! then `q̇' = q̇ + dt q̈`, `q' = q + dt q̇'`. This is the PD `Kp (q* − q') + Kd (q̇_r − q̇')`
+//! and the damping `D q̇'` on the end-of-step state: stable for any gains, like rapier's motor.
+//! A joint whose PD torque would exceed its bound is re-solved with the bound as a fixed torque.
+//! Position limits are an inelastic stop: the position is clamped and the velocity into the
+//! limit zeroed (rapier uses a soft velocity constraint instead, so the two differ at a limit).
+//! After construction, steps do not allocate.
+
+use super::controller::{feedforward, pd_torque, JointReference, TrackingGains};
+use super::dynamics::ChainDynamics;
+use super::model::PlanarChain;
+use super::simulator::{ArmSimulator, Backend, SimConfig};
+use crate::{Error, Result};
+
+/// The fast analytic simulator.
+#[derive(Debug, Clone)]
+pub struct AnalyticArm {
+    chain: PlanarChain,
+    dynamics: ChainDynamics,
+    config: SimConfig,
+    gravity: [f64; 2],
+    effort: Vec<f64>,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    q: Vec<f64>,
+    qd: Vec<f64>,
+    tau: Vec<f64>,
+    ff: Vec<f64>,
+    pd_max: Vec<f64>,
+    bias: Vec<f64>,
+    system: Vec<f64>,
+    acc: Vec<f64>,
+    clamp: Vec<Option<f64>>,
+    time: f64,
+}
+
+impl AnalyticArm {
+    /// An analytic simulator of `chain`, at rest at q = 0.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for a bad config.
+    pub fn new(chain: &PlanarChain, config: &SimConfig) -> Result<Self> {
+        config.validate()?;
+        let n = chain.dof();
+        let joints = chain.joints();
+        let pick = |on: bool, f: &dyn Fn(&super::model::JointLimits) -> f64, off: f64| {
+            joints
+                .iter()
+                .map(|j| if on { f(&j.limits) } else { off })
+                .collect::<Vec<f64>>()
+        };
+        Ok(Self {
+            chain: chain.clone(),
+            dynamics: ChainDynamics::new(chain),
+            config: *config,
+            gravity: chain.gravity_in_plane(config.gravity_world),
+            effort: pick(config.enforce_effort_limits, &|l| l.effort, f64::INFINITY),
+            lower: pick(
+                config.enforce_position_limits,
+                &|l| l.lower,
+                f64::NEG_INFINITY,
+            ),
+            upper: pick(config.enforce_position_limits, &|l| l.upper, f64::INFINITY),
+            q: vec![0.0; n],
+            qd: vec![0.0; n],
+            tau: vec![0.0; n],
+            ff: vec![0.0; n],
+            pd_max: vec![0.0; n],
+            bias: vec![0.0; n],
+            system: vec![0.0; n * n],
+            acc: vec![0.0; n],
+            clamp: vec![None; n],
+            time: 0.0,
+        })
+    }
+
+    fn check(&self, what: &'static str, x: &[f64]) -> Result<()> {
+        if x.len() == self.q.len() {
+            Ok(())
+        } else {
+            Err(Error::DimensionMismatch {
+                what,
+                expected: self.q.len(),
+                got: x.len(),
+            })
+        }
+    }
+
+    /// Solves one step for the torques `self.ff` plus, on joints where `pd` is given, the implicit
+    /// PD towards `(q_r, q̇_r)`; writes the accelerations into `self.acc`.
+    fn solve(&mut self, pd: Option<(&[f64], &[f64])>) -> Result<()> {
+        let n = self.q.len();
+        let dt = self.config.dt;
+        let TrackingGains { kp, kd, .. } = self.config.gains;
+        self.dynamics
+            .bias_raw(&self.q, &self.qd, self.gravity, &mut self.bias);
+        self.dynamics.mass_matrix_raw(&self.q);
+        self.clamp.iter_mut().for_each(|c| *c = None);
+        // Each pass clamps at least one more joint or stops, so n + 1 passes suffice.
+        for _ in 0..=n {
+            self.system.copy_from_slice(self.dynamics.matrix());
+            let damping = self.dynamics.damping();
+            for i in 0..n {
+                self.system[i * n + i] += dt * damping[i];
+                self.acc[i] = self.ff[i] - self.bias[i] - damping[i] * self.qd[i];
+                match (pd, self.clamp[i]) {
+                    (Some((q_r, qd_r)), None) => {
+                        self.system[i * n + i] += dt * kd + dt * dt * kp;
+                        self.acc[i] += kp * (q_r[i] + dt * qd_r[i] - self.q[i] - dt * self.qd[i])
+                            + kd * (qd_r[i] - self.qd[i]);
+                    }
+                    (Some(_), Some(bound)) => self.acc[i] += bound,
+                    (None, _) => {}
+                }
+            }
+            if !ChainDynamics::solve_spd(n, &mut self.system, &mut self.acc) {
+                return Err(Error::Simulation {
+                    reason: "mass matrix not positive definite".into(),
+                });
+            }
+            let Some((q_r, qd_r)) = pd else {
+                return Ok(());
+            };
+            let mut changed = false;
+            for i in 0..n {
+                if self.clamp[i].is_some() {
+                    continue;
+                }
+                let qd_new = self.qd[i] + dt * self.acc[i];
+                let q_new = self.q[i] + dt * qd_new;
+                let tau = pd_torque(&self.config.gains, dt, q_r[i], qd_r[i], q_new, qd_new);
+                if tau.abs() > self.pd_max[i] {
+                    self.clamp[i] = Some(self.pd_max[i].copysign(tau));
+                    changed = true;
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    /// Integrates the accelerations in `self.acc` and applies the position limits.
+    fn integrate(&mut self) -> Result<()> {
+        let dt = self.config.dt;
+        for i in 0..self.q.len() {
+            self.qd[i] += dt * self.acc[i];
+            self.q[i] += dt * self.qd[i];
+            if self.q[i] < self.lower[i] {
+                self.q[i] = self.lower[i];
+                self.qd[i] = self.qd[i].max(0.0);
+            } else if self.q[i] > self.upper[i] {
+                self.q[i] = self.upper[i];
+                self.qd[i] = self.qd[i].min(0.0);
+            }
+        }
+        self.time += dt;
+        if self.q.iter().chain(&self.qd).all(|x| x.is_finite()) {
+            Ok(())
+        } else {
+            Err(Error::Simulation {
+                reason: format!("state is not finite at t = {}", self.time),
+            })
+        }
+    }
+}
+
+impl ArmSimulator for AnalyticArm {
+    fn backend(&self) -> Backend {
+        Backend::Analytic
+    }
+
+    fn chain(&self) -> &PlanarChain {
+        &self.chain
+    }
+
+    fn dt(&self) -> f64 {
+        self.config.dt
+    }
+
+    fn gains(&self) -> TrackingGains {
+        self.config.gains
+    }
+
+    fn set_gains(&mut self, gains: TrackingGains) -> Result<()> {
+        gains.validate()?;
+        self.config.gains = gains;
+        Ok(())
+    }
+
+    fn reset(&mut self, q0: &[f64], qd0: &[f64]) -> Result<()> {
+        self.check("q0", q0)?;
+        self.check("qd0", qd0)?;
+        self.q.copy_from_slice(q0);
+        self.qd.copy_from_slice(qd0);
+        self.tau.iter_mut().for_each(|t| *t = 0.0);
+        self.time = 0.0;
+        Ok(())
+    }
+
+    fn step_tracking(&mut self, reference: &JointReference<'_>) -> Result<()> {
+        reference.check(self.q.len())?;
+        feedforward(
+            &mut self.dynamics,
+            &self.config.gains,
+            reference,
+            self.gravity,
+            &self.effort,
+            &mut self.ff,
+            &mut self.pd_max,
+        );
+        self.solve(Some((reference.q, reference.qd)))?;
+        self.integrate()?;
+        for i in 0..self.q.len() {
+            let pd = self.clamp[i].unwrap_or_else(|| {
+                pd_torque(
+                    &self.config.gains,
+                    self.config.dt,
+                    reference.q[i],
+                    reference.qd[i],
+                    self.q[i],
+                    self.qd[i],
+                )
+            });
+            self.tau[i] = self.ff[i] + pd;
+        }
+        Ok(())
+    }
+
+    fn step_torque(&mut self, tau: &[f64]) -> Result<()> {
+        self.check("tau", tau)?;
+        for ((f, &t), &e) in self.ff.iter_mut().zip(tau).zip(&self.effort) {
+            *f = t.clamp(-e, e);
+        }
+        self.solve(None)?;
+        self.tau.copy_from_slice(&self.ff);
+        self.integrate()
+    }
+
+    fn step_passive(&mut self) -> Result<()> {
+        self.ff.iter_mut().for_each(|f| *f = 0.0);
+        self.solve(None)?;
+        self.tau.iter_mut().for_each(|t| *t = 0.0);
+        self.integrate()
+    }
+
+    fn q(&self) -> &[f64] {
+        &self.q
+    }
+
+    fn qd(&self) -> &[f64] {
+        &self.qd
+    }
+
+    fn applied_torque(&self) -> &[f64] {
+        &self.tau
+    }
+
+    fn time(&self) -> f64 {
+        self.time
+    }
+}

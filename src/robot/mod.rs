@@ -1,0 +1,33 @@
+//! Planar robot arms: a URDF loader, kinematics, dynamics and two simulators.
+//!
+//! - [`PlanarChain`] (model, loaded by [`PlanarChain::from_urdf_file`]) is the plain description
+//!   every other part reads; forward kinematics are methods on it.
+//! - [`ChainDynamics`] is recursive Newton–Euler inverse dynamics, the mass matrix and a forward
+//!   integrator in f64.
+//! - [`ArmSimulator`] is the interface of the two backends: [`RapierArm`] (rapier2d multibody,
+//!   the reference) and [`AnalyticArm`] (the fast analytic integrator).
+//! - [`report`] renders a chain for people (check_urdf style), FK as JSON and passive
+//!   simulations as CSV.
+
+pub mod fk;
+pub mod model;
+pub mod report;
+pub mod urdf;
+
+pub use fk::NamedPose;
+pub use model::{
+    JointKind, JointLimits, PlanarBody, PlanarChain, PlanarFrame, PlanarInertia, PlanarJoint,
+    PlanarPose, Plane,
+};
+pub mod analytic;
+pub mod controller;
+pub mod dynamics;
+pub mod sim;
+pub mod simulator;
+
+pub use analytic::AnalyticArm;
+pub use controller::{JointReference, TrackingGains};
+pub use dynamics::ChainDynamics;
+pub use report::{describe, fk_json, simulate_csv};
+pub use sim::RapierArm;
+pub use simulator::{make_simulator, ArmSimulator, Backend, SimConfig};

@@ -1,0 +1,595 @@
+//! Loading a URDF into a [`PlanarChain`]. This is the only module that touches `urdf_rs`.
+//!
+//! # What is mapped
+//! - `revolute` and `continuous` joints whose axes (in the root frame at q = 0) are all parallel
+//!   to one common axis. The plane normal `n` is that axis up to sign; the plane basis is chosen
+//!   so that the plane is readable: if the plane contains the root's z axis (a vertical plane,
+//!   e.g. rrbot turning about y), the plane's y is root z ("up") and the plane's x is root x
+//!   projected (or root y if x is the normal); otherwise `n` points to +z and the plane's x is
+//!   root x projected. Each joint keeps its URDF coordinate: `axis_sign = ±1` records whether
+//!   its axis points along `n` or against it.
+//! - Joint origins become plane poses (x, y, yaw about `n`); offsets along `n` are dropped and
+//!   listed in [`PlanarChain::notes`].
+//! - `fixed` joints are merged: the child link's mass properties are added to its parent body
+//!   (parallel-axis theorem) and its frame is kept, by name, for forward kinematics.
+//! - Inertials: mass, centre of mass projected into the plane, and the inertia about `n` through
+//!   the centre of mass, `nᵀ R I Rᵀ n` with the inertial origin's rotation `R` (any rotation).
+//! - `<limit>` lower/upper/effort/velocity, `<dynamics damping>` (friction is recorded only).
+//! - The tip frame is the deepest link of the last body (e.g. a fixed `tip` link after the last
+//!   joint); [`PlanarChain::set_tip_frame`] picks another.
+//!
+//! # What is rejected, with a typed [`Error`] naming the joint or link
+//! unreadable XML ([`Error::Urdf`]); `floating`, `planar`, `spherical`, `prismatic` joints and
+//! joints with `<mimic>` ([`Error::UnsupportedJoint`]); a moving joint without `<axis>`
+//! ([`Error::MissingAxis`]: urdf-rs would silently default it to x, so the raw XML is inspected)
+//! or with a zero axis ([`Error::InvalidAxis`]); axes not parallel ([`Error::NonParallelAxis`]);
+//! an origin rotation that does not turn about `n` ([`Error::TiltedOrigin`]); a `revolute` joint
+//! without `<limit>` ([`Error::MissingLimit`]); lower > upper, negative effort, velocity or
+//! damping ([`Error::InvalidLimit`]); negative or non-finite mass/inertia
+//! ([`Error::InvalidInertial`]); unknown link names ([`Error::UnknownLink`]); a link with several
+//! moving children ([`Error::BranchedChain`]); a link with several parents or on a loop
+//! ([`Error::KinematicLoop`]); no root or several ([`Error::RootCount`]); no moving joint
+//! ([`Error::NoMovingJoint`]); a joint that moves no mass or no inertia ([`Error::MasslessDof`]).
+//!
+//! # Limitations
+//! - Serial chains of hinges only: no prismatic joints, no branches (a branch of *fixed* links is
+//!   fine), no mimic joints, no closed loops.
+//! - A revolute joint without `<limit>` is rejected rather than guessed. urdf-rs reads it, as
+//!   URDF 1.0 says, as lower = upper = 0 (a frozen joint), which is almost never what the author
+//!   meant; the author should write `continuous` or give limits. A `<limit>` with lower = upper
+//!   is accepted (a deliberately locked joint).
+//! - `effort = 0` and `velocity = 0` (also what urdf-rs reports for a `continuous` joint without
+//!   `<limit>`) are read as "no limit" (`+inf`), with a note; a joint that must not be driven
+//!   cannot be expressed.
+//! - Velocity limits and `<dynamics friction>` are recorded but not enforced by the simulators;
+//!   `<safety_controller>`, `<calibration>`, `<transmission>`, `<gazebo>`, visuals and
+//!   collisions are ignored.
+//! - An origin rotation that flips the plane (180° about an in-plane axis) counts as a tilt and
+//!   is rejected, even though the motion would stay planar; so is a fixed joint that tilts the
+//!   whole arm: express the URDF so that the root frame contains the plane's normal unchanged.
+//! - Mass-property offsets along `n` and joint offsets along `n` are dropped (they do not change
+//!   planar dynamics about `n`; they do change the bearing loads, which are not modelled).
+//! - The omission checks read the raw XML with the same parser urdf-rs uses (`RustyXML`) and
+//!   only look at top-level `<joint>` elements of `<robot>`, as urdf-rs does.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use nalgebra::{Rotation3, Vector3};
+
+use super::model::{
+    check_limits, dot3, JointKind, JointLimits, PlanarBody, PlanarChain, PlanarFrame,
+    PlanarInertia, PlanarJoint, PlanarPose, Plane,
+};
+use crate::{Error, Result};
+
+/// Two unit vectors closer than this (in cross-product norm) are parallel.
+const PARALLEL_TOL: f64 = 1e-6;
+/// Lengths below this (m) count as zero when reporting dropped offsets.
+const OFFSET_TOL: f64 = 1e-12;
+
+impl PlanarChain {
+    /// Loads a planar chain from a URDF file.
+    ///
+    /// # Errors
+    /// See the [module documentation](self) for every rejection.
+    pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| Error::Urdf {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        load(&text, &path.display().to_string())
+    }
+
+    /// Loads a planar chain from URDF text.
+    ///
+    /// # Errors
+    /// See the [module documentation](self) for every rejection.
+    pub fn from_urdf_str(text: &str) -> Result<Self> {
+        load(text, "<string>")
+    }
+}
+
+/// What urdf-rs cannot tell: which child elements a `<joint>` really has.
+#[derive(Debug, Default, Clone, Copy)]
+struct RawJoint {
+    has_axis: bool,
+    has_limit: bool,
+    has_mimic: bool,
+}
+
+fn raw_joints(text: &str, path: &str) -> Result<HashMap<String, RawJoint>> {
+    let root: xml::Element = text.parse().map_err(|e| Error::Urdf {
+        path: path.to_owned(),
+        reason: format!("{e:?}"),
+    })?;
+    let mut out = HashMap::new();
+    for joint in root.get_children("joint", None) {
+        let name = joint.get_attribute("name", None).unwrap_or_default();
+        let has = |tag: &str| joint.get_child(tag, None).is_some();
+        out.insert(
+            name.to_owned(),
+            RawJoint {
+                has_axis: has("axis"),
+                has_limit: has("limit"),
+                has_mimic: has("mimic"),
+            },
+        );
+    }
+    Ok(out)
+}
+
+fn rotation(rpy: [f64; 3]) -> Rotation3<f64> {
+    // URDF: R = Rz(yaw) · Ry(pitch) · Rx(roll), which is nalgebra's convention too.
+    Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2])
+}
+
+fn v3(a: [f64; 3]) -> Vector3<f64> {
+    Vector3::new(a[0], a[1], a[2])
+}
+
+fn arr(v: &Vector3<f64>) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+/// The plane basis for a unit common axis `a` (see the module docs for the rule).
+fn plane_for_axis(a: Vector3<f64>) -> Plane {
+    let z = Vector3::z();
+    let project = |w: Vector3<f64>, n: Vector3<f64>| w - n * w.dot(&n);
+    let (u, v) = if a.dot(&z).abs() < PARALLEL_TOL {
+        // Vertical plane: plane y = root z (up).
+        let v = z;
+        let mut u = project(Vector3::x(), a);
+        if u.norm() < 0.5 {
+            u = project(Vector3::y(), a);
+        }
+        (u.normalize(), v)
+    } else {
+        let n = if a.z > 0.0 { a } else { -a };
+        let mut u = project(Vector3::x(), n);
+        if u.norm() < 1e-3 {
+            u = project(Vector3::y(), n);
+        }
+        let u = u.normalize();
+        (u, n.cross(&u))
+    };
+    let n = u.cross(&v).normalize();
+    Plane {
+        normal: arr(&n),
+        u: arr(&u),
+        v: arr(&v),
+    }
+}
+
+fn check_inertial(link: &urdf_rs::Link) -> Result<()> {
+    let i = &link.inertial;
+    let values = [
+        i.mass.value,
+        i.inertia.ixx,
+        i.inertia.ixy,
+        i.inertia.ixz,
+        i.inertia.iyy,
+        i.inertia.iyz,
+        i.inertia.izz,
+    ];
+    if values.iter().any(|x| !x.is_finite()) {
+        return Err(Error::InvalidInertial {
+            link: link.name.clone(),
+            reason: "a mass or inertia value is not finite".into(),
+        });
+    }
+    if i.mass.value < 0.0 {
+        return Err(Error::InvalidInertial {
+            link: link.name.clone(),
+            reason: format!("mass {} is negative", i.mass.value),
+        });
+    }
+    Ok(())
+}
+
+/// Mass properties of one URDF link in its own frame, reduced to the plane.
+fn planar_inertia(link: &urdf_rs::Link, plane: &Plane) -> Result<PlanarInertia> {
+    let i = &link.inertial;
+    let inertia = nalgebra::Matrix3::new(
+        i.inertia.ixx,
+        i.inertia.ixy,
+        i.inertia.ixz,
+        i.inertia.ixy,
+        i.inertia.iyy,
+        i.inertia.iyz,
+        i.inertia.ixz,
+        i.inertia.iyz,
+        i.inertia.izz,
+    );
+    let r = rotation(i.origin.rpy.0);
+    let n = v3(plane.normal);
+    // The normal in the inertial frame is Rᵀ n; the inertia about it is nᵀ R I Rᵀ n.
+    let n_in = r.inverse() * n;
+    let i_n = n_in.dot(&(inertia * n_in));
+    if i_n < -1e-12 {
+        return Err(Error::InvalidInertial {
+            link: link.name.clone(),
+            reason: format!("inertia about the plane normal is negative ({i_n})"),
+        });
+    }
+    Ok(PlanarInertia {
+        mass: i.mass.value,
+        com: plane.project(i.origin.xyz.0),
+        inertia: i_n.max(0.0),
+    })
+}
+
+fn joint_kind_name(kind: &urdf_rs::JointType) -> &'static str {
+    use urdf_rs::JointType as J;
+    match kind {
+        J::Revolute => "revolute",
+        J::Continuous => "continuous",
+        J::Prismatic => "prismatic",
+        J::Fixed => "fixed",
+        J::Floating => "floating",
+        J::Planar => "planar",
+        J::Spherical => "spherical",
+    }
+}
+
+/// Limits in the chain's convention; see the module's "Limitations".
+fn joint_limits(
+    joint: &urdf_rs::Joint,
+    kind: JointKind,
+    raw: RawJoint,
+    notes: &mut Vec<String>,
+) -> Result<JointLimits> {
+    let l = &joint.limit;
+    let mut limits = match kind {
+        JointKind::Revolute => {
+            if !raw.has_limit {
+                return Err(Error::MissingLimit {
+                    joint: joint.name.clone(),
+                });
+            }
+            JointLimits {
+                lower: l.lower,
+                upper: l.upper,
+                effort: l.effort,
+                velocity: l.velocity,
+            }
+        }
+        JointKind::Continuous => {
+            if raw.has_limit && (l.lower != 0.0 || l.upper != 0.0) && l.lower.is_finite() {
+                notes.push(format!(
+                    "joint `{}`: continuous, position limits [{}, {}] ignored",
+                    joint.name, l.lower, l.upper
+                ));
+            }
+            JointLimits {
+                lower: f64::NEG_INFINITY,
+                upper: f64::INFINITY,
+                effort: if raw.has_limit { l.effort } else { 0.0 },
+                velocity: if raw.has_limit { l.velocity } else { 0.0 },
+            }
+        }
+    };
+    if limits.effort == 0.0 {
+        limits.effort = f64::INFINITY;
+        if raw.has_limit {
+            notes.push(format!(
+                "joint `{}`: effort 0 read as unlimited",
+                joint.name
+            ));
+        }
+    }
+    if limits.velocity == 0.0 {
+        limits.velocity = f64::INFINITY;
+    }
+    check_limits(&joint.name, &limits)?;
+    Ok(limits)
+}
+
+/// The topology: every link's parent joint, and the single root.
+fn topology(robot: &urdf_rs::Robot) -> Result<(usize, Vec<Option<usize>>)> {
+    let index: HashMap<&str, usize> = robot
+        .links
+        .iter()
+        .enumerate()
+        .map(|(i, l)| (l.name.as_str(), i))
+        .collect();
+    let mut parent_joint: Vec<Option<usize>> = vec![None; robot.links.len()];
+    for (j, joint) in robot.joints.iter().enumerate() {
+        for name in [&joint.parent.link, &joint.child.link] {
+            if !index.contains_key(name.as_str()) {
+                return Err(Error::UnknownLink {
+                    joint: joint.name.clone(),
+                    link: name.clone(),
+                });
+            }
+        }
+        let child = index[joint.child.link.as_str()];
+        if parent_joint[child].is_some() || joint.parent.link == joint.child.link {
+            return Err(Error::KinematicLoop {
+                link: joint.child.link.clone(),
+            });
+        }
+        parent_joint[child] = Some(j);
+    }
+    let roots: Vec<usize> = (0..robot.links.len())
+        .filter(|&i| parent_joint[i].is_none())
+        .collect();
+    if roots.len() != 1 {
+        return Err(Error::RootCount {
+            roots: roots.iter().map(|&i| robot.links[i].name.clone()).collect(),
+        });
+    }
+    Ok((roots[0], parent_joint))
+}
+
+fn load(text: &str, path: &str) -> Result<PlanarChain> {
+    let raw = raw_joints(text, path)?;
+    let robot = urdf_rs::read_from_string(text).map_err(|e| Error::Urdf {
+        path: path.to_owned(),
+        reason: e.to_string(),
+    })?;
+    let mut notes = Vec::new();
+    let (root, parent_joint) = topology(&robot)?;
+    let link_index: HashMap<&str, usize> = robot
+        .links
+        .iter()
+        .enumerate()
+        .map(|(i, l)| (l.name.as_str(), i))
+        .collect();
+    let mut children: Vec<Vec<usize>> = vec![Vec::new(); robot.links.len()];
+    for (j, joint) in robot.joints.iter().enumerate() {
+        children[link_index[joint.parent.link.as_str()]].push(j);
+    }
+
+    // Breadth-first order from the root; links never reached lie on a loop.
+    let mut order = vec![root];
+    let mut k = 0;
+    while k < order.len() {
+        for &j in &children[order[k]] {
+            order.push(link_index[robot.joints[j].child.link.as_str()]);
+        }
+        k += 1;
+    }
+    if order.len() != robot.links.len() {
+        let lost = (0..robot.links.len())
+            .find(|i| !order.contains(i))
+            .unwrap_or(0);
+        return Err(Error::KinematicLoop {
+            link: robot.links[lost].name.clone(),
+        });
+    }
+
+    // Joint types, and the link frames' rotations in the root frame at q = 0.
+    let mut moving = Vec::new();
+    let mut frame_rot = vec![Rotation3::identity(); robot.links.len()];
+    for &link in &order[1..] {
+        let Some(j) = parent_joint[link] else {
+            continue;
+        };
+        let joint = &robot.joints[j];
+        let parent = link_index[joint.parent.link.as_str()];
+        frame_rot[link] = frame_rot[parent] * rotation(joint.origin.rpy.0);
+        let raw_joint = raw.get(&joint.name).copied().unwrap_or_default();
+        use urdf_rs::JointType as J;
+        match joint.joint_type {
+            J::Fixed => continue,
+            J::Revolute | J::Continuous if raw_joint.has_mimic => {
+                return Err(Error::UnsupportedJoint {
+                    joint: joint.name.clone(),
+                    kind: format!("{} with <mimic>", joint_kind_name(&joint.joint_type)),
+                })
+            }
+            J::Revolute | J::Continuous => {}
+            ref other => {
+                return Err(Error::UnsupportedJoint {
+                    joint: joint.name.clone(),
+                    kind: joint_kind_name(other).to_owned(),
+                })
+            }
+        }
+        if !raw_joint.has_axis {
+            return Err(Error::MissingAxis {
+                joint: joint.name.clone(),
+            });
+        }
+        let axis = v3(joint.axis.xyz.0);
+        if !axis.iter().all(|x| x.is_finite()) || axis.norm() < 1e-9 {
+            return Err(Error::InvalidAxis {
+                joint: joint.name.clone(),
+                axis: joint.axis.xyz.0,
+            });
+        }
+        moving.push((j, frame_rot[link] * axis.normalize()));
+    }
+    let Some(&(_, common)) = moving.first() else {
+        return Err(Error::NoMovingJoint {
+            robot: robot.name.clone(),
+        });
+    };
+    for &(j, axis) in &moving {
+        if axis.cross(&common).norm() > PARALLEL_TOL {
+            return Err(Error::NonParallelAxis {
+                joint: robot.joints[j].name.clone(),
+                axis: arr(&axis),
+                common: arr(&common),
+            });
+        }
+    }
+    let plane = plane_for_axis(common);
+    let n = v3(plane.normal);
+    let u = v3(plane.u);
+
+    // Every origin must turn about n, so that n has the same coordinates in every link frame.
+    for &link in &order[1..] {
+        let Some(j) = parent_joint[link] else {
+            continue;
+        };
+        let joint = &robot.joints[j];
+        let r = rotation(joint.origin.rpy.0);
+        if (r * n - n).norm() > PARALLEL_TOL {
+            return Err(Error::TiltedOrigin {
+                joint: joint.name.clone(),
+                rpy: joint.origin.rpy.0,
+            });
+        }
+    }
+    for link in &robot.links {
+        check_inertial(link)?;
+    }
+
+    // Group links into bodies: the root and its fixed descendants are body 0; each moving joint
+    // starts a new body. `place[link] = (body, pose of the link frame in the body frame)`.
+    let planar_origin = |joint: &urdf_rs::Joint| {
+        let r = rotation(joint.origin.rpy.0);
+        let ru = r * u;
+        let yaw = ru.dot(&v3(plane.v)).atan2(ru.dot(&u));
+        let [x, y] = plane.project(joint.origin.xyz.0);
+        PlanarPose::new(x, y, yaw)
+    };
+    let mut place: Vec<Option<(usize, PlanarPose)>> = vec![None; robot.links.len()];
+    let mut bodies: Vec<PlanarBody> = Vec::new();
+    let mut joints: Vec<PlanarJoint> = Vec::new();
+    let mut head = root;
+    loop {
+        let body = bodies.len();
+        place[head] = Some((body, PlanarPose::IDENTITY));
+        let mut members = vec![head];
+        let mut leaving = Vec::new();
+        let mut k = 0;
+        while k < members.len() {
+            let link = members[k];
+            let (_, pose) = place[link].unwrap_or((body, PlanarPose::IDENTITY));
+            for &j in &children[link] {
+                let joint = &robot.joints[j];
+                let child = link_index[joint.child.link.as_str()];
+                if joint.joint_type == urdf_rs::JointType::Fixed {
+                    place[child] = Some((body, pose.compose(&planar_origin(joint))));
+                    members.push(child);
+                    notes.push(format!(
+                        "link `{}` merged into `{}` (fixed joint `{}`)",
+                        joint.child.link, robot.links[head].name, joint.name
+                    ));
+                } else {
+                    leaving.push((j, pose));
+                }
+            }
+            k += 1;
+        }
+        let mut inertia = PlanarInertia::default();
+        for &m in &members {
+            let (_, pose) = place[m].unwrap_or((body, PlanarPose::IDENTITY));
+            let part = planar_inertia(&robot.links[m], &plane)?.transformed(&pose);
+            inertia = inertia.combined(&part);
+        }
+        bodies.push(PlanarBody {
+            link: robot.links[head].name.clone(),
+            merged_links: members[1..]
+                .iter()
+                .map(|&m| robot.links[m].name.clone())
+                .collect(),
+            inertia,
+        });
+        match leaving.len() {
+            0 => break,
+            1 => {}
+            _ => {
+                return Err(Error::BranchedChain {
+                    link: robot.links[head].name.clone(),
+                    joints: leaving
+                        .iter()
+                        .map(|&(j, _)| robot.joints[j].name.clone())
+                        .collect(),
+                })
+            }
+        }
+        let (j, parent_pose) = leaving[0];
+        let joint = &robot.joints[j];
+        let kind = if joint.joint_type == urdf_rs::JointType::Revolute {
+            JointKind::Revolute
+        } else {
+            JointKind::Continuous
+        };
+        let raw_joint = raw.get(&joint.name).copied().unwrap_or_default();
+        let limits = joint_limits(joint, kind, raw_joint, &mut notes)?;
+        let (damping, friction) = joint
+            .dynamics
+            .as_ref()
+            .map_or((0.0, 0.0), |d| (d.damping, d.friction));
+        if !(damping.is_finite() && damping >= 0.0) {
+            return Err(Error::InvalidLimit {
+                joint: joint.name.clone(),
+                reason: format!("damping {damping} is negative or not finite"),
+            });
+        }
+        if friction != 0.0 {
+            notes.push(format!(
+                "joint `{}`: friction {friction} recorded, not simulated",
+                joint.name
+            ));
+        }
+        let along = dot3(joint.origin.xyz.0, plane.normal);
+        if along.abs() > OFFSET_TOL {
+            notes.push(format!(
+                "joint `{}`: origin offset {along} m along the plane normal dropped",
+                joint.name
+            ));
+        }
+        let axis_world =
+            frame_rot[link_index[joint.child.link.as_str()]] * v3(joint.axis.xyz.0).normalize();
+        joints.push(PlanarJoint {
+            name: joint.name.clone(),
+            kind,
+            parent_link: joint.parent.link.clone(),
+            child_link: joint.child.link.clone(),
+            origin: parent_pose.compose(&planar_origin(joint)),
+            axis_sign: if axis_world.dot(&n) >= 0.0 { 1.0 } else { -1.0 },
+            limits,
+            damping,
+            friction,
+        });
+        head = link_index[joint.child.link.as_str()];
+    }
+
+    // One frame per URDF link, in URDF order; the tip is the deepest link of the last body.
+    let mut frames = Vec::with_capacity(robot.links.len());
+    let mut depth = vec![0usize; robot.links.len()];
+    for &link in &order[1..] {
+        if let Some(j) = parent_joint[link] {
+            depth[link] = depth[link_index[robot.joints[j].parent.link.as_str()]] + 1;
+        }
+    }
+    let last_body = bodies.len() - 1;
+    let mut tip: Option<usize> = None;
+    for (i, link) in robot.links.iter().enumerate() {
+        let (body, pose) = place[i].unwrap_or((0, PlanarPose::IDENTITY));
+        if body == last_body && tip.is_none_or(|t| depth[i] > depth[t]) {
+            tip = Some(i);
+        }
+        frames.push(PlanarFrame {
+            name: link.name.clone(),
+            body,
+            pose,
+        });
+    }
+    let tip = tip.unwrap_or(head);
+    if robot.links.iter().any(|l| l.inertial.mass.value == 0.0) {
+        let massless: Vec<&str> = robot
+            .links
+            .iter()
+            .filter(|l| l.inertial.mass.value == 0.0)
+            .map(|l| l.name.as_str())
+            .collect();
+        notes.push(format!("massless links: {}", massless.join(", ")));
+    }
+    notes.push("visual and collision geometry, transmissions and gazebo tags ignored".into());
+    PlanarChain::new(
+        robot.name.clone(),
+        plane,
+        bodies,
+        joints,
+        frames,
+        tip,
+        notes,
+    )
+}
