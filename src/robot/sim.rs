@@ -26,7 +26,7 @@ use rapier2d::prelude::{
 
 use super::controller::{feedforward, pd_torque, JointReference, TrackingGains};
 use super::dynamics::ChainDynamics;
-use super::model::PlanarChain;
+use super::model::{PlanarChain, PlanarPose};
 use super::simulator::{ArmSimulator, Backend, SimConfig};
 use crate::{Error, Result};
 
@@ -228,6 +228,24 @@ impl RapierArm {
     #[must_use]
     pub fn pipeline_time(&self) -> Duration {
         self.pipeline_time
+    }
+
+    /// The rapier bodies' poses (base first) in plane coordinates, as rapier holds them.
+    ///
+    /// # Errors
+    /// [`Error::Simulation`] if a body has vanished from the set.
+    pub fn body_poses(&self) -> Result<Vec<PlanarPose>> {
+        let mut out = vec![PlanarPose::IDENTITY];
+        for &h in &self.links {
+            let rb = self.world.bodies.get(h).ok_or_else(lost)?;
+            let t = rb.translation();
+            out.push(PlanarPose::new(
+                f64::from(t.x),
+                f64::from(t.y),
+                f64::from(rb.rotation().angle()),
+            ));
+        }
+        Ok(out)
     }
 
     /// Sets motors and body torques for `tau_ff` (plane torques on child and parent bodies) and

@@ -407,20 +407,14 @@ fn load(text: &str, path: &str) -> Result<PlanarChain> {
             robot: robot.name.clone(),
         });
     };
-    for &(j, axis) in &moving {
-        if axis.cross(&common).norm() > PARALLEL_TOL {
-            return Err(Error::NonParallelAxis {
-                joint: robot.joints[j].name.clone(),
-                axis: arr(&axis),
-                common: arr(&common),
-            });
-        }
-    }
     let plane = plane_for_axis(common);
     let n = v3(plane.normal);
     let u = v3(plane.u);
 
-    // Every origin must turn about n, so that n has the same coordinates in every link frame.
+    // In root-to-tip order, so that a tilt is reported where it happens rather than as the
+    // non-parallel axes it causes downstream: every origin must turn about n (so that n has the
+    // same coordinates in every link frame), and every moving axis must be parallel to it.
+    let moving_axis: HashMap<usize, Vector3<f64>> = moving.iter().copied().collect();
     for &link in &order[1..] {
         let Some(j) = parent_joint[link] else {
             continue;
@@ -432,6 +426,15 @@ fn load(text: &str, path: &str) -> Result<PlanarChain> {
                 joint: joint.name.clone(),
                 rpy: joint.origin.rpy.0,
             });
+        }
+        if let Some(axis) = moving_axis.get(&j) {
+            if axis.cross(&common).norm() > PARALLEL_TOL {
+                return Err(Error::NonParallelAxis {
+                    joint: joint.name.clone(),
+                    axis: arr(axis),
+                    common: arr(&common),
+                });
+            }
         }
     }
     for link in &robot.links {
