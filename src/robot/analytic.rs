@@ -7,7 +7,8 @@
 //! and the damping `D q̇'` on the end-of-step state: stable for any gains, like rapier's motor.
 //! A joint whose PD torque would exceed its bound is re-solved with the bound as a fixed torque.
 //! Position limits are an inelastic stop: the position is clamped and the velocity into the
-//! limit zeroed (rapier uses a soft velocity constraint instead, so the two differ at a limit).
+//! limit removed by a joint-space impulse through M⁻¹ (the other joints react). Rapier uses a
+//! soft velocity constraint solved with the motors instead, so the backends differ at a limit.
 //! After construction, steps do not allocate.
 
 use super::controller::{feedforward, pd_torque, JointReference, TrackingGains};
@@ -148,15 +149,32 @@ impl AnalyticArm {
     /// Integrates the accelerations in `self.acc` and applies the position limits.
     fn integrate(&mut self) -> Result<()> {
         let dt = self.config.dt;
-        for i in 0..self.q.len() {
+        let n = self.q.len();
+        for i in 0..n {
             self.qd[i] += dt * self.acc[i];
             self.q[i] += dt * self.qd[i];
-            if self.q[i] < self.lower[i] {
-                self.q[i] = self.lower[i];
-                self.qd[i] = self.qd[i].max(0.0);
-            } else if self.q[i] > self.upper[i] {
-                self.q[i] = self.upper[i];
-                self.qd[i] = self.qd[i].min(0.0);
+        }
+        for i in 0..n {
+            let (below, above) = (self.q[i] < self.lower[i], self.q[i] > self.upper[i]);
+            if !(below || above) {
+                continue;
+            }
+            self.q[i] = self.q[i].clamp(self.lower[i], self.upper[i]);
+            if (below && self.qd[i] < 0.0) || (above && self.qd[i] > 0.0) {
+                // Inelastic stop: the joint-space impulse e_i λ that zeroes q̇_i, applied
+                // through M⁻¹ so that the other joints react as a rigid contact makes them.
+                self.dynamics.mass_matrix_raw(&self.q);
+                self.system.copy_from_slice(self.dynamics.matrix());
+                self.acc.iter_mut().for_each(|a| *a = 0.0);
+                self.acc[i] = 1.0;
+                if ChainDynamics::solve_spd(n, &mut self.system, &mut self.acc) && self.acc[i] > 0.0
+                {
+                    let lambda = -self.qd[i] / self.acc[i];
+                    for k in 0..n {
+                        self.qd[k] += lambda * self.acc[k];
+                    }
+                }
+                self.qd[i] = 0.0;
             }
         }
         self.time += dt;
