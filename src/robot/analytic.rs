@@ -99,7 +99,8 @@ impl AnalyticArm {
         let TrackingGains { kp, kd, .. } = self.config.gains;
         self.dynamics
             .bias_raw(&self.q, &self.qd, self.gravity, &mut self.bias);
-        self.dynamics.mass_matrix_raw(&self.q);
+        // Same q as the bias pass: reuse its kinematics.
+        self.dynamics.mass_matrix_from_kinematics();
         self.clamp.iter_mut().for_each(|c| *c = None);
         // Each pass clamps at least one more joint or stops, so n + 1 passes suffice.
         for _ in 0..=n {

@@ -100,14 +100,20 @@ impl ChainDynamics {
     // Indexing keeps the parallel per-joint arrays readable.
     #[allow(clippy::needless_range_loop)]
     fn kinematics(&mut self, q: &[f64]) {
-        let mut parent = PlanarPose::IDENTITY;
+        // One sin/cos per body: the parent's rotation places the joint, the body's own places
+        // its centre of mass and, at the next joint, its child.
+        let (mut x, mut y, mut theta) = (0.0, 0.0, 0.0);
+        let (mut s, mut c) = (0.0, 1.0);
         for k in 0..self.n {
-            let mut pose = parent.compose(&self.origin[k]);
-            pose.theta += self.sign[k] * q[k];
-            self.pos[k] = pose.position();
-            self.theta[k] = pose.theta;
-            self.com_world[k] = pose.transform_point(self.com[k]);
-            parent = pose;
+            let o = &self.origin[k];
+            x += c * o.x - s * o.y;
+            y += s * o.x + c * o.y;
+            theta += o.theta + self.sign[k] * q[k];
+            (s, c) = theta.sin_cos();
+            let com = self.com[k];
+            self.pos[k] = [x, y];
+            self.theta[k] = theta;
+            self.com_world[k] = [x + c * com[0] - s * com[1], y + s * com[0] + c * com[1]];
         }
     }
 
@@ -182,6 +188,12 @@ impl ChainDynamics {
     /// Fills `self.matrix` with M(q) (row-major). Lengths are not checked.
     pub(crate) fn mass_matrix_raw(&mut self, q: &[f64]) {
         self.kinematics(q);
+        self.mass_matrix_from_kinematics();
+    }
+
+    /// Fills `self.matrix` with M at the configuration of the last kinematics pass (the last
+    /// `rnea_raw`, `bias_raw` or `mass_matrix_raw`): saves the trigonometry on the hot path.
+    pub(crate) fn mass_matrix_from_kinematics(&mut self) {
         let n = self.n;
         // Suffix sums over the bodies moved by joint j: Σ (I + m c·c), Σ m c, Σ m.
         let (mut s_i, mut s_mc, mut s_m) = (0.0, [0.0, 0.0], 0.0);
@@ -344,7 +356,7 @@ impl ChainDynamics {
         let mut bias = std::mem::take(&mut self.bias);
         let mut acc = std::mem::take(&mut self.rhs);
         self.bias_raw(q, qd, gravity, &mut bias);
-        self.mass_matrix_raw(q);
+        self.mass_matrix_from_kinematics();
         let n = self.n;
         for i in 0..n {
             self.matrix[i * n + i] += dt * self.damping[i];
