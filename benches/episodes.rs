@@ -103,5 +103,51 @@ fn pipeline_overhead(_c: &mut Criterion) {
     );
 }
 
-criterion_group!(benches, episodes, pipeline_overhead);
+/// CPU time (user + system) of the calling thread, from `/proc/thread-self/stat` (Linux; 10 ms
+/// ticks). On a shared machine wall time understates per-core speed; CPU time does not.
+fn thread_cpu_time() -> Option<Duration> {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = stat.rsplit_once(')')?.1;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: u64 = fields.get(11)?.parse::<u64>().ok()? + fields.get(12)?.parse::<u64>().ok()?;
+    Some(Duration::from_millis(ticks * 10))
+}
+
+/// Episodes per CPU-second (one core), robust to other processes sharing the machine.
+fn episodes_per_cpu_second(_c: &mut Criterion) {
+    let chain = chain();
+    let reference = reference();
+    for backend in [Backend::Rapier, Backend::Analytic] {
+        let mut sim =
+            make_simulator(&chain, &SimConfig::default().with_backend(backend)).expect("simulator");
+        let (Some(cpu0), wall0) = (thread_cpu_time(), Instant::now()) else {
+            println!("no /proc/thread-self/stat: CPU-time figure skipped");
+            return;
+        };
+        let mut n = 0u64;
+        while wall0.elapsed() < Duration::from_secs(3) {
+            for _ in 0..100 {
+                black_box(episode(sim.as_mut(), &reference));
+            }
+            n += 100;
+        }
+        let cpu = thread_cpu_time().unwrap_or(cpu0) - cpu0;
+        let wall = wall0.elapsed();
+        println!(
+            "{backend}: {n} episodes, {:.0} episodes per CPU-second, {:.0} per wall-second \
+             (CPU share {:.0} %)",
+            n as f64 / cpu.as_secs_f64(),
+            n as f64 / wall.as_secs_f64(),
+            100.0 * cpu.as_secs_f64() / wall.as_secs_f64()
+        );
+    }
+}
+
+criterion_group!(
+    benches,
+    episodes,
+    pipeline_overhead,
+    episodes_per_cpu_second
+);
 criterion_main!(benches);

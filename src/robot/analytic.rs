@@ -179,7 +179,9 @@ impl AnalyticArm {
             }
         }
         self.time += dt;
-        if self.q.iter().chain(&self.qd).all(|x| x.is_finite()) {
+        // A NaN or an infinity anywhere makes the sum non-finite (inf − inf is NaN).
+        let sum: f64 = self.q.iter().sum::<f64>() + self.qd.iter().sum::<f64>();
+        if sum.is_finite() {
             Ok(())
         } else {
             Err(Error::Simulation {

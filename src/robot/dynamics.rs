@@ -109,7 +109,7 @@ impl ChainDynamics {
             x += c * o.x - s * o.y;
             y += s * o.x + c * o.y;
             theta += o.theta + self.sign[k] * q[k];
-            (s, c) = theta.sin_cos();
+            (s, c) = super::trig::sin_cos(theta);
             let com = self.com[k];
             self.pos[k] = [x, y];
             self.theta[k] = theta;
@@ -118,6 +118,9 @@ impl ChainDynamics {
     }
 
     /// Recursive Newton–Euler: `tau = M q̈ + C q̇ + g` (no damping). Lengths are not checked.
+    ///
+    /// The forward pass does the kinematics too (one sin/cos per body) and leaves `pos`, `theta`
+    /// and `com_world` for [`Self::mass_matrix_from_kinematics`].
     pub(crate) fn rnea_raw(
         &mut self,
         q: &[f64],
@@ -126,54 +129,76 @@ impl ChainDynamics {
         gravity: [f64; 2],
         tau: &mut [f64],
     ) {
-        self.kinematics(q);
-        // Forward: accelerations, starting from the base accelerating against gravity.
-        let mut omega = 0.0;
-        let mut alpha = 0.0;
+        let n = self.n;
+        // Disjoint borrows of the parameter and scratch arrays, all cut to n so that the
+        // compiler can drop the bounds checks.
+        let Self {
+            origin,
+            sign,
+            mass,
+            com,
+            inertia,
+            pos,
+            theta: theta_out,
+            com_world,
+            alpha: alpha_out,
+            acc_com,
+            ..
+        } = self;
+        let (origin, sign, mass, com, inertia) = (
+            &origin[..n],
+            &sign[..n],
+            &mass[..n],
+            &com[..n],
+            &inertia[..n],
+        );
+        let (pos, theta_out, com_world) = (&mut pos[..n], &mut theta_out[..n], &mut com_world[..n]);
+        let (alpha_out, force_out) = (&mut alpha_out[..n], &mut acc_com[..n]);
+        let (q, qd, qdd, tau) = (&q[..n], &qd[..n], &qdd[..n], &mut tau[..n]);
+
+        // Forward: the base accelerates against gravity; each body's joint acceleration follows
+        // from its parent's rigid motion, its CoM acceleration from its own.
+        let (mut x, mut y, mut theta) = (0.0, 0.0, 0.0);
+        let (mut s, mut c) = (0.0, 1.0);
+        let (mut omega, mut alpha) = (0.0, 0.0);
         let mut acc = [-gravity[0], -gravity[1]];
-        let mut prev = [0.0, 0.0];
-        for k in 0..self.n {
-            let d = [self.pos[k][0] - prev[0], self.pos[k][1] - prev[1]];
+        for k in 0..n {
+            let o = &origin[k];
+            let d = [c * o.x - s * o.y, s * o.x + c * o.y];
             acc = [
                 acc[0] - alpha * d[1] - omega * omega * d[0],
                 acc[1] + alpha * d[0] - omega * omega * d[1],
             ];
-            omega += self.sign[k] * qd[k];
-            alpha += self.sign[k] * qdd[k];
-            let r = [
-                self.com_world[k][0] - self.pos[k][0],
-                self.com_world[k][1] - self.pos[k][1],
+            x += d[0];
+            y += d[1];
+            theta += o.theta + sign[k] * q[k];
+            (s, c) = super::trig::sin_cos(theta);
+            omega += sign[k] * qd[k];
+            alpha += sign[k] * qdd[k];
+            let r = [c * com[k][0] - s * com[k][1], s * com[k][0] + c * com[k][1]];
+            pos[k] = [x, y];
+            theta_out[k] = theta;
+            com_world[k] = [x + r[0], y + r[1]];
+            alpha_out[k] = alpha;
+            force_out[k] = [
+                mass[k] * (acc[0] - alpha * r[1] - omega * omega * r[0]),
+                mass[k] * (acc[1] + alpha * r[0] - omega * omega * r[1]),
             ];
-            self.alpha[k] = alpha;
-            self.acc_com[k] = [
-                acc[0] - alpha * r[1] - omega * omega * r[0],
-                acc[1] + alpha * r[0] - omega * omega * r[1],
-            ];
-            prev = self.pos[k];
         }
-        // Backward: forces and moments about each joint.
+        // Backward: force and moment about each joint of everything beyond it.
         let mut force = [0.0, 0.0];
         let mut moment = 0.0;
-        for k in (0..self.n).rev() {
-            let f = [
-                self.mass[k] * self.acc_com[k][0],
-                self.mass[k] * self.acc_com[k][1],
-            ];
-            let r = [
-                self.com_world[k][0] - self.pos[k][0],
-                self.com_world[k][1] - self.pos[k][1],
-            ];
-            let lever = if k + 1 < self.n {
-                [
-                    self.pos[k + 1][0] - self.pos[k][0],
-                    self.pos[k + 1][1] - self.pos[k][1],
-                ]
-            } else {
-                [0.0, 0.0]
-            };
-            moment += self.inertia[k] * self.alpha[k] + cross(r, f) + cross(lever, force);
+        let mut child = [0.0, 0.0];
+        for k in (0..n).rev() {
+            let f = force_out[k];
+            let p = pos[k];
+            let r = [com_world[k][0] - p[0], com_world[k][1] - p[1]];
+            let lever = [child[0] - p[0], child[1] - p[1]];
+            let lever = if k + 1 < n { lever } else { [0.0, 0.0] };
+            moment += inertia[k] * alpha_out[k] + cross(r, f) + cross(lever, force);
             force = [force[0] + f[0], force[1] + f[1]];
-            tau[k] = self.sign[k] * moment;
+            tau[k] = sign[k] * moment;
+            child = p;
         }
     }
 
@@ -216,25 +241,28 @@ impl ChainDynamics {
         }
     }
 
-    /// Solves `A x = b` in place for the symmetric positive definite row-major `a` (Cholesky,
-    /// overwriting `a` with its factor and `b` with `x`). Returns false if `a` is not SPD.
+    /// Solves `A x = b` in place for the symmetric positive definite row-major `a` (LDLᵀ without
+    /// square roots, overwriting `a` with L and D and `b` with `x`). Returns false unless `a` is SPD.
     pub(crate) fn solve_spd(n: usize, a: &mut [f64], b: &mut [f64]) -> bool {
+        let (a, b) = (&mut a[..n * n], &mut b[..n]);
+        // Column j: d_j on the diagonal, L_ij (i > j) below it; the upper triangle keeps A.
         for j in 0..n {
             let mut d = a[j * n + j];
             for k in 0..j {
-                d -= a[j * n + k] * a[j * n + k];
+                let l = a[j * n + k];
+                d -= l * l * a[k * n + k];
             }
             if d <= 0.0 || !d.is_finite() {
                 return false;
             }
-            let d = d.sqrt();
             a[j * n + j] = d;
+            let inv = 1.0 / d;
             for i in j + 1..n {
-                let mut s = a[i * n + j];
+                let mut s = a[j * n + i]; // a_ij from the untouched upper triangle
                 for k in 0..j {
-                    s -= a[i * n + k] * a[j * n + k];
+                    s -= a[i * n + k] * a[j * n + k] * a[k * n + k];
                 }
-                a[i * n + j] = s / d;
+                a[i * n + j] = s * inv;
             }
         }
         for i in 0..n {
@@ -242,14 +270,17 @@ impl ChainDynamics {
             for k in 0..i {
                 s -= a[i * n + k] * b[k];
             }
-            b[i] = s / a[i * n + i];
+            b[i] = s;
+        }
+        for i in 0..n {
+            b[i] /= a[i * n + i];
         }
         for i in (0..n).rev() {
             let mut s = b[i];
             for k in i + 1..n {
                 s -= a[k * n + i] * b[k];
             }
-            b[i] = s / a[i * n + i];
+            b[i] = s;
         }
         true
     }

@@ -24,6 +24,7 @@ pub mod controller;
 pub mod dynamics;
 pub mod sim;
 pub mod simulator;
+mod trig;
 
 pub use analytic::AnalyticArm;
 pub use controller::{JointReference, TrackingGains};
