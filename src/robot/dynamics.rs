@@ -129,7 +129,26 @@ impl ChainDynamics {
         gravity: [f64; 2],
         tau: &mut [f64],
     ) {
-        let n = self.n;
+        // A constant n lets the compiler unroll the small loops (measured: a sizeable share of
+        // an analytic step); other sizes take the same code with a run-time n.
+        match self.n {
+            2 => self.rnea_body(2, q, qd, qdd, gravity, tau),
+            3 => self.rnea_body(3, q, qd, qdd, gravity, tau),
+            5 => self.rnea_body(5, q, qd, qdd, gravity, tau),
+            n => self.rnea_body(n, q, qd, qdd, gravity, tau),
+        }
+    }
+
+    #[inline(always)]
+    fn rnea_body(
+        &mut self,
+        n: usize,
+        q: &[f64],
+        qd: &[f64],
+        qdd: &[f64],
+        gravity: [f64; 2],
+        tau: &mut [f64],
+    ) {
         // Disjoint borrows of the parameter and scratch arrays, all cut to n so that the
         // compiler can drop the bounds checks.
         let Self {
@@ -244,6 +263,17 @@ impl ChainDynamics {
     /// Solves `A x = b` in place for the symmetric positive definite row-major `a` (LDLᵀ without
     /// square roots, overwriting `a` with L and D and `b` with `x`). Returns false unless `a` is SPD.
     pub(crate) fn solve_spd(n: usize, a: &mut [f64], b: &mut [f64]) -> bool {
+        // As in `rnea_raw`: constant sizes unroll.
+        match n {
+            2 => Self::ldlt_body(2, a, b),
+            3 => Self::ldlt_body(3, a, b),
+            5 => Self::ldlt_body(5, a, b),
+            n => Self::ldlt_body(n, a, b),
+        }
+    }
+
+    #[inline(always)]
+    fn ldlt_body(n: usize, a: &mut [f64], b: &mut [f64]) -> bool {
         let (a, b) = (&mut a[..n * n], &mut b[..n]);
         // Column j: d_j on the diagonal, L_ij (i > j) below it; the upper triangle keeps A.
         for j in 0..n {
