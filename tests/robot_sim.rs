@@ -73,6 +73,16 @@ fn initial_velocity_is_honoured_by_both_backends() {
         assert!((sim.q()[0] - 0.1).abs() < 1e-5, "{backend}: {:?}", sim.q());
         assert!(sim.q()[1].abs() < 1e-5 && sim.q()[2].abs() < 1e-5);
         assert!((sim.time() - 0.1).abs() < 1e-12);
+        // Rapier's default 0.1 N·m·s/rad multibody damping must be gone (URDF damping is 0):
+        // it would cost about 1 % of the speed per second here.
+        for _ in 0..190 {
+            sim.step_passive().unwrap();
+        }
+        assert!(
+            (sim.qd()[0] - 1.0).abs() < 1e-4,
+            "{backend}: {:?}",
+            sim.qd()
+        );
     }
 }
 
@@ -197,6 +207,15 @@ fn tracking_is_accurate_with_feedforward_and_poor_without() {
             assert!(rms_pd > 10.0 * rms, "{backend}: PD alone {rms_pd} vs {rms}");
         }
     }
+}
+
+#[test]
+fn rapier_substeps_track_as_well() {
+    let chain = robot("planar_3link.urdf");
+    let config = SimConfig::default().with_substeps(4);
+    let mut sim = make_simulator(&chain, &config).unwrap();
+    let rms = tracking_rms(sim.as_mut(), &[3.0, 0.0, 0.0], &[2.0, 1.0, -1.0]);
+    assert!(rms < 5e-3, "4 substeps: {rms}");
 }
 
 #[test]

@@ -6,6 +6,9 @@
 //! two-constant Cody–Waite reduction by π/2. Error ≲ 2 ulp for |x| < 1e6 (tested against std);
 //! larger or non-finite arguments fall back to std.
 
+// fdlibm's coefficients are kept digit for digit as published, even where f64 rounds them.
+#![allow(clippy::excessive_precision)]
+
 const FRAC_2_PI: f64 = std::f64::consts::FRAC_2_PI;
 /// π/2 split into a head with zero low bits and the tail (fdlibm's pio2_1, pio2_1t).
 const PIO2_HI: f64 = 1.570_796_326_734_125_6;
@@ -40,7 +43,7 @@ fn kernel(r: f64) -> (f64, f64) {
 /// `(sin x, cos x)`.
 #[inline]
 pub(crate) fn sin_cos(x: f64) -> (f64, f64) {
-    if !(x.abs() < 1e6) {
+    if x.is_nan() || x.abs() >= 1e6 {
         return x.sin_cos();
     }
     // Round to nearest by the 1.5·2^52 trick: exact for |y| < 2^51 and, unlike `f64::round`
