@@ -15,7 +15,7 @@ pub enum Backend {
     /// rapier2d multibody with force-based joint motors (the reference backend, SPEC §3).
     #[default]
     Rapier,
-    /// The analytic planar dynamics with the same control law (≈ 30× faster).
+    /// The analytic planar dynamics with the same control law (≈ 18× faster on the 3-link arm).
     Analytic,
 }
 
