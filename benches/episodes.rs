@@ -1,0 +1,153 @@
+//! 100-step PD + feedforward episodes of the 3-link arm per second, for both backends, and the
+//! share of a rapier episode spent inside `PhysicsPipeline::step`.
+//!
+//! Targets (FACTS.md, one core): rapier ≥ 2,500 episodes/s, analytic ≥ 50,000 episodes/s.
+
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use versatile::robot::{
+    make_simulator, ArmSimulator, Backend, JointReference, PlanarChain, RapierArm, SimConfig,
+};
+
+const STEPS: usize = 100;
+const DT: f64 = 0.01;
+
+/// A minimum-jerk reference from (π, 0, 0) to (π − 1, 1, −1) over 1 s, precomputed.
+fn reference() -> Vec<[[f64; 3]; 3]> {
+    let (from, to) = (
+        [std::f64::consts::PI, 0.0, 0.0],
+        [std::f64::consts::PI - 1.0, 1.0, -1.0],
+    );
+    (0..STEPS)
+        .map(|k| {
+            let s = k as f64 * DT;
+            let p = 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
+            let v = 30.0 * s.powi(2) - 60.0 * s.powi(3) + 30.0 * s.powi(4);
+            let a = 60.0 * s - 180.0 * s.powi(2) + 120.0 * s.powi(3);
+            let mut r = [[0.0; 3]; 3];
+            for j in 0..3 {
+                let d = to[j] - from[j];
+                r[0][j] = from[j] + d * p;
+                r[1][j] = d * v;
+                r[2][j] = d * a;
+            }
+            r
+        })
+        .collect()
+}
+
+fn episode(sim: &mut dyn ArmSimulator, reference: &[[[f64; 3]; 3]]) -> f64 {
+    sim.reset(&reference[0][0], &[0.0; 3]).expect("reset");
+    for r in reference {
+        sim.step_tracking(&JointReference::new(&r[0], &r[1], &r[2]))
+            .expect("step");
+    }
+    sim.q()[0]
+}
+
+fn chain() -> PlanarChain {
+    PlanarChain::from_urdf_file(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/robots/planar_3link.urdf"
+    ))
+    .expect("planar_3link.urdf")
+}
+
+fn episodes(c: &mut Criterion) {
+    let chain = chain();
+    let reference = reference();
+    let mut group = c.benchmark_group("episode_100_steps");
+    group
+        .throughput(Throughput::Elements(1))
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(3))
+        .sample_size(20);
+    for backend in [Backend::Rapier, Backend::Analytic] {
+        let config = SimConfig::default().with_backend(backend);
+        let mut sim = make_simulator(&chain, &config).expect("simulator");
+        group.bench_function(backend.to_string(), |b| {
+            b.iter(|| black_box(episode(sim.as_mut(), black_box(&reference))));
+        });
+    }
+    group.finish();
+}
+
+/// Wall time of rapier episodes split into `PhysicsPipeline::step` and everything else
+/// (feedforward, motor and torque set-up, read-back, reset).
+fn pipeline_overhead(_c: &mut Criterion) {
+    let chain = chain();
+    let reference = reference();
+    let mut arm = RapierArm::new(&chain, &SimConfig::default()).expect("rapier");
+    for _ in 0..200 {
+        episode(&mut arm, &reference);
+    }
+    arm.set_profiling(true);
+    let n = 2000;
+    let start = Instant::now();
+    for _ in 0..n {
+        black_box(episode(&mut arm, &reference));
+    }
+    let total = start.elapsed();
+    let inside = arm.pipeline_time();
+    let per = |d: Duration| d.as_secs_f64() * 1e6 / n as f64;
+    println!(
+        "rapier episode: {:.1} µs total = {:.1} µs in PhysicsPipeline::step + {:.1} µs outside \
+         ({:.0} % overhead), {:.0} episodes/s (profiled)",
+        per(total),
+        per(inside),
+        per(total - inside),
+        100.0 * (total - inside).as_secs_f64() / total.as_secs_f64(),
+        n as f64 / total.as_secs_f64()
+    );
+}
+
+/// CPU time (user + system) of the calling thread, from `/proc/thread-self/stat` (Linux; 10 ms
+/// ticks). On a shared machine wall time understates per-core speed; CPU time does not.
+fn thread_cpu_time() -> Option<Duration> {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = stat.rsplit_once(')')?.1;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: u64 = fields.get(11)?.parse::<u64>().ok()? + fields.get(12)?.parse::<u64>().ok()?;
+    Some(Duration::from_millis(ticks * 10))
+}
+
+/// Episodes per CPU-second (one core), robust to other processes sharing the machine.
+fn episodes_per_cpu_second(_c: &mut Criterion) {
+    let chain = chain();
+    let reference = reference();
+    for backend in [Backend::Rapier, Backend::Analytic] {
+        let mut sim =
+            make_simulator(&chain, &SimConfig::default().with_backend(backend)).expect("simulator");
+        let (Some(cpu0), wall0) = (thread_cpu_time(), Instant::now()) else {
+            println!("no /proc/thread-self/stat: CPU-time figure skipped");
+            return;
+        };
+        let mut n = 0u64;
+        while wall0.elapsed() < Duration::from_secs(3) {
+            for _ in 0..100 {
+                black_box(episode(sim.as_mut(), &reference));
+            }
+            n += 100;
+        }
+        let cpu = thread_cpu_time().unwrap_or(cpu0) - cpu0;
+        let wall = wall0.elapsed();
+        println!(
+            "{backend}: {n} episodes, {:.0} episodes per CPU-second, {:.0} per wall-second \
+             (CPU share {:.0} %)",
+            n as f64 / cpu.as_secs_f64(),
+            n as f64 / wall.as_secs_f64(),
+            100.0 * cpu.as_secs_f64() / wall.as_secs_f64()
+        );
+    }
+}
+
+criterion_group!(
+    benches,
+    episodes,
+    pipeline_overhead,
+    episodes_per_cpu_second
+);
+criterion_main!(benches);
