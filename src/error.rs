@@ -12,6 +12,32 @@ pub enum Error {
         value: String,
         reason: String,
     },
+
+    // --- dmp ---
+    /// A DMP weight vector whose length is not `joints × basis_functions`.
+    #[error(
+        "wrong number of DMP weights: expected {expected} ({joints} joints × {basis_functions} basis functions), got {got}"
+    )]
+    DmpWeightCount {
+        expected: usize,
+        got: usize,
+        joints: usize,
+        basis_functions: usize,
+    },
+    /// A DMP start or goal vector whose length is not the DMP's joint count.
+    #[error("DMP `{what}` has {got} entries, expected one per joint ({expected})")]
+    DmpJointCount {
+        what: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    /// A NaN or infinite DMP input (weight, start or goal), which would poison the whole trajectory.
+    #[error("DMP `{what}`[{index}] is not finite: {value}")]
+    DmpNonFinite {
+        what: &'static str,
+        index: usize,
+        value: f64,
+    },
 }
 
 /// Shorthand for `Result<T, versatile::Error>`.

@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 #![forbid(unsafe_code)]
 
+pub mod dmp;
 pub mod error;
 pub mod experiment;
 pub mod learner;

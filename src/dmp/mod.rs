@@ -1,0 +1,16 @@
+//! Dynamic Movement Primitives (SPEC.md §3): the trajectory generator of the reaching task.
+//!
+//! A learner's action is a DMP weight vector; [`Dmp::rollout`] turns it into the joint-space
+//! reference [`Trajectory`] (q_ref, q̇_ref, q̈_ref per control step) that the tracking controller follows.
+
+mod basis;
+mod canonical;
+// The file is named after the type it defines, as the other modules are.
+#[allow(clippy::module_inception)]
+mod dmp;
+mod trajectory;
+
+pub use basis::{BasisFunctions, WIDTH_FACTOR};
+pub use canonical::{CanonicalSystem, PHASE_DECAY};
+pub use dmp::{Dmp, DmpConfig};
+pub use trajectory::Trajectory;
