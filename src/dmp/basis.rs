@@ -182,7 +182,11 @@ mod tests {
         }
         assert_eq!(basis.widths()[4], basis.widths()[3]);
         // c₀ − c₁ = exp(−0.02) − exp(−0.515) ≈ 0.38269, so h₀ ≈ 10.2419.
-        assert!((basis.widths()[0] - 10.241_856_7).abs() < 1e-6, "{}", basis.widths()[0]);
+        assert!(
+            (basis.widths()[0] - 10.241_856_7).abs() < 1e-6,
+            "{}",
+            basis.widths()[0]
+        );
     }
 
     #[test]
@@ -213,7 +217,11 @@ mod tests {
         assert!((f - 0.6 * 3.0).abs() < 1e-12);
         assert!(matches!(
             basis.forcing(0.6, &[1.0; 4]),
-            Err(Error::DmpWeightCount { expected: 5, got: 4, .. })
+            Err(Error::DmpWeightCount {
+                expected: 5,
+                got: 4,
+                ..
+            })
         ));
     }
 

@@ -83,10 +83,18 @@ impl DmpConfig {
             );
         }
         if !(self.alpha_z.is_finite() && self.alpha_z > 0.0) {
-            return invalid("alpha_z", self.alpha_z.to_string(), "must be positive and finite");
+            return invalid(
+                "alpha_z",
+                self.alpha_z.to_string(),
+                "must be positive and finite",
+            );
         }
         if !(self.beta_z.is_finite() && self.beta_z > 0.0) {
-            return invalid("beta_z", self.beta_z.to_string(), "must be positive and finite");
+            return invalid(
+                "beta_z",
+                self.beta_z.to_string(),
+                "must be positive and finite",
+            );
         }
         if !self.duration().is_finite() {
             return invalid("dt", self.dt.to_string(), "steps · dt overflows");
@@ -226,7 +234,11 @@ impl Dmp {
             let table_row = &self.forcing_table[step * n..(step + 1) * n];
             for joint in 0..self.joints {
                 let joint_weights = &weights[joint * n..(joint + 1) * n];
-                let forcing: f64 = table_row.iter().zip(joint_weights).map(|(a, w)| a * w).sum();
+                let forcing: f64 = table_row
+                    .iter()
+                    .zip(joint_weights)
+                    .map(|(a, w)| a * w)
+                    .sum();
                 let y = out.final_positions[joint];
                 let v = out.final_velocities[joint];
                 let acceleration =
@@ -272,5 +284,414 @@ impl Dmp {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// ω = sqrt(α_zβ_z)/τ of the default gains with τ = 1: 12.5 rad/s, critically damped.
+    const OMEGA: f64 = 12.5;
+
+    fn dmp(joints: usize, config: DmpConfig) -> Dmp {
+        Dmp::new(joints, config).unwrap()
+    }
+
+    /// Unforced critically damped solution from rest: y(t) = g + (y₀ − g)(1 + ωt)e^{−ωt}.
+    fn analytic(y0: f64, goal: f64, t: f64) -> f64 {
+        goal + (y0 - goal) * (1.0 + OMEGA * t) * (-OMEGA * t).exp()
+    }
+
+    /// First-order error of semi-implicit Euler on this system, in units of (y₀ − g)·ω·dt, at
+    /// s = ωt.
+    ///
+    /// Derivation: the Euler map M = I + dt·A + dt²·C (C = [[−ω², −2ω], [0, 0]]) is the exact flow
+    /// of L = log(M)/dt = A + dt·(C − A²/2) + O(dt²). Its position obeys
+    /// y'' + 2ω(1 + ωdt)y' + ω²(1 + ωdt)(y − g) = 0 with y'(0) = −(ω²dt/2)(y₀ − g). Linearising in
+    /// a = ωdt around the exact solution u₀ = (1 + s)e^{−s} gives
+    /// δu'' + 2δu' + δu = −a(1 − s)e^{−s}, δu(0) = 0, δu'(0) = −a/2, solved by
+    /// δu = −a·e^{−s}(s/2 + s²/2 − s³/6). Its largest magnitude is 0.3112 (at s ≈ 1.155).
+    fn euler_error_shape(s: f64) -> f64 {
+        -(-s).exp() * (s / 2.0 + s * s / 2.0 - s.powi(3) / 6.0)
+    }
+    const EULER_ERROR_PEAK: f64 = 0.3112;
+
+    /// Largest |numerical − analytic| of a zero-weight rollout with T = 1 and `steps` steps, and
+    /// the largest deviation from the first-order error model, both divided by |y₀ − g|.
+    fn zero_weight_errors(steps: usize) -> (f64, f64) {
+        let config = DmpConfig {
+            steps,
+            dt: 1.0 / steps as f64,
+            ..DmpConfig::default()
+        };
+        let (y0, goal) = (1.3, -0.7);
+        let dmp = dmp(1, config);
+        let trajectory = dmp.rollout(&[y0], &[goal], &[0.0; 5]).unwrap();
+        let a = OMEGA * config.dt;
+        let times = (0..steps).map(|k| trajectory.time(k)).chain([1.0]);
+        let values = trajectory
+            .joint_positions(0)
+            .chain(trajectory.final_positions().iter().copied());
+        let (mut max_error, mut max_remainder) = (0.0f64, 0.0f64);
+        for (t, y) in times.zip(values) {
+            let error = (y - analytic(y0, goal, t)) / (y0 - goal);
+            let predicted = a * euler_error_shape(OMEGA * t);
+            max_error = max_error.max(error.abs());
+            max_remainder = max_remainder.max((error - predicted).abs());
+        }
+        (max_error, max_remainder)
+    }
+
+    #[test]
+    fn default_config_is_the_spec() {
+        let c = DmpConfig::default();
+        assert_eq!((c.steps, c.dt, c.basis_functions), (100, 0.01, 5));
+        assert_eq!((c.alpha_z, c.beta_z), (25.0, 6.25));
+        assert!((c.duration() - 1.0).abs() < 1e-12);
+        assert!(c.validate().is_ok());
+        let d = dmp(3, c);
+        assert_eq!(d.weight_count(), 15);
+        assert_eq!(d.canonical().tau(), c.duration());
+    }
+
+    #[test]
+    fn zero_weights_match_the_critically_damped_solution_to_first_order() {
+        // At dt = 0.01, a = ωdt = 0.125: the error must stay under the derived peak (plus the
+        // second-order remainder), and follow the derived first-order shape up to O(a²). The
+        // remainder coefficient is ≈ 0.11 (measured); 0.2 leaves room without hiding a wrong model.
+        let a = OMEGA * 0.01;
+        let (max_error, max_remainder) = zero_weight_errors(100);
+        assert!(max_error <= (EULER_ERROR_PEAK + 0.2 * a) * a, "{max_error}");
+        assert!(
+            max_error >= 0.9 * EULER_ERROR_PEAK * a,
+            "error model too pessimistic: {max_error}"
+        );
+        assert!(max_remainder <= 0.2 * a * a, "{max_remainder}");
+    }
+
+    #[test]
+    fn euler_error_halves_with_dt() {
+        let errors: Vec<(f64, f64)> = [100, 200, 400]
+            .iter()
+            .map(|&s| zero_weight_errors(s))
+            .collect();
+        for pair in errors.windows(2) {
+            let ratio = pair[0].0 / pair[1].0;
+            assert!((1.9..2.1).contains(&ratio), "first order: ratio {ratio}");
+            let remainder_ratio = pair[0].1 / pair[1].1;
+            assert!(
+                (3.6..4.4).contains(&remainder_ratio),
+                "second-order remainder: {remainder_ratio}"
+            );
+        }
+    }
+
+    #[test]
+    fn rows_are_the_state_at_the_start_of_each_step() {
+        let dmp = dmp(2, DmpConfig::default());
+        let weights: Vec<f64> = (0..10).map(|i| 40.0 * (i as f64 - 4.5)).collect();
+        let (y0, goal) = ([0.5, -1.0], [0.0, 2.0]);
+        let t = dmp.rollout(&y0, &goal, &weights).unwrap();
+        assert_eq!((t.joints(), t.steps(), t.dt()), (2, 100, 0.01));
+        assert_eq!(t.positions_at(0), Some(&y0[..]));
+        assert_eq!(t.velocities_at(0), Some(&[0.0, 0.0][..]));
+        for j in 0..2 {
+            // Row 0's acceleration: τ = 1, x(0) = 1.
+            let f0 = dmp
+                .basis()
+                .forcing(1.0, &weights[j * 5..(j + 1) * 5])
+                .unwrap();
+            let expected = 25.0 * 6.25 * (goal[j] - y0[j]) + f0;
+            assert!((t.accelerations_at(0).unwrap()[j] - expected).abs() < 1e-9);
+            // Each row is the previous row advanced by one semi-implicit Euler step...
+            for k in 0..99 {
+                let (a, v, y) = (
+                    t.accelerations()[k * 2 + j],
+                    t.velocities()[k * 2 + j],
+                    t.positions()[k * 2 + j],
+                );
+                let v_next = v + 0.01 * a;
+                assert_eq!(t.velocities()[(k + 1) * 2 + j], v_next);
+                assert_eq!(t.positions()[(k + 1) * 2 + j], y + 0.01 * v_next);
+            }
+            // ... and the final state is the last row advanced once more.
+            let v_final = t.velocities()[99 * 2 + j] + 0.01 * t.accelerations()[99 * 2 + j];
+            assert_eq!(t.final_velocities()[j], v_final);
+            assert_eq!(
+                t.final_positions()[j],
+                t.positions()[99 * 2 + j] + 0.01 * v_final
+            );
+            // The final acceleration uses x(T) = e⁻².
+            let f_end = dmp
+                .basis()
+                .forcing((-2.0f64).exp(), &weights[j * 5..(j + 1) * 5])
+                .unwrap();
+            let expected_end = 25.0
+                * (6.25 * (goal[j] - t.final_positions()[j]) - t.final_velocities()[j])
+                + f_end;
+            assert!((t.final_accelerations()[j] - expected_end).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn at_rest_on_the_goal_stays_there() {
+        let t = dmp(3, DmpConfig::default())
+            .rollout(&[0.0; 3], &[0.0; 3], &[0.0; 15])
+            .unwrap();
+        assert!(t
+            .positions()
+            .iter()
+            .chain(t.accelerations())
+            .all(|&v| v == 0.0));
+        assert_eq!(t.acceleration_penalty(), 0.0);
+    }
+
+    #[test]
+    fn forcing_term_is_linear_in_the_weights() {
+        // The rollout is an affine map of the weights: D(w) = rollout(w) − rollout(0) is linear.
+        let dmp = dmp(2, DmpConfig::default());
+        let (y0, goal) = ([3.0, 0.0], [0.0, 0.0]);
+        let w1: Vec<f64> = (0..10).map(|i| 100.0 * (i as f64 * 0.7).sin()).collect();
+        let w2: Vec<f64> = (0..10).map(|i| 250.0 * (i as f64 * 1.3).cos()).collect();
+        let combined: Vec<f64> = w1.iter().zip(&w2).map(|(a, b)| 2.5 * a - 0.5 * b).collect();
+        let base = dmp.rollout(&y0, &goal, &[0.0; 10]).unwrap();
+        let deviation = |w: &[f64]| -> Vec<f64> {
+            let t = dmp.rollout(&y0, &goal, w).unwrap();
+            let rows = t
+                .positions()
+                .iter()
+                .chain(t.velocities())
+                .chain(t.accelerations());
+            let base_rows = base
+                .positions()
+                .iter()
+                .chain(base.velocities())
+                .chain(base.accelerations());
+            rows.zip(base_rows).map(|(a, b)| a - b).collect()
+        };
+        let (d1, d2, dc) = (deviation(&w1), deviation(&w2), deviation(&combined));
+        let scale = dc.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(scale > 1.0, "the weights must move the trajectory");
+        for ((a, b), c) in d1.iter().zip(&d2).zip(&dc) {
+            assert!((2.5 * a - 0.5 * b - c).abs() <= 1e-10 * scale);
+        }
+    }
+
+    #[test]
+    fn weights_are_joint_major() {
+        let config = DmpConfig::default();
+        let three = dmp(3, config);
+        let one = dmp(1, config);
+        let weights: Vec<f64> = (0..15).map(|i| 30.0 * i as f64 - 200.0).collect();
+        let (y0, goal) = ([0.4, 0.0, -0.2], [0.0, 1.0, 0.0]);
+        let t = three.rollout(&y0, &goal, &weights).unwrap();
+        for joint in 0..3 {
+            // Joint j driven by weights[5j..5j+5] alone gives the same trajectory.
+            let single = one
+                .rollout(
+                    &[y0[joint]],
+                    &[goal[joint]],
+                    &weights[joint * 5..joint * 5 + 5],
+                )
+                .unwrap();
+            let column: Vec<f64> = t.joint_positions(joint).collect();
+            assert_eq!(column, single.positions());
+            assert_eq!(t.final_positions()[joint], single.final_positions()[0]);
+        }
+        // Weights of joint 1 only leave joints 0 and 2 on their unforced trajectory.
+        let mut only_joint_1 = vec![0.0; 15];
+        only_joint_1[5..10].fill(500.0);
+        let forced = three.rollout(&y0, &goal, &only_joint_1).unwrap();
+        let unforced = three.rollout(&y0, &goal, &[0.0; 15]).unwrap();
+        for joint in [0, 2] {
+            assert!(forced
+                .joint_positions(joint)
+                .eq(unforced.joint_positions(joint)));
+        }
+        assert!(!forced.joint_positions(1).eq(unforced.joint_positions(1)));
+    }
+
+    #[test]
+    fn bad_inputs_are_typed_errors() {
+        let dmp = dmp(3, DmpConfig::default());
+        let zeros = [0.0; 3];
+        match dmp.rollout(&zeros, &zeros, &[0.0; 14]) {
+            Err(Error::DmpWeightCount {
+                expected: 15,
+                got: 14,
+                joints: 3,
+                basis_functions: 5,
+            }) => {}
+            other => panic!("{other:?}"),
+        }
+        assert!(matches!(
+            dmp.rollout(&[0.0; 2], &zeros, &[0.0; 15]),
+            Err(Error::DmpJointCount {
+                what: "y0",
+                expected: 3,
+                got: 2
+            })
+        ));
+        assert!(matches!(
+            dmp.rollout(&zeros, &[0.0; 4], &[0.0; 15]),
+            Err(Error::DmpJointCount {
+                what: "goal",
+                expected: 3,
+                got: 4
+            })
+        ));
+        let mut weights = [0.0; 15];
+        weights[7] = f64::NAN;
+        assert!(matches!(
+            dmp.rollout(&zeros, &zeros, &weights),
+            Err(Error::DmpNonFinite {
+                what: "weights",
+                index: 7,
+                ..
+            })
+        ));
+        assert!(matches!(
+            dmp.rollout(&zeros, &[0.0, f64::INFINITY, 0.0], &[0.0; 15]),
+            Err(Error::DmpNonFinite {
+                what: "goal",
+                index: 1,
+                ..
+            })
+        ));
+        // The message names both counts.
+        let message = dmp
+            .rollout(&zeros, &zeros, &[0.0; 2])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            message.contains("expected 15") && message.contains("got 2"),
+            "{message}"
+        );
+    }
+
+    #[test]
+    fn rollout_into_reuses_buffers_and_keeps_them_on_error() {
+        let dmp = dmp(3, DmpConfig::default());
+        let mut out = Trajectory::new();
+        dmp.rollout_into(&[1.0; 3], &[0.0; 3], &[10.0; 15], &mut out)
+            .unwrap();
+        let before = out.clone();
+        let pointer = out.positions().as_ptr();
+        dmp.rollout_into(&[1.0; 3], &[0.0; 3], &[10.0; 15], &mut out)
+            .unwrap();
+        assert_eq!(out.positions().as_ptr(), pointer, "no reallocation");
+        assert_eq!(out, before);
+        assert!(dmp
+            .rollout_into(&[1.0; 3], &[0.0; 3], &[1.0; 2], &mut out)
+            .is_err());
+        assert_eq!(out, before);
+        assert_eq!(out, dmp.rollout(&[1.0; 3], &[0.0; 3], &[10.0; 15]).unwrap());
+    }
+
+    #[test]
+    fn invalid_configs_name_the_parameter() {
+        let name_of = |config: DmpConfig| match config.validate() {
+            Err(Error::InvalidParameter { name, .. }) => name,
+            other => panic!("{config:?}: {other:?}"),
+        };
+        let base = DmpConfig::default();
+        assert_eq!(name_of(DmpConfig { steps: 0, ..base }), "steps");
+        assert_eq!(name_of(DmpConfig { dt: 0.0, ..base }), "dt");
+        assert_eq!(
+            name_of(DmpConfig {
+                dt: f64::NAN,
+                ..base
+            }),
+            "dt"
+        );
+        assert_eq!(
+            name_of(DmpConfig {
+                basis_functions: 0,
+                ..base
+            }),
+            "basis_functions"
+        );
+        assert_eq!(
+            name_of(DmpConfig {
+                alpha_z: -1.0,
+                ..base
+            }),
+            "alpha_z"
+        );
+        assert_eq!(
+            name_of(DmpConfig {
+                beta_z: f64::INFINITY,
+                ..base
+            }),
+            "beta_z"
+        );
+        assert_eq!(name_of(DmpConfig { steps: 1, ..base }), "steps");
+        // Too few steps for the gains: 2·25/15 + 156.25/225 ≈ 4.03 ≥ 4 would explode.
+        assert_eq!(name_of(DmpConfig { steps: 15, ..base }), "steps");
+        assert!(Dmp::new(0, base).is_err());
+        let gentle = DmpConfig {
+            steps: 1,
+            basis_functions: 1,
+            alpha_z: 1.0,
+            beta_z: 0.25,
+            ..base
+        };
+        assert!(Dmp::new(1, gentle).is_ok());
+    }
+
+    /// Spectral radius of the unforced semi-implicit Euler map for `steps` steps (τ = steps·dt,
+    /// so dt drops out): M = [[1 − k, 1 − c], [−k, 1 − c]] on (y − g, dt·ẏ) with c = α_z/steps
+    /// and k = α_zβ_z/steps².
+    fn euler_spectral_radius(config: &DmpConfig) -> f64 {
+        let n = config.steps as f64;
+        let c = config.alpha_z / n;
+        let k = config.alpha_z * config.beta_z / (n * n);
+        let (trace, det) = (2.0 - c - k, 1.0 - c);
+        let discriminant = trace * trace / 4.0 - det;
+        if discriminant < 0.0 {
+            det.sqrt()
+        } else {
+            (trace / 2.0).abs() + discriminant.sqrt()
+        }
+    }
+
+    #[test]
+    fn stability_check_matches_the_spectral_radius() {
+        // 2·25/N + 156.25/N² < 4 holds from N = 16 on (the root is N ≈ 15.09).
+        for steps in [2, 10, 15, 16, 17, 100, 1000] {
+            let config = DmpConfig {
+                steps,
+                ..DmpConfig::default()
+            };
+            let stable = euler_spectral_radius(&config) < 1.0;
+            assert_eq!(config.validate().is_ok(), stable, "steps = {steps}");
+        }
+        assert!(DmpConfig {
+            steps: 16,
+            ..DmpConfig::default()
+        }
+        .validate()
+        .is_ok());
+    }
+
+    #[test]
+    fn config_round_trips_through_json_and_fills_defaults() {
+        let config = DmpConfig {
+            basis_functions: 8,
+            alpha_z: 30.0,
+            ..DmpConfig::default()
+        };
+        let json = serde_json::to_string(&config).unwrap();
+        assert_eq!(serde_json::from_str::<DmpConfig>(&json).unwrap(), config);
+        let partial: DmpConfig = serde_json::from_str(r#"{"steps": 200}"#).unwrap();
+        assert_eq!(
+            partial,
+            DmpConfig {
+                steps: 200,
+                ..DmpConfig::default()
+            }
+        );
+        assert!(serde_json::from_str::<DmpConfig>(r#"{"stepz": 200}"#).is_err());
     }
 }

@@ -214,8 +214,10 @@ mod tests {
     fn two_joint_three_steps() -> Trajectory {
         let mut t = Trajectory::new();
         t.reshape(2, 3, 0.5);
-        t.positions.copy_from_slice(&[0.0, 10.0, 1.0, 11.0, 2.0, 12.0]);
-        t.accelerations.copy_from_slice(&[1.0, 2.0, 0.0, 0.0, 3.0, 0.0]);
+        t.positions
+            .copy_from_slice(&[0.0, 10.0, 1.0, 11.0, 2.0, 12.0]);
+        t.accelerations
+            .copy_from_slice(&[1.0, 2.0, 0.0, 0.0, 3.0, 0.0]);
         t
     }
 
