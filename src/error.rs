@@ -38,6 +38,21 @@ pub enum Error {
         index: usize,
         value: f64,
     },
+
+    // --- plot ---
+    /// A figure could not be written to disk.
+    #[error("cannot write plot `{}`: {source}", path.display())]
+    PlotWrite {
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// An SVG could not be rasterised (only with the `png` feature).
+    #[error("cannot render plot `{}` to PNG: {reason}", path.display())]
+    PlotRender {
+        path: std::path::PathBuf,
+        reason: String,
+    },
 }
 
 /// Shorthand for `Result<T, versatile::Error>`.
