@@ -39,6 +39,7 @@ pub enum Legend {
 pub(super) enum LegendKey {
     Line { dashed: bool },
     Marker,
+    Cross,
     Swatch,
 }
 
@@ -276,6 +277,12 @@ impl Frame {
                     entry.color,
                     None,
                 ),
+                LegendKey::Cross => {
+                    let (cx, r) = (key_x + key_width / 2.0 - 2.0, 4.0);
+                    let stroke = Stroke::solid(entry.color, 2.5);
+                    svg.line((cx - r, centre_y - r), (cx + r, centre_y + r), stroke);
+                    svg.line((cx - r, centre_y + r), (cx + r, centre_y - r), stroke);
+                }
                 LegendKey::Swatch => svg.rect(
                     key_x,
                     centre_y - 5.0,

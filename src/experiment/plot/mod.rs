@@ -10,6 +10,8 @@ mod bar;
 mod color;
 mod frame;
 mod line;
+#[cfg(feature = "png")]
+mod png;
 mod svg;
 mod trajectory;
 
@@ -19,6 +21,8 @@ pub use bar::{BarPlot, BarSeries};
 pub use color::{Color, TAB10};
 pub use frame::Legend;
 pub use line::{LinePlot, LineSeries};
+#[cfg(feature = "png")]
+pub use png::{png_fonts_available, svg_to_png, svg_to_png_scaled, DEFAULT_PNG_SCALE};
 pub use svg::escape_xml;
 pub use trajectory::{MarkerShape, Markers, Polyline, TrajectoryPlot};
 

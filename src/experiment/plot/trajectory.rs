@@ -305,7 +305,10 @@ impl TrajectoryPlot {
                         entries.push(LegendEntry {
                             name: markers.name.clone(),
                             color,
-                            key: LegendKey::Marker,
+                            key: match markers.shape {
+                                MarkerShape::Circle => LegendKey::Marker,
+                                MarkerShape::Cross => LegendKey::Cross,
+                            },
                         });
                     }
                 }
@@ -436,8 +439,8 @@ mod tests {
         assert_well_formed(&svg);
         assert!(svg.contains(">tip<") && svg.contains(">P50<"));
         assert_eq!(svg.matches("<polyline").count(), 2);
-        // Two vertex markers on the unnamed pose and the legend key of P50 (the crosses are lines).
-        assert_eq!(svg.matches("<circle").count(), 3);
+        // Two vertex markers on the unnamed pose; the crosses (and their legend key) are lines.
+        assert_eq!(svg.matches("<circle").count(), 2);
     }
 
     #[test]
