@@ -5,6 +5,7 @@
 
 mod basis;
 mod canonical;
+mod config;
 // The file is named after the type it defines, as the other modules are.
 #[allow(clippy::module_inception)]
 mod dmp;
@@ -12,5 +13,6 @@ mod trajectory;
 
 pub use basis::{BasisFunctions, WIDTH_FACTOR};
 pub use canonical::{CanonicalSystem, PHASE_DECAY};
-pub use dmp::{Dmp, DmpConfig};
+pub use config::DmpConfig;
+pub use dmp::Dmp;
 pub use trajectory::Trajectory;
