@@ -1,6 +1,7 @@
 //! Experiments: the one run loop, its configuration, and what it records.
 
 mod config;
+pub mod plot;
 pub mod records;
 mod runner;
 
