@@ -187,6 +187,12 @@ impl PreparedBatch {
         })
     }
 
+    /// Whether every reward of the batch was equal (then every learner keeps the old distribution).
+    #[must_use]
+    pub fn rewards_equal(&self) -> bool {
+        self.reward_scale == 0.0
+    }
+
     /// log q(o) = log mean_i q(o|sᵢ,aᵢ): the option's prior under the sampling distribution.
     #[must_use]
     pub fn log_prior(&self, option: usize) -> f64 {

@@ -73,11 +73,27 @@ fn build(
     };
     match dual {
         GatingDual::Exact => {
-            let mut base = Vec::with_capacity(n * k);
-            let mut rewards = Vec::with_capacity(n * k);
-            let mut design = Vec::with_capacity(n * k);
-            let mut groups = Vec::with_capacity(n);
+            // States with identical φ₂(s) share one group (weight = their share of the batch):
+            // on a context-free task the whole batch is a single group.
+            let mut index: std::collections::HashMap<Vec<u64>, usize> =
+                std::collections::HashMap::new();
+            let mut representatives: Vec<(usize, usize)> = Vec::new(); // (state, count)
             for i in 0..n {
+                let key: Vec<u64> = features.row(i).iter().map(|v| v.to_bits()).collect();
+                match index.get(&key) {
+                    Some(&g) => representatives[g].1 += 1,
+                    None => {
+                        index.insert(key, representatives.len());
+                        representatives.push((i, 1));
+                    }
+                }
+            }
+            let groups_n = representatives.len();
+            let mut base = Vec::with_capacity(groups_n * k);
+            let mut rewards = Vec::with_capacity(groups_n * k);
+            let mut design = Vec::with_capacity(groups_n * k);
+            let mut groups = Vec::with_capacity(groups_n);
+            for (g, &(i, count)) in representatives.iter().enumerate() {
                 for o in 0..k {
                     let lq = log_gating[(i, o)];
                     base.push(lq);
@@ -85,9 +101,9 @@ fn build(
                     design.push(-lq);
                 }
                 groups.push(Group {
-                    start: i * k,
-                    end: (i + 1) * k,
-                    weight: 1.0 / n as f64,
+                    start: g * k,
+                    end: (g + 1) * k,
+                    weight: count as f64 / n as f64,
                     log_norm: 0.0,
                 });
             }
@@ -278,15 +294,18 @@ pub fn gating_update(
         report.eta_at_bound = first.at_bound[0];
         return Ok((gating, report));
     }
-    let second = solve(&problem, eta, 0.1 * eta, true);
-    let solution = match second {
-        Some(out) if out.converged && !out.at_bound[1] && !out.at_bound[0] => {
-            Some((out.x[0], out.x[1], false))
+    // The entropy bound is active. If the KL bound is not (η = 0: π ∝ exp(R_so/β), whatever
+    // q was), β alone decides; check that first, since η → 0 is a slow walk in log-coordinates.
+    let beta_only = solve_beta_only(&problem).and_then(|beta| {
+        let (_, kl, _) = directly_updated(old, option_reward, features, log_gating, 0.0, beta);
+        (kl <= epsilon).then_some((0.0, beta, true))
+    });
+    let solution = beta_only.or_else(|| match solve(&problem, eta, 0.1 * eta, true) {
+        Some(out) if out.converged && !out.at_bound[1] => {
+            Some((out.x[0], out.x[1], out.at_bound[0]))
         }
-        // η at its lower box: the KL bound is inactive, the entropy bound alone decides, and
-        // η = 0 exactly (π ∝ exp(R_so/β)). Solve for β with η held at 0.
-        _ => solve_beta_only(&problem).map(|beta| (0.0, beta, true)),
-    };
+        _ => None,
+    });
     match solution {
         Some((eta, beta, eta_zero)) => {
             let (gating, kl, h) =

@@ -70,17 +70,10 @@ impl HiReps {
         Self { config }
     }
 
-    /// The joint weights p(aᵢ, sᵢ, o) as an N × K matrix summing to one, (η, θ…, ξ), κ and
-    /// which of η, ξ ended at a bound.
-    pub fn weights(
-        &self,
-        prepared: &PreparedBatch,
-    ) -> Result<(DMatrix<f64>, Vec<f64>, f64, [bool; 2])> {
+    /// The dual of this batch in (η, θ…, ξ), κ given.
+    pub(crate) fn dual(&self, prepared: &PreparedBatch, kappa: f64) -> DualProblem {
         let (n, k) = (prepared.n, prepared.k);
-        check_epsilon_feasible(self.config.epsilon, n)?;
-        let kappa = self.config.kappa.unwrap_or(prepared.observed_entropy);
-        let db = prepared.baseline_features.ncols();
-        let m = db + 1; // θ…, ξ
+        let m = prepared.baseline_features.ncols() + 1;
         let mut base = Vec::with_capacity(n * k);
         let mut reward = Vec::with_capacity(n * k);
         let mut design = Vec::with_capacity(n * k * m);
@@ -101,6 +94,31 @@ impl HiReps {
         problem.groups[0].log_norm = (n as f64).ln();
         problem.ridge = vec![self.config.baseline_ridge; m];
         problem.ridge[m - 1] = 0.0;
+        problem
+    }
+
+    /// The joint weights p(aᵢ, sᵢ, o) as an N × K matrix summing to one, (η, θ…, ξ), κ and
+    /// which of η, ξ ended at a bound.
+    pub fn weights(
+        &self,
+        prepared: &PreparedBatch,
+    ) -> Result<(DMatrix<f64>, Vec<f64>, f64, [bool; 2])> {
+        let (n, k) = (prepared.n, prepared.k);
+        check_epsilon_feasible(self.config.epsilon, n)?;
+        let kappa = self.config.kappa.unwrap_or(prepared.observed_entropy);
+        let db = prepared.baseline_features.ncols();
+        let m = db + 1; // θ…, ξ
+        if prepared.rewards_equal() {
+            let mut x = vec![0.0; m + 1];
+            x[0] = f64::INFINITY;
+            return Ok((
+                prepared.responsibilities.map(|q| q / n as f64),
+                x,
+                kappa,
+                [false, false],
+            ));
+        }
+        let problem = self.dual(prepared, kappa);
         let mut positive = vec![false; m + 1];
         positive[0] = true;
         positive[m] = true;
@@ -209,5 +227,52 @@ impl Learner for HiReps {
             policy: new,
             report,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learner::test_support::prepared;
+
+    /// The dual written straight from the thesis (§2.3, with θᵀφ̂ and the sample mean).
+    fn thesis_dual(p: &PreparedBatch, kappa: f64, eta: f64, theta: &[f64], xi: f64) -> f64 {
+        let phi_hat = p.weighted_baseline_mean(&vec![1.0; p.n]);
+        let mut sum = 0.0;
+        for i in 0..p.n {
+            let baseline: f64 = p
+                .baseline_features
+                .row(i)
+                .iter()
+                .zip(theta)
+                .map(|(f, t)| f * t)
+                .sum();
+            for o in 0..p.k {
+                let pt = p.responsibilities[(i, o)];
+                sum += pt.powf(1.0 + xi / eta) * ((p.rewards[i] - baseline) / eta).exp();
+            }
+        }
+        let linear: f64 = theta.iter().zip(&phi_hat).map(|(t, f)| t * f).sum();
+        0.5 * eta + kappa * xi + linear + eta * (sum / p.n as f64).ln()
+    }
+
+    #[test]
+    fn dual_matches_the_thesis_formula_and_finite_differences() {
+        let p = prepared(3, 200, 1);
+        let learner = HiReps::new(HiRepsConfig {
+            baseline_ridge: 0.0,
+            ..HiRepsConfig::default()
+        });
+        let kappa = 0.7;
+        let problem = learner.dual(&p, kappa);
+        let x = [0.9, 0.2, -0.4, 0.3];
+        let e = problem.evaluate(x[0], &x[1..]).unwrap();
+        let direct = thesis_dual(&p, kappa, x[0], &x[1..3], x[3]);
+        assert!(
+            (e.value - direct).abs() < 1e-10 * direct.abs().max(1.0),
+            "{} vs {direct}",
+            e.value
+        );
+        crate::learner::test_support::check_derivatives(&problem, &x);
     }
 }

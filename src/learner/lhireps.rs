@@ -219,6 +219,12 @@ impl Learner for LHiReps {
                     r.kappa_raises, r.kappa
                 ));
             }
+            if r.non_em_failed {
+                report.warnings.push(format!(
+                    "option {j}: a non-EM alternation failed; kept the step after {} solves",
+                    r.inner_iterations
+                ));
+            }
             if r.dead {
                 report.dead_options += 1;
             } else {

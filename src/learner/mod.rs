@@ -196,3 +196,78 @@ pub fn policy_kl(new: &MixedOptions, old: &MixedOptions, prepared: &PreparedBatc
     }
     total / prepared.n as f64
 }
+
+#[cfg(test)]
+pub(crate) mod test_support {
+    //! Shared fixtures for the learners' unit tests.
+    use nalgebra::{DMatrix, DVector};
+    use rand::{RngExt, SeedableRng};
+
+    use super::{Batch, PreparedBatch};
+    use crate::math::DualProblem;
+    use crate::policy::{Features, LinearGaussian, MixedOptions};
+
+    /// A prepared batch of `n` samples from a random K-option policy on a 1-D context.
+    pub(crate) fn prepared(k: usize, n: usize, seed: u64) -> PreparedBatch {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let options = (0..k)
+            .map(|o| {
+                let bias = DVector::from_vec(vec![o as f64 - 1.0, rng.random_range(-1.0..1.0)]);
+                LinearGaussian::new(
+                    bias,
+                    DMatrix::from_element(2, 1, 0.3),
+                    DMatrix::from_diagonal_element(2, 2, 0.7),
+                )
+                .unwrap()
+            })
+            .collect();
+        let mut policy =
+            MixedOptions::new(Features::Linear, Features::Quadratic, options, 1).unwrap();
+        for o in 0..k {
+            policy.gating.parameters[(o, 1)] = o as f64 - 1.0;
+        }
+        let mut batch = Batch {
+            contexts: DMatrix::zeros(n, 1),
+            actions: DMatrix::zeros(n, 2),
+            ..Batch::default()
+        };
+        for i in 0..n {
+            let s: f64 = rng.random_range(-0.5..0.5);
+            let (o, a) = policy.sample(&[s], &mut rng);
+            batch.contexts[(i, 0)] = s;
+            batch.actions.row_mut(i).copy_from(&a.transpose());
+            batch.rewards.push(-(a[0] - s).powi(2) - a[1].powi(2));
+            batch.options.push(o);
+        }
+        PreparedBatch::new(&policy, &batch).unwrap()
+    }
+
+    /// Central differences of the value against the gradient, and of the gradient against the Hessian.
+    pub(crate) fn check_derivatives(problem: &DualProblem, x: &[f64]) {
+        let eval = |x: &[f64]| problem.evaluate(x[0], &x[1..]).unwrap();
+        let e = eval(x);
+        let h = 1e-6;
+        for i in 0..x.len() {
+            let (mut xp, mut xm) = (x.to_vec(), x.to_vec());
+            xp[i] += h;
+            xm[i] -= h;
+            let (fp, fm) = (eval(&xp), eval(&xm));
+            let fd = (fp.value - fm.value) / (2.0 * h);
+            let scale = e.gradient[i].abs().max(1.0);
+            assert!(
+                (fd - e.gradient[i]).abs() < 1e-6 * scale,
+                "∂g/∂x{i}: fd {fd} vs {}",
+                e.gradient[i]
+            );
+            for j in 0..x.len() {
+                let fd = (fp.gradient[j] - fm.gradient[j]) / (2.0 * h);
+                let scale = e.hessian[(i, j)].abs().max(1.0);
+                assert!(
+                    (fd - e.hessian[(i, j)]).abs() < 1e-5 * scale,
+                    "∂²g/∂x{i}∂x{j}: fd {fd} vs {}",
+                    e.hessian[(i, j)]
+                );
+            }
+        }
+    }
+}

@@ -48,8 +48,10 @@ pub struct OptionReport {
     pub xi_active: bool,
     /// How often κ was raised.
     pub kappa_raises: usize,
-    /// Non-EM alternations used (1 for EM).
+    /// Dual solves used (1 for EM; 1 + alternations for non-EM).
     pub inner_iterations: usize,
+    /// A non-EM alternation's dual could not be solved: the last solved step was kept.
+    pub non_em_failed: bool,
 }
 
 /// One option's result: the weights p(aᵢ, sᵢ | o_j) (summing to one; all zero when dead).
@@ -249,14 +251,86 @@ fn line_search(exponent: &[f64], slope: &[f64], eta: f64, constant_slope: f64) -
     0.5 * (lo + hi)
 }
 
+/// The ζ update and the p̂ update from a solved dual: returns (ζ, log p̂) for the next solve
+/// and the largest change of p̂.
+fn zeta_and_hat_update(
+    prepared: &PreparedBatch,
+    j: usize,
+    problem: &DualProblem,
+    x: &[f64],
+    log_hat: &[f64],
+    zeta: Option<&[f64]>,
+    kappa: f64,
+    config: &LHiRepsConfig,
+) -> (Vec<f64>, Vec<f64>, f64) {
+    let (n, k) = (prepared.n, prepared.k);
+    let m = problem.multipliers();
+    let (eta, xi) = (x[0], x[m]);
+    let mut fresh = vec![0.0; n * k];
+    new_log_responsibilities(prepared, j, &problem.log_weights(eta, &x[1..]), &mut fresh);
+    // ζ* = −ξ p/p̂ and the search direction d = ζ* − ζ.
+    let old_zeta = zeta.map_or_else(|| vec![0.0; n * k], <[f64]>::to_vec);
+    let direction: Vec<f64> = (0..n * k)
+        .map(|idx| -xi * (fresh[idx] - log_hat[idx]).min(MAX_LOG_RATIO).exp() - old_zeta[idx])
+        .collect();
+    let qj = prepared.log_prior(j).exp();
+    let mut exponent = Vec::with_capacity(n);
+    let mut slope = Vec::with_capacity(n);
+    let mut constant_slope = 0.0;
+    for i in 0..n {
+        let row = &log_hat[i * k..(i + 1) * k];
+        let d = &direction[i * k..(i + 1) * k];
+        let weighted: f64 = d.iter().zip(row).map(|(d, l)| d * l.exp()).sum();
+        let c = problem.reward[i]
+            + problem.design[i * m..(i + 1) * m]
+                .iter()
+                .zip(&x[1..])
+                .map(|(a, b)| a * b)
+                .sum::<f64>();
+        exponent.push(problem.base[i] + c / eta);
+        slope.push(qj * (weighted - d[j]));
+        for o in (0..k).filter(|&o| o != j) {
+            constant_slope += prepared.responsibilities[(i, o)] * (weighted - d[o]);
+        }
+    }
+    let t = line_search(&exponent, &slope, eta, constant_slope / n as f64);
+    let new_zeta: Vec<f64> = old_zeta
+        .iter()
+        .zip(&direction)
+        .map(|(z, d)| z + t * d)
+        .collect();
+    // p̂ ← p(a,s,o)/p(a,s) at the updated ζ.
+    let rebuilt = build(
+        prepared,
+        j,
+        kappa,
+        config.option_epsilon,
+        config.baseline_ridge,
+        log_hat,
+        Some(&new_zeta),
+    );
+    new_log_responsibilities(prepared, j, &rebuilt.log_weights(eta, &x[1..]), &mut fresh);
+    let change = fresh
+        .iter()
+        .zip(log_hat)
+        .map(|(a, b)| (a.exp() - b.exp()).abs())
+        .fold(0.0, f64::max);
+    (new_zeta, fresh, change)
+}
+
 /// Runs the option step for option `j`.
+///
+/// The first solve is the EM step (p̂ = q(o|s,a), ζ = 0). The non-EM variant then alternates
+/// the ζ and p̂ updates with a new solve; an alternation whose dual cannot be solved ends the
+/// loop with the last solved step (reported as a warning by the caller through
+/// [`OptionReport::inner_iterations`] and `non_em_failed`).
 pub(crate) fn option_step(
     prepared: &PreparedBatch,
     j: usize,
     config: &LHiRepsConfig,
     kappa: f64,
 ) -> Result<OptionStep> {
-    let (n, k) = (prepared.n, prepared.k);
+    let n = prepared.n;
     let effective = prepared.effective_samples(j);
     let mut report = OptionReport {
         effective_samples: effective,
@@ -270,127 +344,105 @@ pub(crate) fn option_step(
             report,
         });
     }
+    if prepared.rewards_equal() {
+        // Nothing to prefer: the option keeps its old distribution q(a,s|o_j) (η = ∞).
+        let total: f64 = prepared.responsibilities.column(j).sum();
+        report.eta = f64::INFINITY;
+        report.inner_iterations = 0;
+        return Ok(OptionStep {
+            weights: prepared
+                .responsibilities
+                .column(j)
+                .iter()
+                .map(|q| q / total)
+                .collect(),
+            report,
+        });
+    }
     let name = format!("lhireps option {j}");
-    let epsilon = config.option_epsilon;
-    let mut kappa = kappa;
+    let m = prepared.baseline_features.ncols() + 1;
+    let mut start = vec![0.0; m + 1];
+    start[0] = 1.0;
+    let mut kappa_used = kappa;
     let mut log_hat: Vec<f64> = prepared
         .log_responsibilities
         .transpose()
         .iter()
         .copied()
         .collect();
-    let m = prepared.baseline_features.ncols() + 1;
-    let mut start = vec![0.0; m + 1];
-    start[0] = 1.0;
     let mut zeta: Option<Vec<f64>> = None;
-    let iterations = match config.variant {
-        LHiRepsVariant::Em => 0,
-        LHiRepsVariant::NonEm => config.non_em_iterations,
-    };
-    let mut raises = 0;
-    let mut inner = 1;
-    for _ in 0..iterations {
-        let mut problem = build(
-            prepared,
-            j,
-            kappa,
-            epsilon,
-            config.baseline_ridge,
-            &log_hat,
-            zeta.as_deref(),
-        );
-        let solved = solve(
-            &mut problem,
-            &start,
-            &mut kappa,
-            config.kappa_retries,
-            &name,
-        )?;
-        raises += solved.kappa_raises;
-        let x = solved.x;
-        let (eta, xi) = (x[0], x[m]);
-        let log_weights = problem.log_weights(eta, &x[1..]);
-        let mut fresh = vec![0.0; n * k];
-        new_log_responsibilities(prepared, j, &log_weights, &mut fresh);
-        // ζ* = −ξ p/p̂ and the search direction d = ζ* − ζ.
-        let old_zeta = zeta.clone().unwrap_or_else(|| vec![0.0; n * k]);
-        let direction: Vec<f64> = (0..n * k)
-            .map(|idx| -xi * (fresh[idx] - log_hat[idx]).min(MAX_LOG_RATIO).exp() - old_zeta[idx])
-            .collect();
-        let qj = prepared.log_prior(j).exp();
-        let mut exponent = Vec::with_capacity(n);
-        let mut slope = Vec::with_capacity(n);
-        let mut constant_slope = 0.0;
-        for i in 0..n {
-            let row = &log_hat[i * k..(i + 1) * k];
-            let d = &direction[i * k..(i + 1) * k];
-            let weighted: f64 = d.iter().zip(row).map(|(d, l)| d * l.exp()).sum();
-            let c = problem.reward[i]
-                + problem.design[i * m..(i + 1) * m]
-                    .iter()
-                    .zip(&x[1..])
-                    .map(|(a, b)| a * b)
-                    .sum::<f64>();
-            exponent.push(problem.base[i] + c / eta);
-            slope.push(qj * (weighted - d[j]));
-            for o in (0..k).filter(|&o| o != j) {
-                constant_slope += prepared.responsibilities[(i, o)] * (weighted - d[o]);
-            }
-        }
-        let t = line_search(&exponent, &slope, eta, constant_slope / n as f64);
-        let new_zeta: Vec<f64> = old_zeta
-            .iter()
-            .zip(&direction)
-            .map(|(z, d)| z + t * d)
-            .collect();
-        // p̂ ← p(a,s,o)/p(a,s) at the updated ζ.
-        let rebuilt = build(
-            prepared,
-            j,
-            kappa,
-            epsilon,
-            config.baseline_ridge,
-            &log_hat,
-            Some(&new_zeta),
-        );
-        let log_weights = rebuilt.log_weights(eta, &x[1..]);
-        new_log_responsibilities(prepared, j, &log_weights, &mut fresh);
-        let change = fresh
-            .iter()
-            .zip(&log_hat)
-            .map(|(a, b)| (a.exp() - b.exp()).abs())
-            .fold(0.0, f64::max);
-        log_hat = fresh;
-        zeta = Some(new_zeta);
-        start = x;
-        inner += 1;
-        if change < 1e-6 {
-            break;
-        }
-    }
     let mut problem = build(
         prepared,
         j,
-        kappa,
-        epsilon,
+        kappa_used,
+        config.option_epsilon,
         config.baseline_ridge,
         &log_hat,
-        zeta.as_deref(),
+        None,
     );
-    let solved = solve(
+    let mut solved = solve(
         &mut problem,
         &start,
-        &mut kappa,
+        &mut kappa_used,
         config.kappa_retries,
         &name,
     )?;
-    raises += solved.kappa_raises;
+    let mut raises = solved.kappa_raises;
+    let mut inner = 1;
+    if config.variant == LHiRepsVariant::NonEm {
+        for _ in 0..config.non_em_iterations {
+            let (new_zeta, new_hat, change) = zeta_and_hat_update(
+                prepared,
+                j,
+                &problem,
+                &solved.x,
+                &log_hat,
+                zeta.as_deref(),
+                kappa_used,
+                config,
+            );
+            let mut kappa_try = kappa_used;
+            let mut candidate = build(
+                prepared,
+                j,
+                kappa_try,
+                config.option_epsilon,
+                config.baseline_ridge,
+                &new_hat,
+                Some(&new_zeta),
+            );
+            match solve(
+                &mut candidate,
+                &solved.x,
+                &mut kappa_try,
+                config.kappa_retries,
+                &name,
+            ) {
+                Ok(next) => {
+                    raises += next.kappa_raises;
+                    solved = next;
+                    problem = candidate;
+                    kappa_used = kappa_try;
+                    log_hat = new_hat;
+                    zeta = Some(new_zeta);
+                    inner += 1;
+                }
+                Err(_) => {
+                    report.non_em_failed = true;
+                    break;
+                }
+            }
+            if change < 1e-6 {
+                break;
+            }
+        }
+    }
     let x = &solved.x;
     let weights = problem.weights(x[0], &x[1..]);
     report.kl_weights = problem.realised_kl(&weights);
     report.eta = x[0] * prepared.reward_scale;
     report.xi = x[m] * prepared.reward_scale;
-    report.kappa = kappa;
+    report.kappa = kappa_used;
     report.eta_at_bound = solved.eta_at_bound;
     report.xi_active = solved.xi_active;
     report.kappa_raises = raises;

@@ -78,6 +78,12 @@ impl Reps {
         let n = prepared.n;
         check_epsilon_feasible(self.config.epsilon, n)?;
         let db = prepared.baseline_features.ncols();
+        if prepared.rewards_equal() {
+            // Nothing to prefer: the old distribution (η = ∞) is the solution.
+            let mut x = vec![0.0; 1 + db];
+            x[0] = f64::INFINITY;
+            return Ok((vec![1.0 / n as f64; n], x, false));
+        }
         let mut design = Vec::with_capacity(n * db);
         for i in 0..n {
             design.extend(prepared.baseline_features.row(i).iter().map(|f| -f));
