@@ -11,6 +11,8 @@ use crate::Result;
 
 pub mod gaussian;
 pub use gaussian::{GaussianTask, GaussianTaskConfig};
+pub mod reach;
+pub use reach::{ReachTask, ReachTaskConfig, ReachWorker, Rollout, ViaPoint};
 
 /// One named part of a reward (e.g. `via_point_cost_50`), so that results can report them apart.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
