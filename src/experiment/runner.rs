@@ -22,6 +22,10 @@ use crate::{Error, Result};
 pub trait Observer: Sync {
     /// After each iteration of a trial.
     fn iteration(&self, _row: &MetricsRow) {}
+    /// After each iteration, before [`Observer::iteration`]: that iteration's per-option rows
+    /// (the row's `best_option_reward` is only known once the trial ends; a live display can
+    /// take the best option of the moment from these).
+    fn iteration_options(&self, _rows: &[OptionRow]) {}
     /// After a trial finished (or was loaded on resume).
     fn trial_done(&self, _trial: &TrialResult) {}
 }
@@ -231,6 +235,7 @@ pub fn run_trial<T: Task>(
             at_bound: report.at_bound.join(";"),
             warnings: report.warnings.len(),
         };
+        observer.iteration_options(&option_rows[iteration * k..]);
         observer.iteration(&row);
         rows.push(row);
         policy = update.policy;
@@ -412,6 +417,9 @@ pub fn run_experiment<T: Task>(
         fn iteration(&self, row: &MetricsRow) {
             self.bar.inc(1);
             self.inner.iteration(row);
+        }
+        fn iteration_options(&self, rows: &[OptionRow]) {
+            self.inner.iteration_options(rows);
         }
         fn trial_done(&self, trial: &TrialResult) {
             self.inner.trial_done(trial);

@@ -1,0 +1,234 @@
+//! Trains a mixture of movement options on the reaching task of thesis §5.2 (SPEC.md §3) and
+//! draws what it learned.
+//!
+//! ```text
+//! cargo run --release --example reach                      # LHiREPS, K = 10, rapier, 100 iterations
+//! cargo run --release --example reach -- --backend analytic --iterations 50 --out results/quick
+//! ```
+//!
+//! Writes `run.json`, `metrics.csv`, `options.csv`, `summary.json` (the run loop), the trained
+//! policy `policy.json` and `arm.svg`: the start poses for a few contexts, each live option's mean
+//! tip trajectory at those contexts in its own colour, and the reaching points.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use clap::Parser;
+use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::DVector;
+use versatile::experiment::plot::{Color, Legend, MarkerShape, Markers, Polyline, TrajectoryPlot};
+use versatile::experiment::records::{to_json, write_atomic};
+use versatile::experiment::{run_experiment, MetricsRow, Observer, OptionRow, Output, RunConfig};
+use versatile::learner::Algorithm;
+use versatile::policy::MixedOptions;
+use versatile::robot::Backend;
+use versatile::task::{ReachTask, ReachTaskConfig, Task};
+use versatile::Result;
+
+#[derive(Parser)]
+#[command(about = "LHiREPS on the planar reaching task (thesis §5.2)")]
+struct Args {
+    /// The arm.
+    #[arg(long, default_value = "robots/planar_3link.urdf")]
+    urdf: PathBuf,
+    /// Simulator: rapier or analytic.
+    #[arg(long, default_value = "rapier")]
+    backend: Backend,
+    /// Iterations.
+    #[arg(long, default_value_t = 100)]
+    iterations: usize,
+    /// Number of options K.
+    #[arg(long, default_value_t = 10)]
+    options: usize,
+    /// Learner: reps, hireps, lhireps-em, lhireps (non-EM).
+    #[arg(long, default_value = "lhireps")]
+    algo: String,
+    /// Independent trials.
+    #[arg(long, default_value_t = 1)]
+    trials: usize,
+    /// New samples per iteration (the previous iteration's are reused as well).
+    #[arg(long, default_value_t = 500)]
+    samples: usize,
+    /// Master seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Results directory.
+    #[arg(long, default_value = "results/reach")]
+    out: PathBuf,
+}
+
+/// A progress bar and one line per iteration.
+struct Progress {
+    bar: ProgressBar,
+    best: Mutex<f64>,
+}
+
+impl Observer for Progress {
+    fn iteration_options(&self, rows: &[OptionRow]) {
+        let best = rows
+            .iter()
+            .map(|r| r.mean_reward)
+            .filter(|r| r.is_finite())
+            .fold(f64::NAN, f64::max);
+        if let Ok(mut b) = self.best.lock() {
+            *b = best;
+        }
+    }
+
+    fn iteration(&self, row: &MetricsRow) {
+        let best = self.best.lock().map_or(f64::NAN, |b| *b);
+        let line = format!(
+            "trial {:>2} iter {:>3}  best option {:>10.1}  active {:>2}  mean {:>10.1}  KL {:.3}",
+            row.trial, row.iteration, best, row.active_options, row.mean_reward, row.kl_policy
+        );
+        // A hidden bar (stderr not a terminal) swallows `println`: print plainly then.
+        if self.bar.is_hidden() {
+            println!("{line}");
+        } else {
+            self.bar.println(line);
+        }
+        self.bar.inc(1);
+    }
+}
+
+fn main() -> std::process::ExitCode {
+    match run(&Args::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: &Args) -> Result<()> {
+    let mut task_config = ReachTaskConfig {
+        urdf: args.urdf.clone(),
+        ..ReachTaskConfig::default()
+    };
+    task_config.sim.backend = args.backend;
+    let task = ReachTask::new(task_config.clone())?;
+    let config = RunConfig {
+        algorithm: Algorithm::from_label(&args.algo)?,
+        options: args.options,
+        trials: args.trials,
+        iterations: args.iterations,
+        samples: args.samples,
+        reuse_previous: true,
+        seed: args.seed,
+    };
+    let bar = ProgressBar::new((config.trials * config.iterations) as u64);
+    bar.set_style(
+        ProgressStyle::with_template("[{elapsed_precise}] {wide_bar} {pos}/{len} iterations, ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let progress = Progress {
+        bar,
+        best: Mutex::new(f64::NAN),
+    };
+    let output = Output {
+        dir: Some(args.out.clone()),
+        resume: false,
+        progress: false,
+    };
+    let task_json = serde_json::to_value(&task_config).unwrap_or_default();
+    let start = Instant::now();
+    let result = run_experiment(&task, &task_json, &config, &output, &progress)?;
+    let seconds = start.elapsed().as_secs_f64();
+    progress.bar.finish_and_clear();
+    let episodes = config.trials * config.iterations * config.samples;
+    println!(
+        "{} trial(s) × {} iterations in {seconds:.1} s: {episodes} training episodes, {:.0} episodes/s \
+         (including the updates)",
+        config.trials,
+        config.iterations,
+        episodes as f64 / seconds
+    );
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&result.summary).unwrap_or_default()
+    );
+    let policy = &result.trials[0].policy;
+    write_atomic(&args.out.join("policy.json"), &to_json(policy, "policy")?)?;
+    let svg_path = args.out.join("arm.svg");
+    arm_figure(&task, policy, &svg_path)?;
+    eprintln!(
+        "wrote {} (policy.json, arm.svg, metrics.csv, summary.json, …)",
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// The figure: start poses, each live option's mean tip path at three contexts, reaching points.
+fn arm_figure(task: &ReachTask, policy: &MixedOptions, path: &Path) -> Result<()> {
+    let (lo, hi) = task.config().context_range;
+    let contexts = [lo, 0.5 * (lo + hi), hi];
+    let grid: Vec<[f64; 1]> = (0..=20)
+        .map(|i| [lo + (hi - lo) * f64::from(i) / 20.0])
+        .collect();
+    let p = policy.option_probabilities(grid.iter().map(|s| &s[..]));
+    let mut plot = TrajectoryPlot::new()
+        .title(format!(
+            "{} on {}: mean tip paths of the live options",
+            "reaching task",
+            task.chain().name()
+        ))
+        .x_label("x [m]")
+        .y_label("y [m]")
+        .equal_aspect(true)
+        .legend(Legend::BottomLeft);
+    let chain = task.chain();
+    for (i, &s) in contexts.iter().enumerate() {
+        let q0 = task.start_pose(s);
+        let mut points: Vec<(f64, f64)> = chain
+            .body_poses(&q0)?
+            .iter()
+            .map(|b| (b.x, b.y))
+            .collect();
+        let tip = chain.tip_position(&q0)?;
+        points.push((tip[0], tip[1]));
+        let name = if i == 0 { "start poses" } else { "" };
+        plot = plot.line(
+            Polyline::new(name, points)
+                .color(Color::GREY)
+                .opacity(0.7)
+                .vertex_markers(3.0),
+        );
+    }
+    let mut worker = task.worker()?;
+    for (o, option) in policy.options.iter().enumerate() {
+        if p[o] <= 1e-10 {
+            continue;
+        }
+        for (i, &s) in contexts.iter().enumerate() {
+            let mean = option.mean(&policy.option_features.of(&[s]));
+            let rollout = task.rollout(&mut worker, &DVector::from_element(1, s), &mean)?;
+            let name = if i == 1 {
+                format!(
+                    "option {o} (p {:.2}, R(s=0) {:.0})",
+                    p[o], rollout.evaluation.reward
+                )
+            } else {
+                String::new()
+            };
+            plot = plot.line(
+                Polyline::new(name, rollout.tip.iter().map(|t| (t[0], t[1])))
+                    .color(Color::palette(o))
+                    .width(1.5),
+            );
+        }
+    }
+    for (i, via) in task.config().via_points.iter().enumerate() {
+        plot = plot.markers(
+            Markers::new(
+                format!("P{}", via.step),
+                via.points.iter().map(|p| (p[0], p[1])),
+            )
+            .color(if i == 0 { Color::BLACK } else { Color::palette(3) })
+            .shape(MarkerShape::Cross)
+            .radius(6.0),
+        );
+    }
+    plot.write_svg(path)
+}
