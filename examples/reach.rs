@@ -120,8 +120,10 @@ fn run(args: &Args) -> Result<()> {
     };
     let bar = ProgressBar::new((config.trials * config.iterations) as u64);
     bar.set_style(
-        ProgressStyle::with_template("[{elapsed_precise}] {wide_bar} {pos}/{len} iterations, ETA {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        ProgressStyle::with_template(
+            "[{elapsed_precise}] {wide_bar} {pos}/{len} iterations, ETA {eta}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let progress = Progress {
         bar,
@@ -181,11 +183,8 @@ fn arm_figure(task: &ReachTask, policy: &MixedOptions, path: &Path) -> Result<()
     let chain = task.chain();
     for (i, &s) in contexts.iter().enumerate() {
         let q0 = task.start_pose(s);
-        let mut points: Vec<(f64, f64)> = chain
-            .body_poses(&q0)?
-            .iter()
-            .map(|b| (b.x, b.y))
-            .collect();
+        let mut points: Vec<(f64, f64)> =
+            chain.body_poses(&q0)?.iter().map(|b| (b.x, b.y)).collect();
         let tip = chain.tip_position(&q0)?;
         points.push((tip[0], tip[1]));
         let name = if i == 0 { "start poses" } else { "" };
@@ -225,7 +224,11 @@ fn arm_figure(task: &ReachTask, policy: &MixedOptions, path: &Path) -> Result<()
                 format!("P{}", via.step),
                 via.points.iter().map(|p| (p[0], p[1])),
             )
-            .color(if i == 0 { Color::BLACK } else { Color::palette(3) })
+            .color(if i == 0 {
+                Color::BLACK
+            } else {
+                Color::palette(3)
+            })
             .shape(MarkerShape::Cross)
             .radius(6.0),
         );

@@ -6,8 +6,9 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 use versatile::experiment::{run_experiment, NoObserver, Output, RunConfig};
 use versatile::learner::Algorithm;
-use versatile::task::{GaussianTask, GaussianTaskConfig};
-use versatile::Result;
+use versatile::robot::{describe, fk_json, simulate_csv, Backend, PlanarChain};
+use versatile::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig};
+use versatile::{Error, Result};
 
 #[derive(Parser)]
 #[command(
@@ -24,6 +25,48 @@ struct Cli {
 enum Command {
     /// Train on the 1-D Gaussian Task of thesis §5.1.
     Gaussian(RunArgs),
+    /// Train on the planar reaching task of thesis §5.2 (SPEC.md §3).
+    Reach(ReachArgs),
+    /// Load a planar URDF and describe it; optionally print FK or a passive simulation.
+    Robot(RobotArgs),
+}
+
+/// `versatile reach`: the training options plus the arm and the simulator.
+#[derive(Args)]
+struct ReachArgs {
+    #[command(flatten)]
+    run: RunArgs,
+    /// The arm's URDF.
+    #[arg(long, default_value = "robots/planar_3link.urdf")]
+    urdf: PathBuf,
+    /// Simulator: rapier (reference) or analytic (fast).
+    #[arg(long, default_value = "rapier")]
+    backend: Backend,
+}
+
+/// `versatile robot PATH`.
+#[derive(Args)]
+struct RobotArgs {
+    /// The URDF file.
+    path: PathBuf,
+    /// Print forward kinematics (JSON) at these joint angles, e.g. `--fk 0,0.5,-0.5`.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    fk: Option<Vec<f64>>,
+    /// Print a passive simulation of this many seconds as CSV (needs --q0).
+    #[arg(long)]
+    simulate: Option<f64>,
+    /// Start angles of the simulation, e.g. `--q0 1.57,0,0`.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    q0: Option<Vec<f64>>,
+    /// Gravity in the URDF root frame (m/s²), e.g. `--gravity 0,-9.81,0`. Default: none.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    gravity: Option<Vec<f64>>,
+    /// Simulation step (s).
+    #[arg(long, default_value_t = 0.01)]
+    dt: f64,
+    /// Simulator: rapier or analytic.
+    #[arg(long, default_value = "rapier")]
+    backend: Backend,
 }
 
 /// Options shared by every training command. Defaults: SPEC.md.
@@ -38,7 +81,7 @@ struct RunArgs {
     /// Independent trials.
     #[arg(long, default_value_t = 20)]
     trials: usize,
-    /// Iterations per trial (default: 70 for gaussian).
+    /// Iterations per trial (default: 70 for gaussian, 100 for reach).
     #[arg(long)]
     iterations: Option<usize>,
     /// New samples per iteration (the previous iteration's are reused as well).
@@ -47,9 +90,9 @@ struct RunArgs {
     /// Master seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Results directory.
-    #[arg(long, default_value = "results/gaussian")]
-    out: PathBuf,
+    /// Results directory (default: results/gaussian or results/reach).
+    #[arg(long)]
+    out: Option<PathBuf>,
     /// Reuse trials already finished in the results directory.
     #[arg(long)]
     resume: bool,
@@ -72,22 +115,102 @@ impl RunArgs {
     }
 }
 
-fn gaussian(args: &RunArgs) -> Result<()> {
-    let task_config = GaussianTaskConfig::default();
-    let task = GaussianTask::new(task_config.clone())?;
-    let config = args.config(70)?;
+fn train<T: versatile::task::Task>(
+    task: &T,
+    task_json: serde_json::Value,
+    args: &RunArgs,
+    default_iterations: usize,
+    default_out: &str,
+) -> Result<()> {
+    let config = args.config(default_iterations)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(default_out));
     let output = Output {
-        dir: Some(args.out.clone()),
+        dir: Some(out.clone()),
         resume: args.resume,
         progress: !args.quiet,
     };
-    let task_json = serde_json::to_value(&task_config).unwrap_or_default();
-    let result = run_experiment(&task, &task_json, &config, &output, &NoObserver)?;
+    let result = run_experiment(task, &task_json, &config, &output, &NoObserver)?;
     println!(
         "{}",
         serde_json::to_string_pretty(&result.summary).unwrap_or_default()
     );
-    eprintln!("results in {}", args.out.display());
+    eprintln!("results in {}", out.display());
+    Ok(())
+}
+
+fn gaussian(args: &RunArgs) -> Result<()> {
+    let task_config = GaussianTaskConfig::default();
+    let task = GaussianTask::new(task_config.clone())?;
+    let task_json = serde_json::to_value(&task_config).unwrap_or_default();
+    train(&task, task_json, args, 70, "results/gaussian")
+}
+
+fn reach(args: &ReachArgs) -> Result<()> {
+    let mut task_config = ReachTaskConfig {
+        urdf: args.urdf.clone(),
+        ..ReachTaskConfig::default()
+    };
+    task_config.sim.backend = args.backend;
+    let task = ReachTask::new(task_config.clone())?;
+    let task_json = serde_json::to_value(&task_config).unwrap_or_default();
+    train(&task, task_json, &args.run, 100, "results/reach")
+}
+
+fn robot(args: &RobotArgs) -> Result<()> {
+    let chain = PlanarChain::from_urdf_file(&args.path)?;
+    let mut printed = false;
+    if let Some(q) = &args.fk {
+        let json = fk_json(&chain, q)?;
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json).map_err(|e| Error::Serialization {
+                what: "FK".into(),
+                reason: e.to_string(),
+            })?
+        );
+        printed = true;
+    }
+    match (args.simulate, &args.q0) {
+        (Some(seconds), Some(q0)) => {
+            let gravity = match args.gravity.as_deref() {
+                None => [0.0; 3],
+                Some(&[x, y, z]) => [x, y, z],
+                Some(other) => {
+                    return Err(Error::invalid(
+                        "gravity",
+                        format!("{other:?}"),
+                        "three comma-separated numbers GX,GY,GZ",
+                    ))
+                }
+            };
+            print!(
+                "{}",
+                simulate_csv(&chain, q0, gravity, args.dt, seconds, args.backend)?
+            );
+            printed = true;
+        }
+        (Some(_), None) => {
+            return Err(Error::invalid(
+                "q0",
+                "missing",
+                "--simulate needs the start angles, e.g. --q0 0,0,0",
+            ))
+        }
+        (None, Some(_)) => {
+            return Err(Error::invalid(
+                "simulate",
+                "missing",
+                "--q0 is only used with --simulate SECONDS",
+            ))
+        }
+        (None, None) => {}
+    }
+    if !printed {
+        print!("{}", describe(&chain));
+    }
     Ok(())
 }
 
@@ -95,6 +218,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Gaussian(args) => gaussian(args),
+        Command::Reach(args) => reach(args),
+        Command::Robot(args) => robot(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -317,7 +317,11 @@ impl ReachTask {
                 format!("one entry per joint ({dof}) or empty"),
             ));
         };
-        let term_names = config.via_points.iter().map(|v| term_name(v.step)).collect();
+        let term_names = config
+            .via_points
+            .iter()
+            .map(|v| term_name(v.step))
+            .collect();
         let task = Self {
             config,
             chain,
@@ -355,7 +359,11 @@ impl ReachTask {
             .diversity_via_point
             .min(config.via_points.len().saturating_sub(1));
         config.validate()?;
-        let term_names = config.via_points.iter().map(|v| term_name(v.step)).collect();
+        let term_names = config
+            .via_points
+            .iter()
+            .map(|v| term_name(v.step))
+            .collect();
         Ok(Self {
             config,
             chain: self.chain.clone(),
@@ -461,10 +469,7 @@ impl ReachTask {
         let evaluation = Evaluation::from_terms(terms);
         if !evaluation.reward.is_finite() {
             return Err(Error::Simulation {
-                reason: format!(
-                    "non-finite reward {} (tips {:?})",
-                    evaluation.reward, tips
-                ),
+                reason: format!("non-finite reward {} (tips {:?})", evaluation.reward, tips),
             });
         }
         Ok(evaluation)
@@ -662,10 +667,7 @@ impl Task for ReachTask {
         }
         // The best option on the unaltered task, and its via-point costs.
         let scores = self.option_scores(worker, policy, live, rng)?;
-        if let Some((o, reward, terms)) = scores
-            .into_iter()
-            .max_by(|a, b| a.1.total_cmp(&b.1))
-        {
+        if let Some((o, reward, terms)) = scores.into_iter().max_by(|a, b| a.1.total_cmp(&b.1)) {
             metrics.push(Metric {
                 name: "best_option".into(),
                 value: o as f64,
@@ -716,7 +718,11 @@ mod tests {
         let names: Vec<_> = e.terms.iter().map(|t| t.name).collect();
         assert_eq!(
             names,
-            ["via_point_cost_50", "via_point_cost_100", "acceleration_penalty"]
+            [
+                "via_point_cost_50",
+                "via_point_cost_100",
+                "acceleration_penalty"
+            ]
         );
         assert!(e.terms.iter().all(|t| t.value <= 0.0));
         let sum: f64 = e.terms.iter().map(|t| t.value).sum();
@@ -740,7 +746,11 @@ mod tests {
         assert_eq!(r.joints.len(), 101);
         let fk = t.chain().tip_position(&t.start_pose(s)).unwrap();
         // rapier keeps its state in f32.
-        assert!((r.tip[0][0] - fk[0]).abs() < 1e-5 && (r.tip[0][1] - fk[1]).abs() < 1e-5, "{:?} vs {fk:?}", r.tip[0]);
+        assert!(
+            (r.tip[0][0] - fk[0]).abs() < 1e-5 && (r.tip[0][1] - fk[1]).abs() < 1e-5,
+            "{:?} vs {fk:?}",
+            r.tip[0]
+        );
         // q0 = (π + s, 0, 0): the arm points left, 3 m long.
         assert!((fk[0] - 3.0 * (std::f64::consts::PI + s).cos()).abs() < 1e-9);
         assert!((r.joints[0][0] - (std::f64::consts::PI + s)).abs() < 1e-5);
@@ -809,7 +819,11 @@ mod tests {
         assert_eq!((o.gain().nrows(), o.gain().ncols()), (15, 1));
         assert!(o.gain().iter().all(|g| *g == 0.0));
         assert!((o.covariance()[(3, 3)] - 62_500.0).abs() < 1e-9);
-        let all: Vec<f64> = p.options.iter().flat_map(|o| o.bias().iter().copied()).collect();
+        let all: Vec<f64> = p
+            .options
+            .iter()
+            .flat_map(|o| o.bias().iter().copied())
+            .collect();
         let var = all.iter().map(|b| b * b).sum::<f64>() / all.len() as f64;
         assert!(var.sqrt() > 180.0 && var.sqrt() < 320.0, "{}", var.sqrt());
     }
@@ -822,7 +836,9 @@ mod tests {
         let mut w = t.worker().unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
         let p = t.initial_policy(2, &mut rng).unwrap();
-        let m = t.final_metrics(&mut w, &p, &[true, true], &mut rng).unwrap();
+        let m = t
+            .final_metrics(&mut w, &p, &[true, true], &mut rng)
+            .unwrap();
         let get = |n: &str| m.iter().find(|x| x.name == n).unwrap().value;
         let total = get("leave_one_out_diversity");
         let parts: f64 = (0..3)
