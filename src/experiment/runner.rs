@@ -178,7 +178,7 @@ pub fn run_trial<T: Task>(
         let report = &update.report;
         let live_reports: Vec<_> = report.options.iter().filter(|o| !o.dead).collect();
         let gating = report.gating.as_ref();
-        for o in 0..k {
+        for (o, &gating_probability) in probabilities.iter().enumerate().take(k) {
             let mean_reward = mean_of(
                 fresh
                     .rewards
@@ -195,7 +195,7 @@ pub fn run_trial<T: Task>(
                 iteration,
                 option: o,
                 mean_reward,
-                gating_probability: probabilities[o],
+                gating_probability,
                 effective_samples: r.map_or(batch.len(), |r| r.effective_samples),
                 eta: r.map_or(f64::NAN, |r| r.eta),
                 xi: r.map_or(f64::NAN, |r| r.xi),
