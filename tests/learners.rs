@@ -255,7 +255,7 @@ fn sampled_gating_dual_misses_the_bounds_the_exact_one_meets() {
     let prepared = PreparedBatch::new(&p, &b).unwrap();
     let mut theta = DMatrix::zeros(5, 3);
     for o in 0..5 {
-        theta[(o, 0)] = -1.0 * o as f64;
+        theta[(o, 0)] = -(o as f64);
     }
     let run = |dual| {
         gating_update(

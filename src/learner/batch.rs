@@ -131,7 +131,7 @@ impl PreparedBatch {
         let n = batch.len();
         let k = policy.len();
         let (mean, std) = mean_std(&batch.rewards);
-        let equal = !(std > 1e-14 * mean.abs().max(f64::MIN_POSITIVE));
+        let equal = std.is_nan() || std <= 1e-14 * mean.abs().max(f64::MIN_POSITIVE);
         let rewards = if equal {
             vec![0.0; n]
         } else {

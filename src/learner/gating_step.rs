@@ -265,7 +265,7 @@ pub fn gating_update(
                 - r.iter().copied().fold(f64::INFINITY, f64::min)
         })
         .fold(0.0, f64::max);
-    if !(spread > 1e-9) {
+    if spread.is_nan() || spread <= 1e-9 {
         let unchanged = DMatrix::zeros(option_reward.nrows(), option_reward.ncols());
         let (_, _, h) = directly_updated(old, &unchanged, features, log_gating, 1.0, 0.0);
         report.entropy = h;

@@ -19,6 +19,9 @@ use crate::policy::MixedOptions;
 use crate::{Error, Result};
 use nalgebra::DMatrix;
 
+/// Joint weights (N × K), multipliers (η, θ…, ξ), κ, and whether η and ξ ended at a bound.
+pub type HiRepsWeights = (DMatrix<f64>, Vec<f64>, f64, [bool; 2]);
+
 /// HiREPS hyperparameters.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -99,10 +102,7 @@ impl HiReps {
 
     /// The joint weights p(aᵢ, sᵢ, o) as an N × K matrix summing to one, (η, θ…, ξ), κ and
     /// which of η, ξ ended at a bound.
-    pub fn weights(
-        &self,
-        prepared: &PreparedBatch,
-    ) -> Result<(DMatrix<f64>, Vec<f64>, f64, [bool; 2])> {
+    pub fn weights(&self, prepared: &PreparedBatch) -> Result<HiRepsWeights> {
         let (n, k) = (prepared.n, prepared.k);
         check_epsilon_feasible(self.config.epsilon, n)?;
         let kappa = self.config.kappa.unwrap_or(prepared.observed_entropy);

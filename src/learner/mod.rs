@@ -13,7 +13,7 @@ mod solve;
 
 pub use batch::{Batch, PreparedBatch};
 pub use gating_step::{gating_update, GatingDual, GatingReport};
-pub use hireps::{HiReps, HiRepsConfig};
+pub use hireps::{HiReps, HiRepsConfig, HiRepsWeights};
 pub use lhireps::{LHiReps, LHiRepsConfig, LHiRepsVariant};
 pub use option_step::OptionReport;
 pub use reps::{Reps, RepsConfig};
@@ -185,12 +185,12 @@ pub fn policy_kl(new: &MixedOptions, old: &MixedOptions, prepared: &PreparedBatc
         let phi1: Vec<f64> = prepared.option_features.row(i).iter().copied().collect();
         let phi2: Vec<f64> = prepared.gating_features.row(i).iter().copied().collect();
         new.gating.log_probabilities_into(&phi2, &mut new_log);
-        for o in 0..new.len() {
-            let p = new_log[o].exp();
+        for (o, log_new) in new_log.iter().enumerate() {
+            let p = log_new.exp();
             if p == 0.0 {
                 continue;
             }
-            total += p * (new_log[o] - prepared.log_gating[(i, o)]);
+            total += p * (log_new - prepared.log_gating[(i, o)]);
             total += p * new.options[o].kl_to(&old.options[o], &phi1);
         }
     }

@@ -204,8 +204,8 @@ fn new_log_responsibilities(
     let shift = prepared.log_prior(j) + (n as f64).ln();
     let mut row = vec![0.0; k];
     for i in 0..n {
-        for o in 0..k {
-            row[o] = if o == j {
+        for (o, r) in row.iter_mut().enumerate() {
+            *r = if o == j {
                 log_weights[i] + shift
             } else {
                 prepared.log_responsibilities[(i, o)]
@@ -253,6 +253,7 @@ fn line_search(exponent: &[f64], slope: &[f64], eta: f64, constant_slope: f64) -
 
 /// The ζ update and the p̂ update from a solved dual: returns (ζ, log p̂) for the next solve
 /// and the largest change of p̂.
+#[allow(clippy::too_many_arguments)]
 fn zeta_and_hat_update(
     prepared: &PreparedBatch,
     j: usize,

@@ -47,7 +47,7 @@ pub fn weighted_gaussian_fit(
     ridge: f64,
 ) -> Option<GaussianFit> {
     let total: f64 = weights.iter().sum();
-    if !(total > 0.0) || !total.is_finite() {
+    if total.is_nan() || total <= 0.0 || !total.is_finite() {
         return None;
     }
     let w: Vec<f64> = weights.iter().map(|w| w / total).collect();
