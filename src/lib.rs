@@ -15,4 +15,14 @@ pub use error::{Error, Result};
 /// The types most programs need.
 pub mod prelude {
     pub use crate::error::{Error, Result};
+    pub use crate::experiment::{
+        run_experiment, run_trial, NoObserver, Observer, Output, RunConfig,
+    };
+    pub use crate::learner::{
+        Algorithm, Batch, HiRepsConfig, LHiRepsConfig, LHiRepsVariant, Learner, RepsConfig, Update,
+    };
+    pub use crate::policy::{Features, LinearGaussian, MixedOptions, SoftmaxGating};
+    pub use crate::task::{
+        Evaluation, GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig, Task,
+    };
 }
