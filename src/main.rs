@@ -133,6 +133,14 @@ fn train<T: versatile::task::Task>(
         progress: !args.quiet,
     };
     let result = run_experiment(task, &task_json, &config, &output, &NoObserver)?;
+    if result.resumed_trials > 0 {
+        eprintln!(
+            "resumed: {} of {} trials were already finished in {} and were not run again",
+            result.resumed_trials,
+            config.trials,
+            out.display()
+        );
+    }
     println!(
         "{}",
         serde_json::to_string_pretty(&result.summary).unwrap_or_default()

@@ -36,7 +36,7 @@ pub struct NoObserver;
 impl Observer for NoObserver {}
 
 /// Everything one trial produced.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone)]
 pub struct TrialResult {
     /// Trial index.
     pub trial: usize,
@@ -311,6 +311,8 @@ pub struct ExperimentResult {
     pub trials: Vec<TrialResult>,
     /// The summary.
     pub summary: Summary,
+    /// Trials loaded from a previous run's files instead of being run (`Output::resume`).
+    pub resumed_trials: usize,
 }
 
 /// Summarises trials: mean ± std of each final metric.
@@ -366,8 +368,55 @@ struct RunRecord<'a> {
     crate_version: &'static str,
 }
 
-fn trial_path(dir: &Path, trial: usize) -> PathBuf {
-    dir.join("trials").join(format!("trial-{trial:03}.json"))
+fn trial_path(dir: &Path, trial: usize, suffix: &str) -> PathBuf {
+    dir.join("trials").join(format!("trial-{trial:03}{suffix}"))
+}
+
+/// The part of a trial kept as JSON; its rows go to CSV files beside it (CSV keeps NaN and
+/// every bit of an f64).
+#[derive(Serialize, Deserialize)]
+struct TrialRecord {
+    trial: usize,
+    policy: MixedOptions,
+    final_metrics: Vec<Metric>,
+}
+
+/// Writes a finished trial: the two CSV files first, the JSON last, so that a JSON file marks a
+/// complete trial.
+fn save_trial(dir: &Path, result: &TrialResult) -> Result<()> {
+    let t = result.trial;
+    write_atomic(&trial_path(dir, t, ".metrics.csv"), &to_csv(&result.rows)?)?;
+    write_atomic(
+        &trial_path(dir, t, ".options.csv"),
+        &to_csv(&result.option_rows)?,
+    )?;
+    let record = TrialRecord {
+        trial: t,
+        policy: result.policy.clone(),
+        final_metrics: result.final_metrics.clone(),
+    };
+    write_atomic(&trial_path(dir, t, ".json"), &to_json(&record, "trial")?)
+}
+
+/// A trial written by [`save_trial`], if complete and readable.
+fn load_trial(dir: &Path, trial: usize) -> Option<TrialResult> {
+    let record: TrialRecord =
+        serde_json::from_slice(&std::fs::read(trial_path(dir, trial, ".json")).ok()?).ok()?;
+    fn read_csv<T: serde::de::DeserializeOwned>(path: PathBuf) -> Option<Vec<T>> {
+        let mut r = csv::Reader::from_path(path).ok()?;
+        r.deserialize()
+            .collect::<std::result::Result<Vec<T>, _>>()
+            .ok()
+    }
+    let rows: Vec<MetricsRow> = read_csv(trial_path(dir, trial, ".metrics.csv"))?;
+    let option_rows: Vec<OptionRow> = read_csv(trial_path(dir, trial, ".options.csv"))?;
+    (record.trial == trial).then_some(TrialResult {
+        trial,
+        rows,
+        option_rows,
+        policy: record.policy,
+        final_metrics: record.final_metrics,
+    })
 }
 
 /// Runs every trial (in parallel, one task worker per thread), writing each trial's results as
@@ -429,22 +478,21 @@ pub fn run_experiment<T: Task>(
         bar: &bar,
         inner: observer,
     };
+    let resumed = std::sync::atomic::AtomicUsize::new(0);
     let trials: Vec<TrialResult> = (0..config.trials)
         .into_par_iter()
         .map(|t| {
             if let (Some(dir), true) = (&output.dir, output.resume) {
-                let path = trial_path(dir, t);
-                if let Ok(bytes) = std::fs::read(&path) {
-                    if let Ok(done) = serde_json::from_slice::<TrialResult>(&bytes) {
-                        bar.inc(config.iterations as u64);
-                        observer.trial_done(&done);
-                        return Ok(done);
-                    }
+                if let Some(done) = load_trial(dir, t) {
+                    resumed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    bar.inc(config.iterations as u64);
+                    observer.trial_done(&done);
+                    return Ok(done);
                 }
             }
             let result = run_trial(task, config, t, &counting)?;
             if let Some(dir) = &output.dir {
-                write_atomic(&trial_path(dir, t), &to_json(&result, "trial")?)?;
+                save_trial(dir, &result)?;
             }
             Ok(result)
         })
@@ -460,5 +508,9 @@ pub fn run_experiment<T: Task>(
         write_atomic(&dir.join("policies.json"), &to_json(&policies, "policies")?)?;
         write_atomic(&dir.join("summary.json"), &to_json(&summary, "summary")?)?;
     }
-    Ok(ExperimentResult { trials, summary })
+    Ok(ExperimentResult {
+        trials,
+        summary,
+        resumed_trials: resumed.into_inner(),
+    })
 }

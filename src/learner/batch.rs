@@ -2,7 +2,7 @@
 
 use nalgebra::DMatrix;
 
-use crate::math::{entropy, log_sum_exp, mean_std};
+use crate::math::{log_sum_exp, mean_std};
 use crate::policy::MixedOptions;
 use crate::{Error, Result};
 
@@ -143,32 +143,35 @@ impl PreparedBatch {
         let bias = usize::from(policy.gating_features.has_bias());
         let mut option_features = DMatrix::zeros(n, d1);
         let mut gating_features = DMatrix::zeros(n, d2);
-        let mut log_gating = DMatrix::zeros(n, k);
-        let mut log_responsibilities = DMatrix::zeros(n, k);
-        let mut buf = Vec::with_capacity(k);
+        let mut buf = Vec::with_capacity(d1.max(d2));
         for i in 0..n {
-            let s = batch.context(i);
-            let a: Vec<f64> = batch.actions.row(i).iter().copied().collect();
-            let phi1 = policy.option_features.of(&s);
-            let phi2 = policy.gating_features.of(&s);
-            for (j, v) in phi1.iter().enumerate() {
-                option_features[(i, j)] = *v;
-            }
-            for (j, v) in phi2.iter().enumerate() {
-                gating_features[(i, j)] = *v;
-            }
-            policy.gating.log_probabilities_into(&phi2, &mut buf);
-            for o in 0..k {
-                log_gating[(i, o)] = buf[o];
-            }
-            let resp = policy.log_responsibilities(&s, &a);
-            for o in 0..k {
-                log_responsibilities[(i, o)] = resp[o];
+            let s: &[f64] = &batch.context(i);
+            buf.clear();
+            policy.option_features.extend(s, &mut buf);
+            option_features.row_mut(i).copy_from_slice(&buf);
+            buf.clear();
+            policy.gating_features.extend(s, &mut buf);
+            gating_features.row_mut(i).copy_from_slice(&buf);
+        }
+        let log_gating = policy.gating.log_probabilities_batch(&gating_features);
+        // log q(o|s,a) ∝ log q(o|s) + log q(a|s,o), normalised per sample in log space.
+        let mut log_responsibilities = log_gating.clone();
+        for (o, option) in policy.options.iter().enumerate() {
+            let dens = option.log_densities(&option_features, &batch.actions);
+            for (v, d) in log_responsibilities.column_mut(o).iter_mut().zip(dens) {
+                *v += d;
             }
         }
+        for mut row in log_responsibilities.row_iter_mut() {
+            let max = row.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let lse = max + row.iter().map(|v| (v - max).exp()).sum::<f64>().ln();
+            row.apply(|v| *v = (*v - lse).max(crate::policy::LOG_PROBABILITY_FLOOR));
+        }
         let responsibilities = log_responsibilities.map(f64::exp);
-        let observed_entropy = (0..n)
-            .map(|i| entropy(&responsibilities.row(i).iter().copied().collect::<Vec<_>>()))
+        let observed_entropy = -responsibilities
+            .iter()
+            .zip(log_responsibilities.iter())
+            .map(|(q, l)| q * l)
             .sum::<f64>()
             / n as f64;
         let baseline_features = gating_features.columns(bias, d2 - bias).into_owned();

@@ -328,3 +328,86 @@ pub fn gating_update(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learner::test_support::prepared;
+    use crate::learner::PreparedBatch;
+
+    fn rewards() -> DMatrix<f64> {
+        DMatrix::from_fn(3, 3, |o, c| (o as f64 - 1.0) * (1.0 + c as f64) * 0.7)
+    }
+
+    /// The thesis's duals written out directly, in (η, β).
+    fn direct(
+        p: &PreparedBatch,
+        theta: &DMatrix<f64>,
+        eta: f64,
+        beta: f64,
+        alpha: f64,
+        dual: GatingDual,
+    ) -> f64 {
+        let tau = eta + beta;
+        let r = |i: usize, o: usize| -> f64 {
+            (0..3)
+                .map(|c| theta[(o, c)] * p.gating_features[(i, c)])
+                .sum()
+        };
+        let n = p.n as f64;
+        let body = match dual {
+            GatingDual::Exact => {
+                (0..p.n)
+                    .map(|i| {
+                        (0..p.k)
+                            .map(|o| {
+                                (p.log_gating[(i, o)] * eta / tau).exp() * (r(i, o) / tau).exp()
+                            })
+                            .sum::<f64>()
+                            .ln()
+                    })
+                    .sum::<f64>()
+                    / n
+            }
+            GatingDual::Sampled => {
+                let opts: Vec<usize> = (0..p.n).map(|i| i % p.k).collect();
+                ((0..p.n)
+                    .map(|i| {
+                        (-beta / tau * p.log_gating[(i, opts[i])]).exp()
+                            * (r(i, opts[i]) / tau).exp()
+                    })
+                    .sum::<f64>()
+                    / n)
+                    .ln()
+            }
+        };
+        tau * body + eta * 0.5 - alpha * beta
+    }
+
+    #[test]
+    fn both_duals_match_the_thesis_and_their_derivatives() {
+        let p = prepared(3, 150, 4);
+        let theta = rewards();
+        let options: Vec<usize> = (0..p.n).map(|i| i % p.k).collect();
+        for dual in [GatingDual::Exact, GatingDual::Sampled] {
+            let problem = build(
+                &p.gating_features,
+                &theta,
+                &p.log_gating,
+                &options,
+                0.5,
+                0.6,
+                dual,
+            );
+            for (eta, beta) in [(0.7, 0.3), (2.0, 0.05)] {
+                let value = problem.evaluate(eta + beta, &[beta]).unwrap().value;
+                let expected = direct(&p, &theta, eta, beta, 0.6, dual);
+                assert!(
+                    (value - expected).abs() < 1e-10,
+                    "{dual:?}: {value} vs {expected}"
+                );
+                crate::learner::test_support::check_derivatives(&problem, &[eta + beta, beta]);
+            }
+        }
+    }
+}

@@ -181,6 +181,12 @@ pub(crate) fn check_positive(name: &'static str, value: f64) -> Result<()> {
 pub fn policy_kl(new: &MixedOptions, old: &MixedOptions, prepared: &PreparedBatch) -> f64 {
     let mut total = 0.0;
     let mut new_log = Vec::new();
+    let terms: Vec<_> = new
+        .options
+        .iter()
+        .zip(&old.options)
+        .map(|(n, o)| n.kl_terms(o))
+        .collect();
     for i in 0..prepared.n {
         let phi1: Vec<f64> = prepared.option_features.row(i).iter().copied().collect();
         let phi2: Vec<f64> = prepared.gating_features.row(i).iter().copied().collect();
@@ -191,7 +197,7 @@ pub fn policy_kl(new: &MixedOptions, old: &MixedOptions, prepared: &PreparedBatc
                 continue;
             }
             total += p * (log_new - prepared.log_gating[(i, o)]);
-            total += p * new.options[o].kl_to(&old.options[o], &phi1);
+            total += p * terms[o].at(&phi1);
         }
     }
     total / prepared.n as f64

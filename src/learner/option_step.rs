@@ -450,3 +450,92 @@ pub(crate) fn option_step(
     report.inner_iterations = inner;
     Ok(OptionStep { weights, report })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learner::test_support::{check_derivatives, prepared};
+
+    /// The EM option dual written out from appendix A.2 (p̂ = p̃ = q(o|s,a), ζ = 0).
+    fn direct(p: &PreparedBatch, j: usize, kappa: f64, eta: f64, theta: &[f64], xi: f64) -> f64 {
+        let q = &p.responsibilities;
+        let qj: f64 = q.column(j).mean();
+        let n = p.n as f64;
+        let phi_hat = p.weighted_baseline_mean(&q.column(j).iter().copied().collect::<Vec<_>>());
+        let baseline = |i: usize| -> f64 {
+            p.baseline_features
+                .row(i)
+                .iter()
+                .zip(theta)
+                .map(|(f, t)| f * t)
+                .sum()
+        };
+        let inner: f64 = (0..p.n)
+            .map(|i| {
+                q[(i, j)] / qj
+                    * ((p.rewards[i] - baseline(i) + qj * xi * q[(i, j)].ln()) / eta).exp()
+            })
+            .sum::<f64>()
+            / n;
+        let others: f64 = (0..p.n)
+            .map(|i| {
+                (0..p.k)
+                    .filter(|&o| o != j)
+                    .map(|o| q[(i, o)] * q[(i, o)].ln())
+                    .sum::<f64>()
+            })
+            .sum::<f64>()
+            / n;
+        let linear: f64 = theta.iter().zip(&phi_hat).map(|(t, f)| t * f).sum();
+        eta * inner.ln() + 0.5 * eta + xi * kappa + linear + xi * others
+    }
+
+    #[test]
+    fn em_dual_matches_appendix_a2_and_finite_differences() {
+        let p = prepared(3, 200, 2);
+        let log_hat: Vec<f64> = p.log_responsibilities.transpose().iter().copied().collect();
+        for j in 0..3 {
+            let problem = build(&p, j, 0.8, 0.5, 0.0, &log_hat, None);
+            let x = [0.6, 0.3, -0.2, 0.4];
+            let value = problem.evaluate(x[0], &x[1..]).unwrap().value;
+            let expected = direct(&p, j, 0.8, x[0], &x[1..3], x[3]);
+            assert!(
+                (value - expected).abs() < 1e-10,
+                "option {j}: {value} vs {expected}"
+            );
+            check_derivatives(&problem, &x);
+        }
+    }
+
+    #[test]
+    fn non_em_dual_derivatives_with_zeta() {
+        let p = prepared(3, 120, 3);
+        let log_hat: Vec<f64> = p.log_responsibilities.transpose().iter().copied().collect();
+        let zeta: Vec<f64> = (0..p.n * p.k)
+            .map(|i| ((i % 7) as f64 - 3.0) * 0.1)
+            .collect();
+        let problem = build(&p, 1, 0.8, 0.5, 0.0, &log_hat, Some(&zeta));
+        check_derivatives(&problem, &[0.9, 0.1, 0.2, 0.3]);
+    }
+
+    #[test]
+    fn zeta_line_search_is_exact() {
+        // G(t) = η LSE(e + t s/η) + t c is convex; the returned t zeroes G' inside (0, 1).
+        let exponent = [0.0, -0.5, 0.3, -1.0];
+        let slope = [1.0, -2.0, 0.5, 3.0];
+        let (eta, c) = (0.7, -1.0);
+        let t = line_search(&exponent, &slope, eta, c);
+        let g = |t: f64| {
+            let y: Vec<f64> = exponent
+                .iter()
+                .zip(&slope)
+                .map(|(e, s)| e + t * s / eta)
+                .collect();
+            eta * log_sum_exp(&y) + t * c
+        };
+        assert!(t > 0.0 && t < 1.0, "{t}");
+        for dt in [-1e-3, 1e-3] {
+            assert!(g(t + dt) >= g(t) - 1e-12);
+        }
+    }
+}

@@ -47,6 +47,18 @@ impl SoftmaxGating {
             .for_each(|v| *v = (*v - lse).max(LOG_PROBABILITY_FLOOR));
     }
 
+    /// log π(o|sᵢ) for every row of `features` (N × d₂): an N × K matrix.
+    #[must_use]
+    pub fn log_probabilities_batch(&self, features: &DMatrix<f64>) -> DMatrix<f64> {
+        let mut scores = features * self.parameters.transpose();
+        for mut row in scores.row_iter_mut() {
+            let max = row.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let lse = max + row.iter().map(|v| (v - max).exp()).sum::<f64>().ln();
+            row.apply(|v| *v = (*v - lse).max(LOG_PROBABILITY_FLOOR));
+        }
+        scores
+    }
+
     /// log π(o|s) as a new vector.
     #[must_use]
     pub fn log_probabilities(&self, features: &[f64]) -> Vec<f64> {

@@ -1,6 +1,6 @@
 //! The linear-Gaussian option policy N(a | b + A φ₁(s), Σ).
 
-use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
+use nalgebra::{Cholesky, DMatrix, DVector};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
@@ -39,6 +39,35 @@ impl From<LinearGaussian> for LinearGaussianData {
             gain: p.gain,
             covariance: p.covariance,
         }
+    }
+}
+
+/// KL(p(·|s) ‖ q(·|s)) between two linear-Gaussian options, with the parts that do not depend
+/// on s precomputed ([`LinearGaussian::kl_terms`]).
+#[derive(Debug, Clone)]
+pub struct KlTerms {
+    constant: f64,
+    /// L_q⁻¹ [b_q − b_p, A_q − A_p].
+    whitened_gap: DMatrix<f64>,
+}
+
+impl KlTerms {
+    /// The KL at features φ₁(s).
+    #[must_use]
+    pub fn at(&self, features: &[f64]) -> f64 {
+        let g = &self.whitened_gap;
+        let maha: f64 = (0..g.nrows())
+            .map(|r| {
+                let v = g[(r, 0)]
+                    + features
+                        .iter()
+                        .enumerate()
+                        .map(|(j, f)| g[(r, j + 1)] * f)
+                        .sum::<f64>();
+                v * v
+            })
+            .sum();
+        self.constant + 0.5 * maha
     }
 }
 
@@ -178,18 +207,56 @@ impl LinearGaussian {
         -0.5 * (d as f64 * LN_2PI + self.log_det + r.norm_squared())
     }
 
+    /// log N(aᵢ | b + A φ₁(sᵢ), Σ) for every row of `features` (N × d₁) and `actions` (N × d),
+    /// in one matrix product and one triangular solve.
+    #[must_use]
+    pub fn log_densities(&self, features: &DMatrix<f64>, actions: &DMatrix<f64>) -> Vec<f64> {
+        let d = self.action_dim();
+        // Residuals as columns: (a − b − Aφ)ᵀ, d × N.
+        let mut residual = actions.transpose();
+        for mut col in residual.column_iter_mut() {
+            col -= &self.bias;
+        }
+        if self.feature_dim() > 0 {
+            residual.gemm(-1.0, &self.gain, &features.transpose(), 1.0);
+        }
+        self.cholesky.solve_lower_triangular_mut(&mut residual);
+        let constant = d as f64 * LN_2PI + self.log_det;
+        residual
+            .column_iter()
+            .map(|c| -0.5 * (constant + c.norm_squared()))
+            .collect()
+    }
+
     /// KL(self(·|s) ‖ other(·|s)) at the features φ₁(s).
     #[must_use]
     pub fn kl_to(&self, other: &Self, features: &[f64]) -> f64 {
-        let d = self.action_dim() as f64;
-        let chol_other = Cholesky::<f64, Dyn>::new(other.covariance.clone());
-        let Some(chol_other) = chol_other else {
-            return f64::INFINITY;
+        self.kl_terms(other).at(features)
+    }
+
+    /// The context-independent parts of KL(self(·|s) ‖ other(·|s)), so that evaluating it over a
+    /// batch costs one small triangular product per context instead of a factorisation.
+    #[must_use]
+    pub fn kl_terms(&self, other: &Self) -> KlTerms {
+        let d = self.action_dim();
+        let l = &other.cholesky;
+        let solve = |m: &DMatrix<f64>| {
+            l.solve_lower_triangular(m)
+                .unwrap_or_else(|| DMatrix::from_element(m.nrows(), m.ncols(), f64::INFINITY))
         };
-        let trace = chol_other.solve(&self.covariance).trace();
-        let diff = other.mean(features) - self.mean(features);
-        let maha = diff.dot(&chol_other.solve(&diff));
-        0.5 * (trace + maha - d + other.log_det - self.log_det)
+        // tr(Σ₀⁻¹Σ₁) = ‖L₀⁻¹ L₁‖²_F.
+        let trace = solve(&self.cholesky).norm_squared();
+        let mut mean_gap = DMatrix::zeros(d, 1 + self.feature_dim());
+        mean_gap
+            .column_mut(0)
+            .copy_from(&(&other.bias - &self.bias));
+        mean_gap
+            .columns_mut(1, self.feature_dim())
+            .copy_from(&(&other.gain - &self.gain));
+        KlTerms {
+            constant: 0.5 * (trace - d as f64 + other.log_det - self.log_det),
+            whitened_gap: solve(&mean_gap),
+        }
     }
 
     /// Refits the option by weighted maximum likelihood on rows `φ₁(sᵢ)` / `aᵢ` with weights `wᵢ`.

@@ -7,5 +7,5 @@ mod mixed;
 
 pub use features::Features;
 pub use gating::{SoftmaxGating, LOG_PROBABILITY_FLOOR};
-pub use linear_gaussian::LinearGaussian;
+pub use linear_gaussian::{KlTerms, LinearGaussian};
 pub use mixed::MixedOptions;

@@ -95,6 +95,20 @@ pub trait Task: Sync {
 pub struct Metric {
     /// Column name in results.
     pub name: std::borrow::Cow<'static, str>,
-    /// Value.
+    /// Value (NaN is written as `null` in JSON and read back as NaN).
+    #[serde(serialize_with = "nan_as_null", deserialize_with = "null_as_nan")]
     pub value: f64,
+}
+
+fn nan_as_null<S: serde::Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+    if v.is_finite() {
+        s.serialize_f64(*v)
+    } else {
+        s.serialize_none()
+    }
+}
+
+fn null_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    let v: Option<f64> = serde::Deserialize::deserialize(d)?;
+    Ok(v.unwrap_or(f64::NAN))
 }
