@@ -43,6 +43,9 @@ pub struct LHiRepsConfig {
     pub gating_dual: GatingDual,
     /// Non-EM alternations of (dual, ζ line search, p̂ update) per option. Default 10.
     pub non_em_iterations: usize,
+    /// The non-EM alternations stop when no responsibility p̂(o|s,a) moved by more than this.
+    /// Default 1e-4.
+    pub non_em_tolerance: f64,
     /// How often κ may be raised when the entropy bound cannot be met. Default 20.
     pub kappa_retries: usize,
     /// Ridge on θ (standardised rewards). Default 1e-9.
@@ -61,6 +64,7 @@ impl Default for LHiRepsConfig {
             alpha: None,
             gating_dual: GatingDual::Exact,
             non_em_iterations: 10,
+            non_em_tolerance: 1e-4,
             kappa_retries: 20,
             baseline_ridge: 1e-9,
             fit: FitConfig::default(),
@@ -86,6 +90,7 @@ impl LHiRepsConfig {
                 "the non-EM variant needs at least 1 alternation",
             ));
         }
+        check_positive("non_em_tolerance", self.non_em_tolerance)?;
         super::check_non_negative("baseline_ridge", self.baseline_ridge)?;
         self.fit.validate()
     }

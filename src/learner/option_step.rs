@@ -218,37 +218,60 @@ fn new_log_responsibilities(
     }
 }
 
-/// The exact minimiser over t ∈ [0, 1] of the (convex) dual along ζ + t·d at fixed (η, θ, ξ).
+/// The exact minimiser over t ∈ [0, 1] of the (convex) dual along ζ + t·d at fixed (η, θ, ξ):
+/// `G(t) = η LSE(eᵢ + t sᵢ/η) + t c`, by Newton's method safeguarded with bisection
+/// (G'' = Var_w(s)/η ≥ 0).
 fn line_search(exponent: &[f64], slope: &[f64], eta: f64, constant_slope: f64) -> f64 {
-    let derivative = |t: f64| -> f64 {
-        let y: Vec<f64> = exponent
-            .iter()
-            .zip(slope)
-            .map(|(e, s)| e + t * s / eta)
-            .collect();
-        let lse = log_sum_exp(&y);
-        y.iter()
-            .zip(slope)
-            .map(|(y, s)| (y - lse).exp() * s)
-            .sum::<f64>()
-            + constant_slope
+    let mut y = vec![0.0; exponent.len()];
+    // (G'(t), G''(t)).
+    let mut derivatives = |t: f64| -> (f64, f64) {
+        for ((y, e), s) in y.iter_mut().zip(exponent).zip(slope) {
+            *y = e + t * s / eta;
+        }
+        let max = y.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let (mut sum, mut first, mut second) = (0.0, 0.0, 0.0);
+        for (y, s) in y.iter().zip(slope) {
+            let w = (y - max).exp();
+            sum += w;
+            first += w * s;
+            second += w * s * s;
+        }
+        let mean = first / sum;
+        (
+            mean + constant_slope,
+            (second / sum - mean * mean).max(0.0) / eta,
+        )
     };
-    if derivative(0.0) >= 0.0 {
+    let (d0, _) = derivatives(0.0);
+    if d0 >= 0.0 {
         return 0.0;
     }
-    if derivative(1.0) <= 0.0 {
+    let (d1, _) = derivatives(1.0);
+    if d1 <= 0.0 {
         return 1.0;
     }
-    let (mut lo, mut hi) = (0.0, 1.0);
-    for _ in 0..40 {
-        let mid = 0.5 * (lo + hi);
-        if derivative(mid) < 0.0 {
-            lo = mid;
+    let (mut lo, mut hi, mut t) = (0.0, 1.0, 0.5);
+    for _ in 0..60 {
+        let (d, dd) = derivatives(t);
+        if d.abs() < 1e-13 {
+            break;
+        }
+        if d < 0.0 {
+            lo = t;
         } else {
-            hi = mid;
+            hi = t;
+        }
+        let newton = if dd > 0.0 { t - d / dd } else { f64::NAN };
+        t = if newton > lo && newton < hi {
+            newton
+        } else {
+            0.5 * (lo + hi)
+        };
+        if hi - lo < 1e-14 {
+            break;
         }
     }
-    0.5 * (lo + hi)
+    t
 }
 
 /// The ζ update and the p̂ update from a solved dual: returns (ζ, log p̂) for the next solve
@@ -433,7 +456,7 @@ pub(crate) fn option_step(
                     break;
                 }
             }
-            if change < 1e-6 {
+            if change < config.non_em_tolerance {
                 break;
             }
         }

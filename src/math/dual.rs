@@ -178,22 +178,30 @@ impl DualProblem {
         for g in &self.groups {
             exponent.clear();
             exponent.extend((g.start..g.end).map(|k| self.base[k] + offsets[k] / eta));
-            let Some(top) = (0..exponent.len())
-                .filter(|&i| exponent[i].is_finite() || exponent[i] == f64::INFINITY)
-                .max_by(|&a, &b| exponent[a].total_cmp(&exponent[b]))
-            else {
-                continue; // a group without mass contributes nothing
-            };
-            let reference = offsets[g.start + top];
-            for (idx, k) in (g.start..g.end).enumerate() {
-                exponent[idx] = self.base[k] + (offsets[k] - reference) / eta;
+            // One pass for the largest exponent, one exp per atom: w_k = exp(e_k − e_top)/Σ.
+            let (mut top, mut top_value) = (usize::MAX, f64::NEG_INFINITY);
+            for (i, e) in exponent.iter().enumerate() {
+                if *e > top_value {
+                    top = i;
+                    top_value = *e;
+                }
             }
-            let lse = super::log_sum_exp(&exponent);
+            if top == usize::MAX {
+                continue; // a group without mass contributes nothing
+            }
+            if !top_value.is_finite() {
+                return None;
+            }
+            let reference = offsets[g.start + top];
+            weight.clear();
+            weight.extend(exponent.iter().map(|e| (e - top_value).exp()));
+            let sum: f64 = weight.iter().sum();
+            weight.iter_mut().for_each(|w| *w /= sum);
+            // LSE_k(m_k + (c_k − c_ref)/η) = m_top + log Σ.
+            let lse = self.base[g.start + top] + sum.ln();
             if !lse.is_finite() {
                 return None;
             }
-            weight.clear();
-            weight.extend(exponent.iter().map(|e| (e - lse).exp()));
             mean_j.iter_mut().for_each(|x| *x = 0.0);
             let mut mean_d = 0.0;
             for (idx, k) in (g.start..g.end).enumerate() {
