@@ -1,0 +1,221 @@
+//! The reaching task's configuration (SPEC.md §3 defaults).
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use crate::dmp::DmpConfig;
+use crate::policy::Features;
+use crate::robot::SimConfig;
+use crate::{Error, Result};
+
+/// The reaching points that must be passed after one control step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ViaPoint {
+    /// The tip is measured after this many control steps (1 ..= DMP steps).
+    pub step: usize,
+    /// Candidate positions (plane coordinates, m); the cost uses the nearest one.
+    pub points: Vec<[f64; 2]>,
+}
+
+/// The task's parameters. Defaults: SPEC.md §3.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReachTaskConfig {
+    /// The arm. Default `robots/planar_3link.urdf`; a relative path that does not exist from the
+    /// working directory is also looked up in the crate's source directory.
+    pub urdf: PathBuf,
+    /// Context s ~ U(lo, hi). Default (−0.5, 0.5).
+    pub context_range: (f64, f64),
+    /// First joint's start angle before the context is added: q₀ = (start_angle + s, 0, …).
+    /// Default π (pointing left).
+    pub start_angle: f64,
+    /// DMP goal, one entry per joint; empty = all zeros (pointing right). Default empty.
+    pub goal: Vec<f64>,
+    /// The movement primitive. Default: 100 steps of 0.01 s, 5 basis functions per joint.
+    pub dmp: DmpConfig,
+    /// Via points. Default P50 = {(−1, 2), (0, 2.5), (1, 2)}, P100 = {(2.5, 1), (2.5, −1)}.
+    pub via_points: Vec<ViaPoint>,
+    /// Weight of the squared via-point distances. Default 1e4.
+    pub via_point_weight: f64,
+    /// Weight of Σ_t ‖q̈_ref‖² dt. Default 1.
+    pub acceleration_weight: f64,
+    /// Simulator (backend, gravity, gains). Default rapier, no gravity, Kp 200, Kd 20, dt 0.01.
+    pub sim: SimConfig,
+    /// Initial option standard deviation: b ~ N(0, σ²I), Σ = σ²I, A = 0. Default 250.
+    pub initial_std: f64,
+    /// Option features φ₁(s). Default s.
+    pub option_features: Features,
+    /// Gating / baseline features φ₂(s). Default (1, s, s²).
+    pub gating_features: Features,
+    /// Samples per option in the leave-one-out diversity evaluation. Default 20.
+    pub diversity_samples: usize,
+    /// Index into `via_points` of the set whose points the diversity metric removes in turn.
+    /// Default 0 (the time-50 points).
+    pub diversity_via_point: usize,
+}
+
+impl Default for ReachTaskConfig {
+    fn default() -> Self {
+        Self {
+            urdf: PathBuf::from("robots/planar_3link.urdf"),
+            context_range: (-0.5, 0.5),
+            start_angle: std::f64::consts::PI,
+            goal: Vec::new(),
+            dmp: DmpConfig::default(),
+            via_points: vec![
+                ViaPoint {
+                    step: 50,
+                    points: vec![[-1.0, 2.0], [0.0, 2.5], [1.0, 2.0]],
+                },
+                ViaPoint {
+                    step: 100,
+                    points: vec![[2.5, 1.0], [2.5, -1.0]],
+                },
+            ],
+            via_point_weight: 1e4,
+            acceleration_weight: 1.0,
+            sim: SimConfig::default(),
+            initial_std: 250.0,
+            option_features: Features::Linear,
+            gating_features: Features::Quadratic,
+            diversity_samples: 20,
+            diversity_via_point: 0,
+        }
+    }
+}
+
+impl ReachTaskConfig {
+    /// The same task with point `point` of via-point set `set` removed (a damage scenario).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] if the set or the point does not exist, or if it is the set's
+    /// last point.
+    pub fn without_point(&self, set: usize, point: usize) -> Result<Self> {
+        let mut config = self.clone();
+        let Some(via) = config.via_points.get_mut(set) else {
+            return Err(Error::invalid(
+                "via_points",
+                set,
+                format!("only {} via-point sets", self.via_points.len()),
+            ));
+        };
+        if point >= via.points.len() {
+            return Err(Error::invalid(
+                "via_points.points",
+                point,
+                format!("set {set} has {} points", via.points.len()),
+            ));
+        }
+        if via.points.len() == 1 {
+            return Err(Error::invalid(
+                "via_points.points",
+                point,
+                "cannot remove a set's last point",
+            ));
+        }
+        via.points.remove(point);
+        Ok(config)
+    }
+
+    /// Checks every value that does not need the URDF (see [`ReachTask::new`] for the rest).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming the first bad setting.
+    pub fn validate(&self) -> Result<()> {
+        let (lo, hi) = self.context_range;
+        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+            return Err(Error::invalid(
+                "context_range",
+                format!("({lo}, {hi})"),
+                "finite with lo < hi",
+            ));
+        }
+        if !self.start_angle.is_finite() {
+            return Err(Error::invalid(
+                "start_angle",
+                self.start_angle,
+                "must be finite",
+            ));
+        }
+        if self.goal.iter().any(|g| !g.is_finite()) {
+            return Err(Error::invalid(
+                "goal",
+                format!("{:?}", self.goal),
+                "must be finite",
+            ));
+        }
+        self.dmp.validate()?;
+        self.sim.validate()?;
+        if (self.sim.dt - self.dmp.dt).abs() > 1e-12 * self.dmp.dt {
+            return Err(Error::invalid(
+                "sim.dt",
+                self.sim.dt,
+                format!("must equal the DMP's dt = {}", self.dmp.dt),
+            ));
+        }
+        if self.via_points.is_empty() {
+            return Err(Error::invalid("via_points", "[]", "at least one via point"));
+        }
+        for via in &self.via_points {
+            if via.step == 0 || via.step > self.dmp.steps {
+                return Err(Error::invalid(
+                    "via_points.step",
+                    via.step,
+                    format!("must be in 1..={} (the DMP's steps)", self.dmp.steps),
+                ));
+            }
+            if via.points.is_empty() {
+                return Err(Error::invalid(
+                    "via_points.points",
+                    format!("step {}: []", via.step),
+                    "at least one point per via point",
+                ));
+            }
+            if via.points.iter().flatten().any(|v| !v.is_finite()) {
+                return Err(Error::invalid(
+                    "via_points.points",
+                    format!("{:?}", via.points),
+                    "must be finite",
+                ));
+            }
+        }
+        if !(self.via_point_weight.is_finite() && self.via_point_weight >= 0.0) {
+            return Err(Error::invalid(
+                "via_point_weight",
+                self.via_point_weight,
+                "must be finite and ≥ 0",
+            ));
+        }
+        if !(self.acceleration_weight.is_finite() && self.acceleration_weight >= 0.0) {
+            return Err(Error::invalid(
+                "acceleration_weight",
+                self.acceleration_weight,
+                "must be finite and ≥ 0",
+            ));
+        }
+        if !(self.initial_std.is_finite() && self.initial_std > 0.0) {
+            return Err(Error::invalid(
+                "initial_std",
+                self.initial_std,
+                "must be finite and > 0",
+            ));
+        }
+        if self.diversity_samples == 0 {
+            return Err(Error::invalid(
+                "diversity_samples",
+                0,
+                "at least one sample",
+            ));
+        }
+        if self.diversity_via_point >= self.via_points.len() {
+            return Err(Error::invalid(
+                "diversity_via_point",
+                self.diversity_via_point,
+                format!("only {} via-point sets", self.via_points.len()),
+            ));
+        }
+        Ok(())
+    }
+}

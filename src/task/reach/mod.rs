@@ -1,0 +1,483 @@
+//! The reaching task (thesis §5.2, SPEC.md §3): a planar arm swings from pointing left to
+//! pointing right and must pass near one of several reaching points at given times.
+//!
+//! An action is the joint-major weight vector of a [`Dmp`]; the DMP's reference is tracked by a
+//! simulated arm ([`ArmSimulator`], rapier or analytic) and the reward is
+//!
+//! R = −w_via · Σ_k min_{p∈P_k} ‖tip_k − p‖² − w_acc · Σ_t ‖q̈_ref,t‖² dt,
+//!
+//! where tip_k is the simulated tip position after step k (SPEC: k ∈ {50, 100}).
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{DMatrix, DVector};
+use rand::{Rng, RngExt};
+use serde::Serialize;
+
+use super::{Evaluation, Metric, RewardTerm, Task};
+use crate::dmp::{Dmp, Trajectory};
+use crate::policy::{LinearGaussian, MixedOptions};
+use crate::robot::{make_simulator, ArmSimulator, JointReference, PlanarChain};
+use crate::{Error, Result};
+
+mod config;
+#[cfg(test)]
+mod tests;
+
+pub use config::{ReachTaskConfig, ViaPoint};
+
+/// Resolves the URDF path: as given, or relative to the crate's source directory.
+fn resolve_urdf(path: &Path) -> PathBuf {
+    if path.is_relative() && !path.exists() {
+        let in_crate = Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
+        if in_crate.exists() {
+            return in_crate;
+        }
+    }
+    path.to_path_buf()
+}
+
+/// The name of the via-point term for `step` (`via_point_cost_50`, …).
+fn term_name(step: usize) -> &'static str {
+    match step {
+        50 => "via_point_cost_50",
+        100 => "via_point_cost_100",
+        // Rare (non-default configs): one small leak per task construction.
+        other => Box::leak(format!("via_point_cost_{other}").into_boxed_str()),
+    }
+}
+
+/// The term name of the acceleration penalty.
+pub const ACCELERATION_TERM: &str = "acceleration_penalty";
+
+/// The reaching task on a URDF arm.
+#[derive(Debug, Clone)]
+pub struct ReachTask {
+    config: ReachTaskConfig,
+    chain: PlanarChain,
+    goal: Vec<f64>,
+    term_names: Vec<&'static str>,
+}
+
+/// Per-thread state: the simulator, the DMP and a reusable reference buffer.
+pub struct ReachWorker {
+    /// The simulated arm.
+    pub simulator: Box<dyn ArmSimulator>,
+    /// The last rollout's reference trajectory.
+    pub trajectory: Trajectory,
+    /// The movement primitive.
+    pub dmp: Dmp,
+    /// Tip positions at the via-point steps, in `via_points` order.
+    tips: Vec<[f64; 2]>,
+}
+
+impl std::fmt::Debug for ReachWorker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ReachWorker")
+            .field("backend", &self.simulator.backend())
+            .field("dof", &self.simulator.dof())
+            .finish_non_exhaustive()
+    }
+}
+
+/// One episode in full, for plots: the tip and the joints at every step (including the start).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Rollout {
+    /// Tip position (x, y) at steps 0..=steps (row 0 is FK of q₀).
+    pub tip: Vec<[f64; 2]>,
+    /// Simulated joint positions at steps 0..=steps.
+    pub joints: Vec<Vec<f64>>,
+    /// The episode's reward and its terms.
+    pub evaluation: Evaluation,
+}
+
+impl ReachTask {
+    /// Loads the URDF once and checks the configuration against the arm.
+    ///
+    /// # Errors
+    /// Any URDF error ([`Error::Urdf`] naming the path, …), [`Error::InvalidParameter`] for a bad
+    /// setting, or a simulator that cannot be built for the arm.
+    pub fn new(config: ReachTaskConfig) -> Result<Self> {
+        config.validate()?;
+        let chain = PlanarChain::from_urdf_file(resolve_urdf(&config.urdf))?;
+        let dof = chain.dof();
+        let goal = if config.goal.is_empty() {
+            vec![0.0; dof]
+        } else if config.goal.len() == dof {
+            config.goal.clone()
+        } else {
+            return Err(Error::invalid(
+                "goal",
+                format!("{:?}", config.goal),
+                format!("one entry per joint ({dof}) or empty"),
+            ));
+        };
+        let term_names = config
+            .via_points
+            .iter()
+            .map(|v| term_name(v.step))
+            .collect();
+        let task = Self {
+            config,
+            chain,
+            goal,
+            term_names,
+        };
+        // Build one worker now so that a simulator or DMP problem shows up here, not in a thread.
+        task.worker()?;
+        Ok(task)
+    }
+
+    /// The parameters.
+    #[must_use]
+    pub fn config(&self) -> &ReachTaskConfig {
+        &self.config
+    }
+
+    /// The arm.
+    #[must_use]
+    pub fn chain(&self) -> &PlanarChain {
+        &self.chain
+    }
+
+    /// The same arm and settings with other via points (no URDF reload).
+    ///
+    /// # Errors
+    /// As [`ReachTaskConfig::validate`].
+    pub fn with_via_points(&self, via_points: Vec<ViaPoint>) -> Result<Self> {
+        let config = ReachTaskConfig {
+            via_points,
+            ..self.config.clone()
+        };
+        let mut config = config;
+        config.diversity_via_point = config
+            .diversity_via_point
+            .min(config.via_points.len().saturating_sub(1));
+        config.validate()?;
+        let term_names = config
+            .via_points
+            .iter()
+            .map(|v| term_name(v.step))
+            .collect();
+        Ok(Self {
+            config,
+            chain: self.chain.clone(),
+            goal: self.goal.clone(),
+            term_names,
+        })
+    }
+
+    /// The same task with point `point` of via-point set `set` removed.
+    ///
+    /// # Errors
+    /// As [`ReachTaskConfig::without_point`].
+    pub fn without_point(&self, set: usize, point: usize) -> Result<Self> {
+        let config = self.config.without_point(set, point)?;
+        self.with_via_points(config.via_points)
+    }
+
+    /// The start pose q₀(s) = (start_angle + s, 0, …).
+    #[must_use]
+    pub fn start_pose(&self, s: f64) -> Vec<f64> {
+        let mut q = vec![0.0; self.chain.dof()];
+        q[0] = self.config.start_angle + s;
+        q
+    }
+
+    /// The DMP goal.
+    #[must_use]
+    pub fn goal(&self) -> &[f64] {
+        &self.goal
+    }
+
+    /// Runs the episode, calling `visit` with the simulated state after each step (and with step
+    /// 0 = the start), and returns the reward terms.
+    fn run(
+        &self,
+        worker: &mut ReachWorker,
+        context: &DVector<f64>,
+        action: &DVector<f64>,
+        with_acceleration: bool,
+        mut visit: impl FnMut(usize, &dyn ArmSimulator),
+    ) -> Result<Evaluation> {
+        if context.len() != 1 {
+            return Err(Error::ShapeMismatch {
+                what: "reaching task context",
+                expected: "1".into(),
+                got: context.len().to_string(),
+            });
+        }
+        if !context[0].is_finite() {
+            return Err(Error::NonFinite {
+                what: "reaching task context",
+            });
+        }
+        // Length and finiteness of the weights are checked by the DMP (typed errors).
+        let q0 = self.start_pose(context[0]);
+        let ReachWorker {
+            simulator,
+            trajectory,
+            dmp,
+            tips,
+        } = worker;
+        dmp.rollout_into(&q0, &self.goal, action.as_slice(), trajectory)?;
+        let zeros = vec![0.0; q0.len()];
+        simulator.reset(&q0, &zeros)?;
+        visit(0, simulator.as_ref());
+        let vias = &self.config.via_points;
+        tips.clear();
+        tips.resize(vias.len(), [f64::NAN; 2]);
+        for k in 0..trajectory.steps() {
+            let (Some(q), Some(qd), Some(qdd)) = (
+                trajectory.positions_at(k),
+                trajectory.velocities_at(k),
+                trajectory.accelerations_at(k),
+            ) else {
+                return Err(Error::Simulation {
+                    reason: format!("DMP reference has no row {k}"),
+                });
+            };
+            simulator.step_tracking(&JointReference::new(q, qd, qdd))?;
+            let after = k + 1;
+            visit(after, simulator.as_ref());
+            for (i, via) in vias.iter().enumerate() {
+                if via.step == after {
+                    tips[i] = simulator.tip_position();
+                }
+            }
+        }
+        let mut terms: Vec<RewardTerm> = vias
+            .iter()
+            .zip(tips.iter())
+            .zip(&self.term_names)
+            .map(|((via, tip), name)| RewardTerm {
+                name,
+                value: -self.config.via_point_weight * nearest_squared_distance(*tip, &via.points),
+            })
+            .collect();
+        if with_acceleration {
+            terms.push(RewardTerm {
+                name: ACCELERATION_TERM,
+                value: -self.config.acceleration_weight * trajectory.acceleration_penalty(),
+            });
+        }
+        let evaluation = Evaluation::from_terms(terms);
+        if !evaluation.reward.is_finite() {
+            return Err(Error::Simulation {
+                reason: format!("non-finite reward {} (tips {:?})", evaluation.reward, tips),
+            });
+        }
+        Ok(evaluation)
+    }
+
+    /// One episode with the tip and joint trajectories, for plots.
+    ///
+    /// # Errors
+    /// As [`Task::evaluate`].
+    pub fn rollout(
+        &self,
+        worker: &mut ReachWorker,
+        context: &DVector<f64>,
+        action: &DVector<f64>,
+    ) -> Result<Rollout> {
+        let mut tip = Vec::with_capacity(self.config.dmp.steps + 1);
+        let mut joints = Vec::with_capacity(self.config.dmp.steps + 1);
+        let evaluation = self.run(worker, context, action, true, |_, sim| {
+            tip.push(sim.tip_position());
+            joints.push(sim.q().to_vec());
+        })?;
+        Ok(Rollout {
+            tip,
+            joints,
+            evaluation,
+        })
+    }
+
+    /// The episode's via-point terms only (no acceleration penalty), as the diversity
+    /// evaluation of thesis Fig. 5.14 uses.
+    ///
+    /// # Errors
+    /// As [`Task::evaluate`].
+    pub fn evaluate_via_points(
+        &self,
+        worker: &mut ReachWorker,
+        context: &DVector<f64>,
+        action: &DVector<f64>,
+    ) -> Result<Evaluation> {
+        self.run(worker, context, action, false, |_, _| {})
+    }
+
+    /// Mean via-point-only evaluation of each live option over `diversity_samples` draws
+    /// (contexts s ~ U, actions from the option): `(option, mean reward, mean terms)`.
+    fn option_scores(
+        &self,
+        worker: &mut ReachWorker,
+        policy: &MixedOptions,
+        live: &[bool],
+        rng: &mut dyn Rng,
+    ) -> Result<Vec<(usize, f64, Vec<f64>)>> {
+        let n = self.config.diversity_samples;
+        let mut scores = Vec::new();
+        for (o, option) in policy.options.iter().enumerate() {
+            if !live.get(o).copied().unwrap_or(false) {
+                continue;
+            }
+            let mut total = 0.0;
+            let mut terms = vec![0.0; self.config.via_points.len()];
+            for _ in 0..n {
+                let s = self.sample_context(rng);
+                let a = option.sample(&policy.option_features.of(s.as_slice()), rng);
+                let e = self.evaluate_via_points(worker, &s, &a)?;
+                total += e.reward;
+                for (t, term) in terms.iter_mut().zip(&e.terms) {
+                    *t += term.value;
+                }
+            }
+            terms.iter_mut().for_each(|t| *t /= n as f64);
+            scores.push((o, total / n as f64, terms));
+        }
+        Ok(scores)
+    }
+
+    /// The leave-one-out diversity of SPEC.md §3 / thesis Fig. 5.14: for each point of the
+    /// diversity set in turn, remove it, evaluate every live option with `diversity_samples`
+    /// samples without the acceleration penalty and take the best option's mean reward; the sum
+    /// over the removed points, and each removal's value.
+    ///
+    /// # Errors
+    /// As [`Task::evaluate`].
+    pub fn leave_one_out_diversity(
+        &self,
+        worker: &mut ReachWorker,
+        policy: &MixedOptions,
+        live: &[bool],
+        rng: &mut dyn Rng,
+    ) -> Result<(f64, Vec<f64>)> {
+        let set = self.config.diversity_via_point;
+        let mut per_point = Vec::new();
+        for point in 0..self.config.via_points[set].points.len() {
+            let Ok(task) = self.without_point(set, point) else {
+                continue; // a one-point set cannot lose its point
+            };
+            let best = task
+                .option_scores(worker, policy, live, rng)?
+                .into_iter()
+                .map(|(_, r, _)| r)
+                .fold(f64::NAN, f64::max);
+            per_point.push(best);
+        }
+        Ok((per_point.iter().sum(), per_point))
+    }
+}
+
+/// min_p ‖tip − p‖².
+fn nearest_squared_distance(tip: [f64; 2], points: &[[f64; 2]]) -> f64 {
+    points
+        .iter()
+        .map(|p| (tip[0] - p[0]).powi(2) + (tip[1] - p[1]).powi(2))
+        .fold(f64::INFINITY, f64::min)
+}
+
+impl Task for ReachTask {
+    type Worker = ReachWorker;
+
+    fn name(&self) -> &'static str {
+        "reach"
+    }
+
+    fn context_dim(&self) -> usize {
+        1
+    }
+
+    fn action_dim(&self) -> usize {
+        self.chain.dof() * self.config.dmp.basis_functions
+    }
+
+    fn worker(&self) -> Result<ReachWorker> {
+        Ok(ReachWorker {
+            simulator: make_simulator(&self.chain, &self.config.sim)?,
+            trajectory: Trajectory::new(),
+            dmp: Dmp::new(self.chain.dof(), self.config.dmp)?,
+            tips: Vec::with_capacity(self.config.via_points.len()),
+        })
+    }
+
+    fn sample_context<R: Rng + ?Sized>(&self, rng: &mut R) -> DVector<f64> {
+        let (lo, hi) = self.config.context_range;
+        DVector::from_element(1, rng.random_range(lo..hi))
+    }
+
+    fn evaluate(
+        &self,
+        worker: &mut ReachWorker,
+        context: &DVector<f64>,
+        action: &DVector<f64>,
+    ) -> Result<Evaluation> {
+        self.run(worker, context, action, true, |_, _| {})
+    }
+
+    fn initial_policy<R: Rng + ?Sized>(&self, options: usize, rng: &mut R) -> Result<MixedOptions> {
+        let d = self.action_dim();
+        let std = self.config.initial_std;
+        let features = self.config.option_features.dim(1);
+        let opts = (0..options)
+            .map(|_| {
+                let bias = DVector::from_fn(d, |_, _| {
+                    std * rand_distr::Distribution::<f64>::sample(&rand_distr::StandardNormal, rng)
+                });
+                LinearGaussian::new(
+                    bias,
+                    DMatrix::zeros(d, features),
+                    DMatrix::from_diagonal_element(d, d, std * std),
+                )
+            })
+            .collect::<Result<Vec<_>>>()?;
+        MixedOptions::new(
+            self.config.option_features,
+            self.config.gating_features,
+            opts,
+            1,
+        )
+    }
+
+    fn final_metrics(
+        &self,
+        worker: &mut ReachWorker,
+        policy: &MixedOptions,
+        live: &[bool],
+        rng: &mut dyn rand::Rng,
+    ) -> Result<Vec<Metric>> {
+        let (total, per_point) = self.leave_one_out_diversity(worker, policy, live, rng)?;
+        let mut metrics = vec![Metric {
+            name: "leave_one_out_diversity".into(),
+            value: total,
+        }];
+        let set = self.config.diversity_via_point;
+        let step = self.config.via_points[set].step;
+        for (i, v) in per_point.iter().enumerate() {
+            metrics.push(Metric {
+                name: format!("leave_one_out_without_p{step}_{i}").into(),
+                value: *v,
+            });
+        }
+        // The best option on the unaltered task, and its via-point costs.
+        let scores = self.option_scores(worker, policy, live, rng)?;
+        if let Some((o, reward, terms)) = scores.into_iter().max_by(|a, b| a.1.total_cmp(&b.1)) {
+            metrics.push(Metric {
+                name: "best_option".into(),
+                value: o as f64,
+            });
+            metrics.push(Metric {
+                name: "best_option_via_point_reward".into(),
+                value: reward,
+            });
+            for (name, t) in self.term_names.iter().zip(terms) {
+                metrics.push(Metric {
+                    name: format!("best_option_{name}").into(),
+                    value: t,
+                });
+            }
+        }
+        Ok(metrics)
+    }
+}
