@@ -93,6 +93,12 @@ struct RunArgs {
     /// Results directory (default: results/gaussian or results/reach).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Every KL bound ε (default 0.5, SPEC.md).
+    #[arg(long)]
+    epsilon: Option<f64>,
+    /// LHiREPS only: the options' KL bound ε_o (default: --epsilon).
+    #[arg(long)]
+    option_epsilon: Option<f64>,
     /// Reuse trials already finished in the results directory.
     #[arg(long)]
     resume: bool,
@@ -103,8 +109,17 @@ struct RunArgs {
 
 impl RunArgs {
     fn config(&self, default_iterations: usize) -> Result<RunConfig> {
+        let mut algorithm = Algorithm::from_label(&self.algo)?;
+        if let Some(e) = self.epsilon {
+            algorithm = algorithm.with_epsilon(e);
+        }
+        if let Some(e) = self.option_epsilon {
+            if let Algorithm::Lhireps(c) = &mut algorithm {
+                c.option_epsilon = e;
+            }
+        }
         Ok(RunConfig {
-            algorithm: Algorithm::from_label(&self.algo)?,
+            algorithm,
             options: self.options,
             trials: self.trials,
             iterations: self.iterations.unwrap_or(default_iterations),

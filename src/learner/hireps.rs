@@ -140,7 +140,7 @@ impl HiReps {
             x = x2;
             outcome = o2;
         }
-        if !outcome.converged && outcome.gradient_norm > 1e-6 {
+        if !outcome.converged && outcome.gradient_norm > super::solve::ACCEPTABLE_GRADIENT {
             return Err(Error::DualFailed {
                 dual: "hireps".into(),
                 reason: format!(

@@ -112,6 +112,20 @@ impl Algorithm {
         }
     }
 
+    /// The same learner with every KL bound set to `epsilon`.
+    #[must_use]
+    pub fn with_epsilon(self, epsilon: f64) -> Self {
+        match self {
+            Self::Reps(c) => Self::Reps(RepsConfig { epsilon, ..c }),
+            Self::Hireps(c) => Self::Hireps(HiRepsConfig { epsilon, ..c }),
+            Self::Lhireps(c) => Self::Lhireps(LHiRepsConfig {
+                option_epsilon: epsilon,
+                gating_epsilon: epsilon,
+                ..c
+            }),
+        }
+    }
+
     /// The name used on the command line and in results (`reps`, `hireps`, `lhireps-em`, `lhireps`).
     #[must_use]
     pub fn label(&self) -> &'static str {
@@ -180,24 +194,27 @@ pub(crate) fn check_positive(name: &'static str, value: f64) -> Result<()> {
 #[must_use]
 pub fn policy_kl(new: &MixedOptions, old: &MixedOptions, prepared: &PreparedBatch) -> f64 {
     let mut total = 0.0;
-    let mut new_log = Vec::new();
     let terms: Vec<_> = new
         .options
         .iter()
         .zip(&old.options)
         .map(|(n, o)| n.kl_terms(o))
         .collect();
+    let new_log = new
+        .gating
+        .log_probabilities_batch(&prepared.gating_features);
+    let mut phi1 = vec![0.0; prepared.option_features.ncols()];
     for i in 0..prepared.n {
-        let phi1: Vec<f64> = prepared.option_features.row(i).iter().copied().collect();
-        let phi2: Vec<f64> = prepared.gating_features.row(i).iter().copied().collect();
-        new.gating.log_probabilities_into(&phi2, &mut new_log);
-        for (o, log_new) in new_log.iter().enumerate() {
+        for (c, v) in phi1.iter_mut().enumerate() {
+            *v = prepared.option_features[(i, c)];
+        }
+        for (o, terms) in terms.iter().enumerate() {
+            let log_new = new_log[(i, o)];
             let p = log_new.exp();
             if p == 0.0 {
                 continue;
             }
-            total += p * (log_new - prepared.log_gating[(i, o)]);
-            total += p * terms[o].at(&phi1);
+            total += p * (log_new - prepared.log_gating[(i, o)] + terms.at(&phi1));
         }
     }
     total / prepared.n as f64

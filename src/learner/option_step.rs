@@ -180,7 +180,7 @@ fn solve(
 }
 
 fn check_converged(outcome: &crate::math::NewtonOutcome, name: &str) -> Result<()> {
-    if !outcome.converged && outcome.gradient_norm > 1e-6 {
+    if !outcome.converged && outcome.gradient_norm > super::solve::ACCEPTABLE_GRADIENT {
         return Err(Error::DualFailed {
             dual: name.to_string(),
             reason: format!(

@@ -102,7 +102,7 @@ impl Reps {
         let mut positive = vec![false; 1 + db];
         positive[0] = true;
         let (x, outcome) = solve_dual(&problem, &start, &vec![true; 1 + db], &positive, "reps")?;
-        if !outcome.converged && outcome.gradient_norm > 1e-6 {
+        if !outcome.converged && outcome.gradient_norm > super::solve::ACCEPTABLE_GRADIENT {
             return Err(Error::DualFailed {
                 dual: "reps".into(),
                 reason: format!(

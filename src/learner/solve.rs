@@ -5,6 +5,10 @@ use nalgebra::{DMatrix, DVector};
 use crate::math::{minimize, DualProblem, NewtonOptions, NewtonOutcome};
 use crate::{Error, Result};
 
+/// A solve that stalled with every gradient entry below this is used: ∂g/∂η = ε − KL, so the
+/// realised KL is then within 1e-4 of its bound and the feature constraints within 1e-4.
+pub(crate) const ACCEPTABLE_GRADIENT: f64 = 1e-4;
+
 /// Minimises `problem` over the variables marked `free` (η is index 0; the rest follow the
 /// problem's multipliers), starting from `start` (fixed entries keep their value). `positive`
 /// marks variables optimised in log-coordinates.

@@ -15,8 +15,9 @@ pub fn weighted_least_squares(
     let mut xtwx = DMatrix::zeros(d, d);
     let mut xtwy = DMatrix::zeros(d, targets.ncols());
     let mut weighted = inputs.clone();
-    for (i, w) in weights.iter().enumerate() {
-        weighted.row_mut(i).scale_mut(*w);
+    // Column by column: contiguous in nalgebra's column-major storage.
+    for mut col in weighted.column_iter_mut() {
+        col.iter_mut().zip(weights).for_each(|(v, w)| *v *= w);
     }
     xtwx.gemm_tr(1.0, &weighted, inputs, 0.0);
     xtwy.gemm_tr(1.0, &weighted, targets, 0.0);
@@ -52,15 +53,14 @@ pub fn weighted_gaussian_fit(
     }
     let w: Vec<f64> = weights.iter().map(|w| w / total).collect();
     let coefficients = weighted_least_squares(inputs, targets, &w, ridge)?;
-    let mut residuals = targets - inputs * &coefficients;
+    let residuals = targets - inputs * &coefficients;
     let mut weighted = residuals.clone();
-    for (i, wi) in w.iter().enumerate() {
-        weighted.row_mut(i).scale_mut(*wi);
+    for mut col in weighted.column_iter_mut() {
+        col.iter_mut().zip(&w).for_each(|(v, w)| *v *= w);
     }
     let mut covariance = DMatrix::zeros(targets.ncols(), targets.ncols());
     covariance.gemm_tr(1.0, &weighted, &residuals, 0.0);
     covariance = (&covariance + covariance.transpose()) * 0.5;
-    residuals.fill(0.0);
     let sum_sq: f64 = w.iter().map(|w| w * w).sum();
     Some(GaussianFit {
         weights: coefficients,

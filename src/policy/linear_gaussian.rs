@@ -220,11 +220,27 @@ impl LinearGaussian {
         if self.feature_dim() > 0 {
             residual.gemm(-1.0, &self.gain, &features.transpose(), 1.0);
         }
-        self.cholesky.solve_lower_triangular_mut(&mut residual);
+        // Forward substitution L z = r per sample, with L copied row-major once (nalgebra's
+        // generic triangular solve is several times slower at these sizes).
+        let l = &self.cholesky;
+        let rows: Vec<f64> = (0..d)
+            .flat_map(|i| (0..d).map(move |k| l[(i, k)]))
+            .collect();
+        let inv_diag: Vec<f64> = (0..d).map(|i| 1.0 / l[(i, i)]).collect();
         let constant = d as f64 * LN_2PI + self.log_det;
+        let mut z = vec![0.0; d];
         residual
             .column_iter()
-            .map(|c| -0.5 * (constant + c.norm_squared()))
+            .map(|r| {
+                let mut norm = 0.0;
+                for i in 0..d {
+                    let row = &rows[i * d..i * d + i];
+                    let dot: f64 = row.iter().zip(&z[..i]).map(|(a, b)| a * b).sum();
+                    z[i] = (r[i] - dot) * inv_diag[i];
+                    norm += z[i] * z[i];
+                }
+                -0.5 * (constant + norm)
+            })
             .collect()
     }
 
