@@ -175,6 +175,9 @@ impl DualProblem {
         let mut cov_jj = vec![0.0; m * m];
         let mut exponent = Vec::new();
         let mut weight = Vec::new();
+        let mut centred = vec![0.0; m];
+        // With no multiplier besides η the design is empty: iterate over empty rows.
+        let empty_rows = vec![0.0; if m == 0 { self.atoms() } else { 0 }];
         for g in &self.groups {
             exponent.clear();
             exponent.extend((g.start..g.end).map(|k| self.base[k] + offsets[k] / eta));
@@ -204,33 +207,48 @@ impl DualProblem {
             }
             mean_j.iter_mut().for_each(|x| *x = 0.0);
             let mut mean_d = 0.0;
-            for (idx, k) in (g.start..g.end).enumerate() {
-                let w = weight[idx];
-                if w == 0.0 {
+            let design: &[f64] = if m == 0 {
+                &empty_rows[g.start..g.end]
+            } else {
+                &self.design[g.start * m..g.end * m]
+            };
+            let stride = m.max(1);
+            let group_offsets = &offsets[g.start..g.end];
+            // Exact slices and zips let the compiler drop the bounds checks in these hot loops.
+            for ((w, row), c) in weight
+                .iter()
+                .zip(design.chunks_exact(stride))
+                .zip(group_offsets)
+            {
+                if *w == 0.0 {
                     continue;
                 }
-                mean_d += w * (offsets[k] - reference);
-                let row = &self.design[k * m..(k + 1) * m];
-                for a in 0..m {
-                    mean_j[a] += w * row[a];
+                mean_d += w * (c - reference);
+                for (mj, r) in mean_j.iter_mut().zip(&row[..m]) {
+                    *mj += w * r;
                 }
             }
             cov_cj.iter_mut().for_each(|x| *x = 0.0);
             cov_jj.iter_mut().for_each(|x| *x = 0.0);
             let mut var_c = 0.0;
-            for (idx, k) in (g.start..g.end).enumerate() {
-                let w = weight[idx];
-                if w == 0.0 {
+            for ((w, row), c) in weight
+                .iter()
+                .zip(design.chunks_exact(stride))
+                .zip(group_offsets)
+            {
+                if *w == 0.0 {
                     continue;
                 }
-                let dc = offsets[k] - reference - mean_d;
+                let dc = c - reference - mean_d;
                 var_c += w * dc * dc;
-                let row = &self.design[k * m..(k + 1) * m];
+                for ((x, r), mj) in centred.iter_mut().zip(&row[..m]).zip(&mean_j) {
+                    *x = r - mj;
+                }
                 for a in 0..m {
-                    let wja = w * (row[a] - mean_j[a]);
+                    let wja = w * centred[a];
                     cov_cj[a] += wja * dc;
-                    for b in a..m {
-                        cov_jj[a * m + b] += wja * (row[b] - mean_j[b]);
+                    for (cjj, cb) in cov_jj[a * m + a..(a + 1) * m].iter_mut().zip(&centred[a..]) {
+                        *cjj += wja * cb;
                     }
                 }
             }
@@ -316,6 +334,22 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn eta_alone_has_the_right_derivatives() {
+        // No multiplier besides η (REPS on a context-free task).
+        let p =
+            DualProblem::single_group(0.5, vec![], vec![0.0; 4], vec![1.0, -0.5, 0.3, 2.0], vec![]);
+        let e = p.evaluate(0.7, &[]).unwrap();
+        let h = 1e-6;
+        let (fp, fm) = (
+            p.evaluate(0.7 + h, &[]).unwrap(),
+            p.evaluate(0.7 - h, &[]).unwrap(),
+        );
+        assert!(((fp.value - fm.value) / (2.0 * h) - e.gradient[0]).abs() < 1e-7);
+        assert!(((fp.gradient[0] - fm.gradient[0]) / (2.0 * h) - e.hessian[(0, 0)]).abs() < 1e-6);
+        assert!(e.hessian[(0, 0)] > 0.0);
     }
 
     #[test]
