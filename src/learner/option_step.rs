@@ -276,7 +276,6 @@ fn line_search(exponent: &[f64], slope: &[f64], eta: f64, constant_slope: f64) -
 
 /// The ζ update and the p̂ update from a solved dual: returns (ζ, log p̂) for the next solve
 /// and the largest change of p̂.
-#[allow(clippy::too_many_arguments)]
 fn zeta_and_hat_update(
     prepared: &PreparedBatch,
     j: usize,
@@ -284,8 +283,6 @@ fn zeta_and_hat_update(
     x: &[f64],
     log_hat: &[f64],
     zeta: Option<&[f64]>,
-    kappa: f64,
-    config: &LHiRepsConfig,
 ) -> (Vec<f64>, Vec<f64>, f64) {
     let (n, k) = (prepared.n, prepared.k);
     let m = problem.multipliers();
@@ -323,17 +320,16 @@ fn zeta_and_hat_update(
         .zip(&direction)
         .map(|(z, d)| z + t * d)
         .collect();
-    // p̂ ← p(a,s,o)/p(a,s) at the updated ζ.
-    let rebuilt = build(
-        prepared,
-        j,
-        kappa,
-        config.option_epsilon,
-        config.baseline_ridge,
-        log_hat,
-        Some(&new_zeta),
-    );
-    new_log_responsibilities(prepared, j, &rebuilt.log_weights(eta, &x[1..]), &mut fresh);
+    // p̂ ← p(a,s,o)/p(a,s) at the updated ζ: along the line the exponent is eᵢ + t sᵢ/η, so the
+    // new log-weights need no rebuilt dual.
+    let mut log_weights: Vec<f64> = exponent
+        .iter()
+        .zip(&slope)
+        .map(|(e, s)| e + t * s / eta)
+        .collect();
+    let lse = log_sum_exp(&log_weights);
+    log_weights.iter_mut().for_each(|l| *l -= lse);
+    new_log_responsibilities(prepared, j, &log_weights, &mut fresh);
     let change = fresh
         .iter()
         .zip(log_hat)
@@ -415,16 +411,8 @@ pub(crate) fn option_step(
     let mut inner = 1;
     if config.variant == LHiRepsVariant::NonEm {
         for _ in 0..config.non_em_iterations {
-            let (new_zeta, new_hat, change) = zeta_and_hat_update(
-                prepared,
-                j,
-                &problem,
-                &solved.x,
-                &log_hat,
-                zeta.as_deref(),
-                kappa_used,
-                config,
-            );
+            let (new_zeta, new_hat, change) =
+                zeta_and_hat_update(prepared, j, &problem, &solved.x, &log_hat, zeta.as_deref());
             let mut kappa_try = kappa_used;
             let mut candidate = build(
                 prepared,
