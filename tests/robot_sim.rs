@@ -337,3 +337,30 @@ fn describe_reads_like_check_urdf() {
     assert!(text.contains("link `tip` merged into `link3`"));
     assert!(text.contains("mass 1 kg"));
 }
+
+#[test]
+fn the_analytic_backend_stays_finite_for_an_absurd_reference() {
+    // A DMP weight of ~1e4 asks for 1e4 rad/s²: the arm saturates, but the state stays finite.
+    use versatile::robot::{make_simulator, Backend, JointReference, PlanarChain, SimConfig};
+    let chain = PlanarChain::from_urdf_file(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/robots/planar_3link.urdf"
+    ))
+    .unwrap();
+    let mut sim = make_simulator(
+        &chain,
+        &SimConfig::default().with_backend(Backend::Analytic),
+    )
+    .unwrap();
+    sim.reset(&[std::f64::consts::PI, 0.0, 0.0], &[0.0; 3])
+        .unwrap();
+    for k in 0..100 {
+        let t = k as f64 * 0.01;
+        let q = [1e3 * t * t, -1e3 * t * t, 1e3 * t * t];
+        let qd = [2e3 * t, -2e3 * t, 2e3 * t];
+        let qdd = [2e3, -2e3, 2e3];
+        sim.step_tracking(&JointReference::new(&q, &qd, &qdd))
+            .unwrap();
+    }
+    assert!(sim.q().iter().chain(sim.qd()).all(|v| v.is_finite()));
+}

@@ -26,6 +26,8 @@ pub struct AnalyticArm {
     gravity: [f64; 2],
     effort: Vec<f64>,
     lower: Vec<f64>,
+    /// |q̇| bound per joint: the URDF velocity limit, a numerical safeguard (see `integrate`).
+    speed: Vec<f64>,
     upper: Vec<f64>,
     q: Vec<f64>,
     qd: Vec<f64>,
@@ -66,6 +68,7 @@ impl AnalyticArm {
                 f64::NEG_INFINITY,
             ),
             upper: pick(config.enforce_position_limits, &|l| l.upper, f64::INFINITY),
+            speed: pick(true, &|l| l.velocity.abs(), f64::INFINITY),
             q: vec![0.0; n],
             qd: vec![0.0; n],
             tau: vec![0.0; n],
@@ -152,7 +155,11 @@ impl AnalyticArm {
         let dt = self.config.dt;
         let n = self.q.len();
         for i in 0..n {
-            self.qd[i] += dt * self.acc[i];
+            // Semi-implicit Euler treats the velocity-product (Coriolis) terms explicitly, which
+            // is unstable once a joint turns by a large fraction of a radian per step; the URDF
+            // velocity limit keeps absurd actions (DMP weights of ~1e4) finite. Ordinary motions
+            // never reach it (100 rad/s in robots/).
+            self.qd[i] = (self.qd[i] + dt * self.acc[i]).clamp(-self.speed[i], self.speed[i]);
             self.q[i] += dt * self.qd[i];
         }
         for i in 0..n {

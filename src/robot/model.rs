@@ -142,7 +142,8 @@ pub struct JointLimits {
     pub upper: f64,
     /// Largest joint torque magnitude (N·m); `+inf` when the URDF gives none (or 0, see the loader).
     pub effort: f64,
-    /// Largest speed (rad/s); recorded, not enforced by the simulators.
+    /// Largest speed (rad/s): a bound on |q̇| in the analytic backend (a numerical safeguard for
+    /// extreme actions); not enforced by the Rapier backend.
     pub velocity: f64,
 }
 

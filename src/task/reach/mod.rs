@@ -237,7 +237,16 @@ impl ReachTask {
                     reason: format!("DMP reference has no row {k}"),
                 });
             };
-            simulator.step_tracking(&JointReference::new(q, qd, qdd))?;
+            simulator
+                .step_tracking(&JointReference::new(q, qd, qdd))
+                .map_err(|e| Error::Simulation {
+                    reason: format!(
+                        "{e} at step {k} of the episode (context {:.4}, largest |DMP weight| {:.4e}, reference |q̈| up to {:.4e} rad/s²)",
+                        context[0],
+                        action.amax(),
+                        trajectory.accelerations().iter().fold(0.0_f64, |m, a| m.max(a.abs()))
+                    ),
+                })?;
             let after = k + 1;
             visit(after, simulator.as_ref());
             for (i, via) in vias.iter().enumerate() {
