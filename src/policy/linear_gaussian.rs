@@ -278,8 +278,9 @@ impl LinearGaussian {
     /// Refits the option by weighted maximum likelihood on rows `φ₁(sᵢ)` / `aᵢ` with weights `wᵢ`.
     ///
     /// The covariance is symmetrised, shrunk towards the old one with `prior_weight` pseudo-samples
-    /// (0 = pure ML), and floored by `floor` on the diagonal, with the floor raised until the
-    /// Cholesky factor exists. `None` when the weights carry no mass (the caller keeps `self`).
+    /// (0 = pure ML) plus, when the weights' Kish effective sample size is below d + 1, as many as
+    /// are missing to d + 1, and floored by `floor` on the diagonal, with the floor raised until
+    /// the Cholesky factor exists. `None` when the weights carry no mass (the caller keeps `self`).
     #[must_use]
     pub fn refit(
         &self,
@@ -300,6 +301,10 @@ impl LinearGaussian {
         let bias = fit.weights.row(0).transpose();
         let gain = fit.weights.rows(1, k).transpose();
         let ess = fit.effective_samples;
+        // With fewer than d + 1 effective samples the ML covariance is rank-deficient (one
+        // dominating sample collapses it to the floor): the old covariance makes up the missing
+        // samples. Above d + 1 this adds nothing, so well-supported fits stay pure ML.
+        let prior_weight = prior_weight + ((self.action_dim() + 1) as f64 - ess).max(0.0);
         let mut covariance = if prior_weight > 0.0 {
             (fit.covariance * ess + &self.covariance * prior_weight) / (ess + prior_weight)
         } else {
@@ -369,6 +374,28 @@ mod tests {
         assert!((fit.covariance() - truth.covariance()).amax() < 0.05);
         assert!(fit.kl_to(&truth, &[0.3]) < 1e-3);
         assert_eq!(truth.kl_to(&truth, &[0.3]), 0.0);
+    }
+
+    #[test]
+    fn a_dominating_sample_does_not_collapse_the_covariance() {
+        let old = LinearGaussian::isotropic(DVector::from_vec(vec![0.0, 0.0]), 4.0, 0).unwrap();
+        let feats = DMatrix::zeros(3, 0);
+        let acts = DMatrix::from_row_slice(3, 2, &[1.0, 1.0, -1.0, 2.0, 0.5, -0.5]);
+        // One sample carries all the weight: ESS = 1 < d + 1 = 3, so 2 pseudo-samples of Σ_old.
+        let fit = old
+            .refit(&feats, &acts, &[1.0, 0.0, 0.0], 0.0, 0.0)
+            .unwrap();
+        assert!((fit.covariance()[(0, 0)] - 4.0 * 2.0 / 3.0).abs() < 1e-9);
+        // Plenty of effective samples: pure ML.
+        let fit = old
+            .refit(&feats, &acts, &[1.0, 1.0, 1.0], 0.0, 0.0)
+            .unwrap();
+        let mean0 = (1.0 - 1.0 + 0.5) / 3.0;
+        let var0 = ((1.0 - mean0) * (1.0 - mean0)
+            + (-1.0 - mean0) * (-1.0 - mean0)
+            + (0.5 - mean0) * (0.5 - mean0))
+            / 3.0;
+        assert!((fit.covariance()[(0, 0)] - var0).abs() < 1e-9);
     }
 
     #[test]
