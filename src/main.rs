@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
+use versatile::experiment::reproduce::{GridTask, ReproduceConfig};
 use versatile::experiment::{run_experiment, NoObserver, Output, RunConfig};
 use versatile::learner::Algorithm;
 use versatile::robot::{describe, fk_json, simulate_csv, Backend, PlanarChain};
@@ -29,6 +30,58 @@ enum Command {
     Reach(ReachArgs),
     /// Load a planar URDF and describe it; optionally print FK or a passive simulation.
     Robot(RobotArgs),
+    /// Run the thesis's §5 grids and write their figures and REPRODUCTION.md.
+    Reproduce(ReproduceArgs),
+}
+
+/// Which grid `versatile reproduce` runs.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Grid {
+    /// Gaussian Task: HiREPS, LHiREPS-EM, LHiREPS × K = 5, 10, 20; 70 iterations.
+    Gaussian,
+    /// Reaching task: HiREPS, LHiREPS-EM, LHiREPS × K = 2, 5, 10; 100 iterations.
+    Reach,
+    /// Both grids.
+    All,
+    /// Run nothing: rebuild summary.json, the figures and REPRODUCTION.md from DIR.
+    Report,
+}
+
+/// `versatile reproduce GRID`.
+#[derive(Args)]
+struct ReproduceArgs {
+    /// The grid.
+    grid: Grid,
+    /// Trials per configuration.
+    #[arg(long, default_value_t = 20)]
+    trials: usize,
+    /// Results directory: one subdirectory per configuration, figures/, summary.json, REPRODUCTION.md.
+    #[arg(long, default_value = "results/reproduce")]
+    out: PathBuf,
+    /// The reaching task's simulator: rapier (reference) or analytic (fast).
+    #[arg(long, default_value = "rapier")]
+    backend: Backend,
+    /// Continue an interrupted run: trials already finished in DIR are loaded, not run again.
+    #[arg(long)]
+    resume: bool,
+    /// The reaching task's arm.
+    #[arg(long, default_value = "robots/planar_3link.urdf")]
+    urdf: PathBuf,
+    /// Master seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Also write ROOT/REPRODUCTION.md with the figures copied to ROOT/docs/figures/.
+    #[arg(long, value_name = "ROOT")]
+    publish: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+    /// Iterations per trial instead of the thesis's (tests, quick looks).
+    #[arg(long, hide = true)]
+    iterations: Option<usize>,
+    /// New samples per iteration (tests, quick looks).
+    #[arg(long, hide = true, default_value_t = 500)]
+    samples: usize,
 }
 
 /// `versatile reach`: the training options plus the arm and the simulator.
@@ -167,6 +220,60 @@ fn reach(args: &ReachArgs) -> Result<()> {
     train(&task, task_json, &args.run, 100, "results/reach")
 }
 
+fn reproduce(args: &ReproduceArgs) -> Result<()> {
+    if args.grid == Grid::Report {
+        let (summaries, figures) =
+            versatile::experiment::reproduce::rebuild(&args.out, args.publish.as_deref())?;
+        eprintln!(
+            "{} configurations, {} figures; wrote {}",
+            summaries.len(),
+            figures.len(),
+            args.out.join("REPRODUCTION.md").display()
+        );
+        return Ok(());
+    }
+    let tasks = match args.grid {
+        Grid::Gaussian => vec![GridTask::Gaussian],
+        Grid::Reach => vec![GridTask::Reach],
+        _ => vec![GridTask::Gaussian, GridTask::Reach],
+    };
+    let config = ReproduceConfig {
+        tasks,
+        trials: args.trials,
+        iterations: args.iterations,
+        samples: args.samples,
+        seed: args.seed,
+        out: args.out.clone(),
+        backend: args.backend,
+        urdf: args.urdf.clone(),
+        resume: args.resume,
+        progress: !args.quiet,
+        command: std::env::args()
+            .skip(1)
+            .fold("versatile".to_string(), |a, b| a + " " + &b),
+        publish: args.publish.clone(),
+    };
+    let report = versatile::experiment::reproduce::reproduce(&config)?;
+    for g in &report.grids {
+        if g.resumed_trials > 0 {
+            eprintln!(
+                "resumed: {} trials of the {} grid were already finished in {} and were not run again",
+                g.resumed_trials,
+                g.task,
+                args.out.display()
+            );
+        }
+        eprintln!("{}: {:.1} s", g.task, g.wall_seconds);
+    }
+    eprintln!(
+        "{} configurations, {} figures; wrote {} (interrupted? run the same command with --resume)",
+        report.summaries.len(),
+        report.figures.len(),
+        args.out.join("REPRODUCTION.md").display()
+    );
+    Ok(())
+}
+
 fn robot(args: &RobotArgs) -> Result<()> {
     let chain = PlanarChain::from_urdf_file(&args.path)?;
     let mut printed = false;
@@ -228,6 +335,7 @@ fn main() -> ExitCode {
         Command::Gaussian(args) => gaussian(args),
         Command::Reach(args) => reach(args),
         Command::Robot(args) => robot(args),
+        Command::Reproduce(args) => reproduce(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

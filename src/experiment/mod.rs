@@ -1,8 +1,11 @@
 //! Experiments: the one run loop, its configuration, and what it records.
 
 mod config;
+pub mod figures;
 pub mod plot;
 pub mod records;
+pub mod report;
+pub mod reproduce;
 mod runner;
 
 pub use config::RunConfig;

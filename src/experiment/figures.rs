@@ -1,0 +1,471 @@
+//! The thesis's §5 figures, rebuilt from a `reproduce` results directory: each configuration's
+//! `metrics.csv`, `options.csv`, `policies.json`, `summary.json` and `run.json`.
+//!
+//! Curves are the mean over trials with a ±1 std band, as in the thesis. Files are named after
+//! the figures they reproduce (`fig-5.4.svg`, …); with the `png` feature a PNG is written beside
+//! each SVG.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::DVector;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::plot::{BarPlot, BarSeries, Color, Legend, LinePlot, LineSeries};
+use super::plot::{MarkerShape, Markers, Polyline, TrajectoryPlot};
+use super::records::{MetricsRow, OptionRow};
+use super::{RunConfig, Summary};
+use crate::math::mean_std;
+use crate::policy::MixedOptions;
+use crate::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig, Task};
+use crate::{Error, Result};
+
+/// One configuration's results, read back from its directory.
+#[derive(Debug, Clone)]
+pub struct CellData {
+    /// The directory.
+    pub dir: PathBuf,
+    /// `gaussian` or `reach`.
+    pub task: String,
+    /// Learner label.
+    pub algo: String,
+    /// K.
+    pub options: usize,
+    /// The run loop's configuration (`run.json`).
+    pub config: RunConfig,
+    /// The task's configuration (`run.json`).
+    pub task_config: serde_json::Value,
+    /// `metrics.csv`.
+    pub rows: Vec<MetricsRow>,
+    /// `options.csv`.
+    pub option_rows: Vec<OptionRow>,
+    /// `policies.json`: the trained policy of every trial.
+    pub policies: Vec<MixedOptions>,
+    /// `summary.json`.
+    pub summary: Summary,
+}
+
+fn read<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    serde_json::from_slice(&bytes).map_err(|e| Error::Serialization {
+        what: path.display().to_string(),
+        reason: e.to_string(),
+    })
+}
+
+fn read_csv<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>> {
+    let mut r = csv::Reader::from_path(path).map_err(|e| Error::Serialization {
+        what: path.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    r.deserialize()
+        .collect::<std::result::Result<Vec<T>, _>>()
+        .map_err(|e| Error::Serialization {
+            what: path.display().to_string(),
+            reason: e.to_string(),
+        })
+}
+
+/// Every finished configuration under `out/gaussian/` and `out/reach/` (those with a
+/// `summary.json`), sorted by task, learner and K.
+pub fn load_cells(out: &Path) -> Result<Vec<CellData>> {
+    let mut cells = Vec::new();
+    for task in ["gaussian", "reach"] {
+        let Ok(entries) = std::fs::read_dir(out.join(task)) else {
+            continue;
+        };
+        for entry in entries.flatten() {
+            let dir = entry.path();
+            if !dir.join("summary.json").is_file() {
+                continue;
+            }
+            let run: serde_json::Value = read(&dir.join("run.json"))?;
+            let config: RunConfig = serde_json::from_value(run["config"].clone()).map_err(|e| {
+                Error::Serialization {
+                    what: dir.join("run.json").display().to_string(),
+                    reason: e.to_string(),
+                }
+            })?;
+            let summary: Summary = read(&dir.join("summary.json"))?;
+            cells.push(CellData {
+                task: task.to_string(),
+                algo: summary.algo.clone(),
+                options: summary.options,
+                config,
+                task_config: run["task_config"].clone(),
+                rows: read_csv(&dir.join("metrics.csv"))?,
+                option_rows: read_csv(&dir.join("options.csv"))?,
+                policies: read(&dir.join("policies.json"))?,
+                summary,
+                dir,
+            });
+        }
+    }
+    let order = |a: &str| super::reproduce::ALGOS.iter().position(|x| *x == a);
+    cells.sort_by(|a, b| {
+        (a.task.as_str(), order(&a.algo), a.options).cmp(&(b.task.as_str(), order(&b.algo), b.options))
+    });
+    Ok(cells)
+}
+
+/// The cell of `task`, `algo`, `K`, if it was run.
+#[must_use]
+pub fn find<'a>(cells: &'a [CellData], task: &str, algo: &str, k: usize) -> Option<&'a CellData> {
+    cells
+        .iter()
+        .find(|c| c.task == task && c.algo == algo && c.options == k)
+}
+
+/// Mean and std over trials of a column, per iteration (NaN values skipped).
+#[must_use]
+pub fn curve(rows: &[MetricsRow], column: impl Fn(&MetricsRow) -> f64) -> (Vec<f64>, Vec<f64>) {
+    let n = rows.iter().map(|r| r.iteration + 1).max().unwrap_or(0);
+    let mut values = vec![Vec::new(); n];
+    for r in rows {
+        let v = column(r);
+        if v.is_finite() {
+            values[r.iteration].push(v);
+        }
+    }
+    values.iter().map(|v| mean_std(v)).unzip()
+}
+
+/// The thesis's name of a learner.
+#[must_use]
+pub fn algo_name(algo: &str) -> &'static str {
+    match algo {
+        "hireps" => "HiREPS",
+        "lhireps-em" => "LHiREPS EM",
+        "lhireps" => "LHiREPS non-EM",
+        "reps" => "REPS",
+        _ => "?",
+    }
+}
+
+fn series(name: String, (mean, std): (Vec<f64>, Vec<f64>), color: Color) -> LineSeries {
+    let x: Vec<f64> = (0..mean.len()).map(|i| i as f64).collect();
+    LineSeries::new(name, x, mean).std(std).color(color)
+}
+
+struct Writer<'a> {
+    dir: &'a Path,
+    written: Vec<PathBuf>,
+}
+
+impl Writer<'_> {
+    fn svg(&mut self, name: &str, svg: &str) -> Result<()> {
+        let path = self.dir.join(format!("{name}.svg"));
+        std::fs::write(&path, svg).map_err(|e| Error::io(&path, e))?;
+        #[cfg(feature = "png")]
+        super::plot::svg_to_png(svg, self.dir.join(format!("{name}.png")))?;
+        self.written.push(path);
+        Ok(())
+    }
+}
+
+/// A line figure of one column for the given (algo, K) cells; nothing if none of them ran.
+fn lines(
+    w: &mut Writer<'_>,
+    name: &str,
+    title: &str,
+    y: &str,
+    cells: &[&CellData],
+    column: fn(&MetricsRow) -> f64,
+    label: fn(&CellData) -> String,
+) -> Result<()> {
+    if cells.is_empty() {
+        return Ok(());
+    }
+    let mut plot = LinePlot::new()
+        .title(title)
+        .x_label("iteration")
+        .y_label(y)
+        .legend(Legend::BottomRight);
+    for (i, c) in cells.iter().enumerate() {
+        plot = plot.series(series(label(c), curve(&c.rows, column), Color::palette(i)));
+    }
+    w.svg(name, &plot.to_svg())
+}
+
+fn by_algo(c: &CellData) -> String {
+    algo_name(&c.algo).to_string()
+}
+
+fn by_k(c: &CellData) -> String {
+    format!("{} K={}", algo_name(&c.algo), c.options)
+}
+
+fn pick<'a>(cells: &'a [CellData], task: &str, which: &[(&str, usize)]) -> Vec<&'a CellData> {
+    which
+        .iter()
+        .filter_map(|(a, k)| find(cells, task, a, *k))
+        .collect()
+}
+
+/// Writes every figure the results allow into `dir`; returns the SVG paths.
+pub fn write_figures(cells: &[CellData], dir: &Path) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let mut w = Writer {
+        dir,
+        written: Vec::new(),
+    };
+    gaussian_figures(&mut w, cells)?;
+    reach_figures(&mut w, cells)?;
+    Ok(w.written)
+}
+
+fn gaussian_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
+    let g = "gaussian";
+    let Some(any) = cells.iter().find(|c| c.task == g) else {
+        return Ok(());
+    };
+    let task_config: GaussianTaskConfig =
+        serde_json::from_value(any.task_config.clone()).unwrap_or_default();
+    let task = GaussianTask::new(task_config)?;
+    let order = task.modes_by_height();
+    for (name, k) in [("fig-5.1", 10), ("fig-5.3", 20)] {
+        if let Some(c) = cells.iter().find(|c| c.task == g && c.options == k) {
+            initial_options(w, name, &task, &c.config, k)?;
+        }
+    }
+    reward_function(w, "fig-5.5", &task.without_modes(&order[..1])?, "without the highest mode")?;
+    reward_function(
+        w,
+        "fig-5.7",
+        &task.without_modes(&order[..2])?,
+        "without the two highest modes",
+    )?;
+    let hireps = pick(cells, g, &[("hireps", 5), ("hireps", 10), ("hireps", 20)]);
+    lines(w, "fig-5.2", "HiREPS on the Gaussian Task: options with p(o) > 1e-10", "active options", &hireps, |r| r.active_options as f64, by_k)?;
+    let k10 = pick(cells, g, &[("hireps", 10), ("lhireps-em", 10), ("lhireps", 10)]);
+    lines(w, "fig-5.4", "Gaussian Task, K=10: best option's normalised reward", "normalised reward", &k10, |r| r.best_option_reward, by_algo)?;
+    lines(w, "fig-5.6", "K=10: best live option on the task without the highest mode", "normalised reward", &k10, |r| r.best_option_reward_without_best_mode, by_algo)?;
+    lines(w, "fig-5.8", "K=10: best live option on the task without the two highest modes", "normalised reward", &k10, |r| r.best_option_reward_without_two_best_modes, by_algo)?;
+    let non_em = pick(cells, g, &[("lhireps", 5), ("lhireps", 10), ("lhireps", 20), ("hireps", 20)]);
+    lines(w, "fig-5.9", "Diversity (mean over modes of the best normalised reward): non-EM and HiREPS K=20", "diversity", &non_em, |r| r.diversity, by_k)?;
+    let em = pick(cells, g, &[("lhireps-em", 5), ("lhireps-em", 10), ("lhireps-em", 20)]);
+    lines(w, "fig-5.10", "Diversity: LHiREPS EM", "diversity", &em, |r| r.diversity, by_k)
+}
+
+fn reward_grid(task: &GaussianTask) -> (Vec<f64>, Vec<f64>) {
+    let x: Vec<f64> = (0..=400).map(|i| -11.0 + 22.0 * f64::from(i) / 400.0).collect();
+    let y = x.iter().map(|a| task.reward(*a)).collect();
+    (x, y)
+}
+
+fn reward_function(w: &mut Writer<'_>, name: &str, task: &GaussianTask, what: &str) -> Result<()> {
+    let (x, y) = reward_grid(task);
+    let plot = LinePlot::new()
+        .title(format!("The Gaussian Task {what}"))
+        .x_label("a")
+        .y_label("R(a)")
+        .legend(Legend::Hidden)
+        .series(LineSeries::new("reward", x, y).color(Color::palette(0)).width(2.0));
+    w.svg(name, &plot.to_svg())
+}
+
+/// The reward function and trial 0's initial option densities (the run loop's seeding).
+fn initial_options(
+    w: &mut Writer<'_>,
+    name: &str,
+    task: &GaussianTask,
+    config: &RunConfig,
+    k: usize,
+) -> Result<()> {
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    rng.set_stream(0);
+    let policy = task.initial_policy(k, &mut rng)?;
+    let (x, y) = reward_grid(task);
+    let mut plot = LinePlot::new()
+        .title(format!("Reward function and the {k} initial options of trial 0"))
+        .x_label("a")
+        .y_label("R(a), π(a|o)")
+        .legend(Legend::TopLeft)
+        .series(LineSeries::new("reward", x.clone(), y).color(Color::palette(0)).width(2.5));
+    for (o, option) in policy.options.iter().enumerate() {
+        let mean = option.bias()[0];
+        let var = option.covariance()[(0, 0)];
+        let density: Vec<f64> = x
+            .iter()
+            .map(|a| (-(a - mean).powi(2) / (2.0 * var)).exp() / (2.0 * std::f64::consts::PI * var).sqrt())
+            .collect();
+        let label = if o == 0 { "initial options" } else { "" };
+        plot = plot.series(LineSeries::new(label, x.clone(), density).color(Color::palette(1 + o % 9)).width(1.0));
+    }
+    w.svg(name, &plot.to_svg())
+}
+
+fn reach_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
+    let r = "reach";
+    if !cells.iter().any(|c| c.task == r) {
+        return Ok(());
+    }
+    let best = |row: &MetricsRow| row.best_option_reward;
+    for (name, k) in [("fig-5.13a", 2), ("fig-5.13b", 5), ("fig-5.13c", 10)] {
+        let c = pick(cells, r, &[("hireps", k), ("lhireps-em", k), ("lhireps", k)]);
+        lines(w, name, &format!("Reaching, K={k}: best option's reward"), "reward", &c, best, by_algo)?;
+    }
+    let non_em = pick(cells, r, &[("lhireps", 2), ("lhireps", 5), ("lhireps", 10)]);
+    lines(w, "fig-5.13d", "Reaching, LHiREPS non-EM: best option's reward", "reward", &non_em, best, by_k)?;
+    loo_bars(w, cells)?;
+    let hireps = pick(cells, r, &[("hireps", 2), ("hireps", 5), ("hireps", 10)]);
+    lines(w, "fig-5.15", "HiREPS on the reaching task: options with p(o) > 1e-10", "active options", &hireps, |r| r.active_options as f64, by_k)?;
+    if let Some(c) = find(cells, r, "lhireps", 2).or_else(|| find(cells, r, "lhireps-em", 2)) {
+        effective_per_option(w, c)?;
+    }
+    let all: Vec<&CellData> = cells.iter().filter(|c| c.task == r).collect();
+    lines(w, "fig-5.17", "Reaching: Σ_o samples with q(o|s,a) > 1e-10", "effective samples", &all, |r| r.effective_samples as f64, by_k)?;
+    trajectories(w, cells)
+}
+
+/// Fig. 5.14: final leave-one-out diversity, grouped by learner, one bar per K.
+fn loo_bars(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
+    let colors = [Color::rgb(23, 190, 207), Color::rgb(44, 160, 44), Color::rgb(188, 189, 34)];
+    let mut plot = BarPlot::new(super::reproduce::ALGOS.iter().map(|a| algo_name(a)))
+        .title("Reaching: leave-one-out diversity (sum over removed P50 points of the best option)")
+        .y_label("summed reward")
+        .legend(Legend::BottomLeft);
+    let mut any = false;
+    for (i, k) in super::reproduce::REACH_OPTIONS.iter().enumerate() {
+        let stat = |a: &str| {
+            find(cells, "reach", a, *k)
+                .and_then(|c| c.summary.final_metrics.get("leave_one_out_diversity"))
+                .map_or((f64::NAN, f64::NAN), |s| (s.mean, s.std))
+        };
+        let (means, stds): (Vec<f64>, Vec<f64>) = super::reproduce::ALGOS.iter().map(|a| stat(a)).unzip();
+        any |= means.iter().any(|m| m.is_finite());
+        plot = plot.series(BarSeries::new(format!("K={k}"), means).std(stds).color(colors[i]));
+    }
+    if any {
+        w.svg("fig-5.14", &plot.to_svg())?;
+    }
+    Ok(())
+}
+
+/// Fig. 5.16: effective samples of each option of a K=2 run (options ranked per trial by their
+/// final effective samples, so that "option 1" is each trial's larger one) and their sum.
+fn effective_per_option(w: &mut Writer<'_>, c: &CellData) -> Result<()> {
+    let k = c.options;
+    let iterations = c.config.iterations;
+    let mut ranked: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); iterations]; k];
+    for t in 0..c.config.trials {
+        let rows: Vec<&OptionRow> = c.option_rows.iter().filter(|r| r.trial == t).collect();
+        let last = |o: usize| {
+            rows.iter()
+                .find(|r| r.iteration + 1 == iterations && r.option == o)
+                .map_or(0, |r| r.effective_samples)
+        };
+        let mut order: Vec<usize> = (0..k).collect();
+        order.sort_by_key(|o| std::cmp::Reverse(last(*o)));
+        for r in &rows {
+            if let (Some(rank), true) = (order.iter().position(|o| *o == r.option), r.iteration < iterations) {
+                ranked[rank][r.iteration].push(r.effective_samples as f64);
+            }
+        }
+    }
+    let mut plot = LinePlot::new()
+        .title(format!("{} K={k}: samples with q(o|s,a) > 1e-10", algo_name(&c.algo)))
+        .x_label("iteration")
+        .y_label("effective samples")
+        .legend(Legend::BottomLeft);
+    for (rank, values) in ranked.iter().enumerate() {
+        let stats: (Vec<f64>, Vec<f64>) = values.iter().map(|v| mean_std(v)).unzip();
+        plot = plot.series(series(format!("option {} (ranked)", rank + 1), stats, Color::palette([2, 0, 4, 5, 6, 7, 8, 9, 1, 3][rank % 10])));
+    }
+    plot = plot.series(series("sum".into(), curve(&c.rows, |r| r.effective_samples as f64), Color::palette(3)));
+    w.svg("fig-5.16", &plot.to_svg())
+}
+
+/// Places equally sized SVG panels on a grid in one document (clip ids made unique).
+#[must_use]
+pub fn compose(panels: &[String], columns: usize, width: f64, height: f64) -> String {
+    let columns = columns.max(1);
+    let rows = panels.len().div_ceil(columns);
+    let mut out = format!(
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}">"#,
+        w = width * columns as f64,
+        h = height * rows as f64
+    );
+    out.push('\n');
+    for (i, p) in panels.iter().enumerate() {
+        let (x, y) = ((i % columns) as f64 * width, (i / columns) as f64 * height);
+        let panel = p
+            .replacen(
+                r#"<svg xmlns="http://www.w3.org/2000/svg" "#,
+                &format!(r#"<svg x="{x}" y="{y}" "#),
+                1,
+            )
+            .replace("plot-area", &format!("plot-area-{i}"));
+        out.push_str(&panel);
+    }
+    out.push_str("</svg>\n");
+    out
+}
+
+/// Fig. A.1: tip x(t) and y(t) of 5 sampled episodes per live option against the reaching
+/// points, trial 0 of each learner with K=2 and K=5.
+fn trajectories(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
+    let (pw, ph) = (420.0, 300.0);
+    let mut panels = Vec::new();
+    for algo in super::reproduce::ALGOS {
+        for k in [2, 5] {
+            let Some(c) = find(cells, "reach", algo, k) else {
+                continue;
+            };
+            let Some(policy) = c.policies.first() else {
+                continue;
+            };
+            let task_config: ReachTaskConfig = serde_json::from_value(c.task_config.clone())
+                .map_err(|e| Error::Serialization {
+                    what: "reach task_config".into(),
+                    reason: e.to_string(),
+                })?;
+            let task = ReachTask::new(task_config)?;
+            panels.extend(tip_panels(&task, policy, &format!("{} K={k}", algo_name(algo)), c.config.seed)?);
+        }
+    }
+    if panels.is_empty() {
+        return Ok(());
+    }
+    let panels: Vec<String> = panels.into_iter().map(|p| p.size(pw, ph).to_svg()).collect();
+    w.svg("fig-A.1", &compose(&panels, 4, pw, ph))
+}
+
+fn tip_panels(task: &ReachTask, policy: &MixedOptions, label: &str, seed: u64) -> Result<[TrajectoryPlot; 2]> {
+    let (lo, hi) = task.config().context_range;
+    let grid: Vec<[f64; 1]> = (0..=20).map(|i| [lo + (hi - lo) * f64::from(i) / 20.0]).collect();
+    let p = policy.option_probabilities(grid.iter().map(|s| &s[..]));
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(u64::MAX);
+    let mut worker = task.worker()?;
+    let mut plots = ["x", "y"].map(|axis| {
+        TrajectoryPlot::new()
+            .title(format!("{label}: tip {axis}(t)"))
+            .x_label("time step")
+            .y_label(format!("{axis} [m]"))
+            .legend(Legend::Hidden)
+    });
+    for (o, option) in policy.options.iter().enumerate() {
+        if p[o] <= 1e-10 {
+            continue;
+        }
+        for _ in 0..5 {
+            let s = task.sample_context(&mut rng);
+            let a = option.sample(&policy.option_features.of(s.as_slice()), &mut rng);
+            let tip = task.rollout(&mut worker, &s, &DVector::from_vec(a.as_slice().to_vec()))?.tip;
+            for (axis, plot) in plots.iter_mut().enumerate() {
+                let line = Polyline::new("", tip.iter().enumerate().map(|(t, q)| (t as f64, q[axis])))
+                    .color(Color::palette(o))
+                    .opacity(0.8);
+                *plot = std::mem::take(plot).line(line);
+            }
+        }
+    }
+    for via in &task.config().via_points {
+        for (axis, plot) in plots.iter_mut().enumerate() {
+            let points = via.points.iter().map(|q| (via.step as f64, q[axis]));
+            *plot = std::mem::take(plot).markers(Markers::new("", points).color(Color::BLACK).shape(MarkerShape::Circle).radius(4.0));
+        }
+    }
+    Ok(plots)
+}

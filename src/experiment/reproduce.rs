@@ -1,0 +1,420 @@
+//! `versatile reproduce`: the thesis's §5 experiment grids, their figures and `REPRODUCTION.md`.
+//!
+//! The Gaussian Task grid (70 iterations) and the reaching grid (100 iterations) each run HiREPS,
+//! LHiREPS-EM and LHiREPS (non-EM) with three numbers of options. Every configuration writes the
+//! run loop's files into `OUT/<task>/<algo>-k<K>/`; trials are saved as they finish, so an
+//! interrupted run continues with `--resume`. Afterwards everything is rebuilt from the files in
+//! `OUT`: `OUT/summary.json` (every configuration's summary), `OUT/figures/*.svg` and
+//! `OUT/REPRODUCTION.md`.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::records::{to_json, write_atomic, MetricsRow};
+use super::{figures, report, run_experiment, Observer, Output, RunConfig, Summary, TrialResult};
+use crate::learner::Algorithm;
+use crate::robot::Backend;
+use crate::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig, Task};
+use crate::{Error, Result};
+
+/// The learners of every grid, in the thesis's order.
+pub const ALGOS: [&str; 3] = ["hireps", "lhireps-em", "lhireps"];
+/// Numbers of options on the Gaussian Task (thesis §5.1).
+pub const GAUSSIAN_OPTIONS: [usize; 3] = [5, 10, 20];
+/// Numbers of options on the reaching task (thesis §5.2).
+pub const REACH_OPTIONS: [usize; 3] = [2, 5, 10];
+
+/// One of the two grids.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GridTask {
+    /// The Gaussian Task, 70 iterations.
+    Gaussian,
+    /// The reaching task, 100 iterations.
+    Reach,
+}
+
+impl GridTask {
+    /// `gaussian` or `reach` (also the subdirectory of `OUT`).
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Gaussian => "gaussian",
+            Self::Reach => "reach",
+        }
+    }
+
+    /// The thesis's iterations per trial.
+    #[must_use]
+    pub fn iterations(self) -> usize {
+        match self {
+            Self::Gaussian => 70,
+            Self::Reach => 100,
+        }
+    }
+
+    /// The thesis's numbers of options.
+    #[must_use]
+    pub fn options(self) -> [usize; 3] {
+        match self {
+            Self::Gaussian => GAUSSIAN_OPTIONS,
+            Self::Reach => REACH_OPTIONS,
+        }
+    }
+
+    /// The grid's configurations: every learner × every K.
+    #[must_use]
+    pub fn cells(self) -> Vec<Cell> {
+        ALGOS
+            .iter()
+            .flat_map(|&algo| {
+                self.options().into_iter().map(move |options| Cell {
+                    task: self,
+                    algo,
+                    options,
+                })
+            })
+            .collect()
+    }
+}
+
+/// One configuration of a grid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Cell {
+    /// The task.
+    pub task: GridTask,
+    /// Learner label.
+    pub algo: &'static str,
+    /// K.
+    pub options: usize,
+}
+
+impl Cell {
+    /// Its results directory relative to `OUT`: `<task>/<algo>-k<K>`.
+    #[must_use]
+    pub fn dir(&self) -> PathBuf {
+        PathBuf::from(self.task.name()).join(format!("{}-k{}", self.algo, self.options))
+    }
+}
+
+/// What `reproduce` runs, and where.
+#[derive(Debug, Clone)]
+pub struct ReproduceConfig {
+    /// The grids to run, in order.
+    pub tasks: Vec<GridTask>,
+    /// Trials per configuration (thesis: 20).
+    pub trials: usize,
+    /// Iterations per trial; `None` = the thesis's (70 / 100). For tests and quick looks.
+    pub iterations: Option<usize>,
+    /// New samples per iteration (thesis: 500, plus the previous 500 reused).
+    pub samples: usize,
+    /// Master seed.
+    pub seed: u64,
+    /// Results directory.
+    pub out: PathBuf,
+    /// The reaching task's simulator.
+    pub backend: Backend,
+    /// The reaching task's arm.
+    pub urdf: PathBuf,
+    /// Reuse trials already finished in `out`.
+    pub resume: bool,
+    /// Show a progress bar over the whole grid.
+    pub progress: bool,
+    /// The command line, recorded in `reproduce-<task>.json` and the report.
+    pub command: String,
+    /// Also copy the figures to `DIR/docs/figures/` and write `DIR/REPRODUCTION.md`.
+    pub publish: Option<PathBuf>,
+}
+
+impl Default for ReproduceConfig {
+    fn default() -> Self {
+        Self {
+            tasks: vec![GridTask::Gaussian, GridTask::Reach],
+            trials: 20,
+            iterations: None,
+            samples: 500,
+            seed: 1,
+            out: PathBuf::from("results/reproduce"),
+            backend: Backend::Rapier,
+            urdf: PathBuf::from("robots/planar_3link.urdf"),
+            resume: false,
+            progress: true,
+            command: String::new(),
+            publish: None,
+        }
+    }
+}
+
+impl ReproduceConfig {
+    /// The run loop's configuration of one cell.
+    pub fn run_config(&self, cell: &Cell) -> Result<RunConfig> {
+        Ok(RunConfig {
+            algorithm: Algorithm::from_label(cell.algo)?,
+            options: cell.options,
+            trials: self.trials,
+            iterations: self.iterations.unwrap_or(cell.task.iterations()),
+            samples: self.samples,
+            reuse_previous: true,
+            seed: self.seed,
+        })
+    }
+}
+
+/// `OUT/reproduce-<task>.json`: how a grid was run.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct GridRecord {
+    /// `gaussian` or `reach`.
+    pub task: String,
+    /// The command line.
+    pub command: String,
+    /// Master seed.
+    pub seed: u64,
+    /// Crate version.
+    pub crate_version: String,
+    /// Trials per configuration.
+    pub trials: usize,
+    /// Iterations per trial.
+    pub iterations: usize,
+    /// New samples per iteration.
+    pub samples: usize,
+    /// The reaching task's simulator (`null` for the Gaussian Task).
+    pub backend: Option<Backend>,
+    /// Rayon threads.
+    pub threads: usize,
+    /// Wall time of this invocation's grid (s); with `--resume`, of the resumed part only.
+    pub wall_seconds: f64,
+    /// Trials loaded from earlier runs instead of being run.
+    pub resumed_trials: usize,
+    /// Peak resident set size of the process so far (KiB, Linux `VmHWM`), if known.
+    pub peak_rss_kb: Option<u64>,
+}
+
+/// What a `reproduce` call did.
+#[derive(Debug, Clone)]
+pub struct ReproduceReport {
+    /// One record per grid run.
+    pub grids: Vec<GridRecord>,
+    /// Every configuration's summary found in `OUT` (also `OUT/summary.json`).
+    pub summaries: Vec<Summary>,
+    /// The figure files written to `OUT/figures/`.
+    pub figures: Vec<PathBuf>,
+}
+
+/// The process's peak RSS in KiB (Linux), from `/proc/self/status`.
+#[must_use]
+pub fn peak_rss_kb() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// Counts a cell's iterations on the grid's bar, resumed trials included.
+struct GridProgress<'a> {
+    bar: &'a ProgressBar,
+    iterations: usize,
+    seen: Mutex<Vec<usize>>,
+}
+
+impl Observer for GridProgress<'_> {
+    fn iteration(&self, row: &MetricsRow) {
+        if let Ok(mut seen) = self.seen.lock() {
+            if let Some(s) = seen.get_mut(row.trial) {
+                *s += 1;
+            }
+        }
+        self.bar.inc(1);
+    }
+
+    fn trial_done(&self, trial: &TrialResult) {
+        // A trial loaded on resume ran no iterations here: count all of them now.
+        let done = self
+            .seen
+            .lock()
+            .ok()
+            .and_then(|s| s.get(trial.trial).copied())
+            .unwrap_or(0);
+        self.bar
+            .inc(self.iterations.saturating_sub(done) as u64);
+    }
+}
+
+/// With `--resume`, a directory holding a different configuration must not be mixed in.
+fn check_resumable(dir: &Path, task_json: &serde_json::Value, config: &RunConfig) -> Result<()> {
+    let Ok(bytes) = std::fs::read(dir.join("run.json")) else {
+        return Ok(());
+    };
+    let old: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| {
+        Error::Serialization {
+            what: dir.join("run.json").display().to_string(),
+            reason: e.to_string(),
+        }
+    })?;
+    let new_config = serde_json::to_value(config).unwrap_or_default();
+    if old.get("config") != Some(&new_config) || old.get("task_config") != Some(task_json) {
+        return Err(Error::invalid(
+            "resume",
+            dir.display(),
+            "the directory holds results of a different configuration (trials, iterations, \
+             samples, seed or task); use another --out or drop --resume",
+        ));
+    }
+    Ok(())
+}
+
+fn run_cells<T: Task>(
+    task: &T,
+    task_json: &serde_json::Value,
+    cells: &[Cell],
+    config: &ReproduceConfig,
+    bar: &ProgressBar,
+) -> Result<usize> {
+    let resumed = AtomicUsize::new(0);
+    cells
+        .par_iter()
+        .map(|cell| {
+            let run = config.run_config(cell)?;
+            let dir = config.out.join(cell.dir());
+            if config.resume {
+                check_resumable(&dir, task_json, &run)?;
+            }
+            let observer = GridProgress {
+                bar,
+                iterations: run.iterations,
+                seen: Mutex::new(vec![0; run.trials]),
+            };
+            let output = Output {
+                dir: Some(dir),
+                resume: config.resume,
+                progress: false,
+            };
+            let result = run_experiment(task, task_json, &run, &output, &observer)?;
+            resumed.fetch_add(result.resumed_trials, Ordering::Relaxed);
+            Ok(())
+        })
+        .collect::<Result<Vec<()>>>()?;
+    Ok(resumed.into_inner())
+}
+
+fn run_grid(task: GridTask, config: &ReproduceConfig, bar: &ProgressBar) -> Result<GridRecord> {
+    let start = Instant::now();
+    let cells = task.cells();
+    let resumed = match task {
+        GridTask::Gaussian => {
+            let task_config = GaussianTaskConfig::default();
+            let t = GaussianTask::new(task_config.clone())?;
+            let json = serde_json::to_value(&task_config).unwrap_or_default();
+            run_cells(&t, &json, &cells, config, bar)?
+        }
+        GridTask::Reach => {
+            let mut task_config = ReachTaskConfig {
+                urdf: config.urdf.clone(),
+                ..ReachTaskConfig::default()
+            };
+            task_config.sim.backend = config.backend;
+            let t = ReachTask::new(task_config.clone())?;
+            let json = serde_json::to_value(&task_config).unwrap_or_default();
+            run_cells(&t, &json, &cells, config, bar)?
+        }
+    };
+    Ok(GridRecord {
+        task: task.name().to_string(),
+        command: config.command.clone(),
+        seed: config.seed,
+        crate_version: env!("CARGO_PKG_VERSION").to_string(),
+        trials: config.trials,
+        iterations: config.iterations.unwrap_or(task.iterations()),
+        samples: config.samples,
+        backend: (task == GridTask::Reach).then_some(config.backend),
+        threads: rayon::current_num_threads(),
+        wall_seconds: start.elapsed().as_secs_f64(),
+        resumed_trials: resumed,
+        peak_rss_kb: peak_rss_kb(),
+    })
+}
+
+/// Runs the grids of `config.tasks`, then rebuilds `OUT/summary.json`, the figures and the report
+/// from everything in `OUT` (so grids run by separate calls into one `OUT` share one report).
+pub fn reproduce(config: &ReproduceConfig) -> Result<ReproduceReport> {
+    if config.trials == 0 {
+        return Err(Error::invalid("trials", 0, "at least one trial"));
+    }
+    std::fs::create_dir_all(&config.out).map_err(|e| Error::io(&config.out, e))?;
+    let total: usize = config
+        .tasks
+        .iter()
+        .map(|t| t.cells().len() * config.trials * config.iterations.unwrap_or(t.iterations()))
+        .sum();
+    let bar = if config.progress {
+        let bar = ProgressBar::new(total as u64);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "reproduce {msg} [{elapsed_precise}] {wide_bar} {pos}/{len} iterations, ETA {eta}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        bar
+    } else {
+        ProgressBar::hidden()
+    };
+    let mut grids = Vec::new();
+    for &task in &config.tasks {
+        bar.set_message(task.name());
+        let record = run_grid(task, config, &bar)?;
+        write_atomic(
+            &config.out.join(format!("reproduce-{}.json", task.name())),
+            &to_json(&record, "reproduce record")?,
+        )?;
+        grids.push(record);
+    }
+    bar.finish_and_clear();
+    let (summaries, figures) = rebuild(&config.out, config.publish.as_deref())?;
+    Ok(ReproduceReport {
+        grids,
+        summaries,
+        figures,
+    })
+}
+
+/// Rebuilds `OUT/summary.json`, `OUT/figures/` and `OUT/REPRODUCTION.md` from the results files
+/// (`versatile reproduce report`); with `publish`, also `PUBLISH/docs/figures/` and
+/// `PUBLISH/REPRODUCTION.md`.
+pub fn rebuild(out: &Path, publish: Option<&Path>) -> Result<(Vec<Summary>, Vec<PathBuf>)> {
+    let cells = figures::load_cells(out)?;
+    let summaries: Vec<Summary> = cells.iter().map(|c| c.summary.clone()).collect();
+    write_atomic(&out.join("summary.json"), &to_json(&summaries, "summary")?)?;
+    let figure_dir = out.join("figures");
+    let written = figures::write_figures(&cells, &figure_dir)?;
+    let grids = load_grid_records(out);
+    let markdown = report::markdown(&cells, &grids, &written, "figures")?;
+    write_atomic(&out.join("REPRODUCTION.md"), markdown.as_bytes())?;
+    if let Some(root) = publish {
+        let docs = root.join("docs").join("figures");
+        std::fs::create_dir_all(&docs).map_err(|e| Error::io(&docs, e))?;
+        for f in &written {
+            if let Some(name) = f.file_name() {
+                std::fs::copy(f, docs.join(name)).map_err(|e| Error::io(f, e))?;
+            }
+        }
+        let markdown = report::markdown(&cells, &grids, &written, "docs/figures")?;
+        write_atomic(&root.join("REPRODUCTION.md"), markdown.as_bytes())?;
+    }
+    Ok((summaries, written))
+}
+
+/// The `reproduce-<task>.json` records in `out`.
+#[must_use]
+pub fn load_grid_records(out: &Path) -> Vec<GridRecord> {
+    [GridTask::Gaussian, GridTask::Reach]
+        .iter()
+        .filter_map(|t| {
+            let bytes = std::fs::read(out.join(format!("reproduce-{}.json", t.name()))).ok()?;
+            serde_json::from_slice(&bytes).ok()
+        })
+        .collect()
+}
