@@ -103,7 +103,11 @@ pub fn load_cells(out: &Path) -> Result<Vec<CellData>> {
     }
     let order = |a: &str| super::reproduce::ALGOS.iter().position(|x| *x == a);
     cells.sort_by(|a, b| {
-        (a.task.as_str(), order(&a.algo), a.options).cmp(&(b.task.as_str(), order(&b.algo), b.options))
+        (a.task.as_str(), order(&a.algo), a.options).cmp(&(
+            b.task.as_str(),
+            order(&b.algo),
+            b.options,
+        ))
     });
     Ok(cells)
 }
@@ -228,7 +232,12 @@ fn gaussian_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
             initial_options(w, name, &task, &c.config, k)?;
         }
     }
-    reward_function(w, "fig-5.5", &task.without_modes(&order[..1])?, "without the highest mode")?;
+    reward_function(
+        w,
+        "fig-5.5",
+        &task.without_modes(&order[..1])?,
+        "without the highest mode",
+    )?;
     reward_function(
         w,
         "fig-5.7",
@@ -236,19 +245,86 @@ fn gaussian_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         "without the two highest modes",
     )?;
     let hireps = pick(cells, g, &[("hireps", 5), ("hireps", 10), ("hireps", 20)]);
-    lines(w, "fig-5.2", "HiREPS on the Gaussian Task: options with p(o) > 1e-10", "active options", &hireps, |r| r.active_options as f64, by_k)?;
-    let k10 = pick(cells, g, &[("hireps", 10), ("lhireps-em", 10), ("lhireps", 10)]);
-    lines(w, "fig-5.4", "Gaussian Task, K=10: best option's normalised reward", "normalised reward", &k10, |r| r.best_option_reward, by_algo)?;
-    lines(w, "fig-5.6", "K=10: best live option on the task without the highest mode", "normalised reward", &k10, |r| r.best_option_reward_without_best_mode, by_algo)?;
-    lines(w, "fig-5.8", "K=10: best live option on the task without the two highest modes", "normalised reward", &k10, |r| r.best_option_reward_without_two_best_modes, by_algo)?;
-    let non_em = pick(cells, g, &[("lhireps", 5), ("lhireps", 10), ("lhireps", 20), ("hireps", 20)]);
-    lines(w, "fig-5.9", "Diversity (mean over modes of the best normalised reward): non-EM and HiREPS K=20", "diversity", &non_em, |r| r.diversity, by_k)?;
-    let em = pick(cells, g, &[("lhireps-em", 5), ("lhireps-em", 10), ("lhireps-em", 20)]);
-    lines(w, "fig-5.10", "Diversity: LHiREPS EM", "diversity", &em, |r| r.diversity, by_k)
+    lines(
+        w,
+        "fig-5.2",
+        "HiREPS on the Gaussian Task: options with p(o) > 1e-10",
+        "active options",
+        &hireps,
+        |r| r.active_options as f64,
+        by_k,
+    )?;
+    let k10 = pick(
+        cells,
+        g,
+        &[("hireps", 10), ("lhireps-em", 10), ("lhireps", 10)],
+    );
+    lines(
+        w,
+        "fig-5.4",
+        "Gaussian Task, K=10: best option's normalised reward",
+        "normalised reward",
+        &k10,
+        |r| r.best_option_reward,
+        by_algo,
+    )?;
+    lines(
+        w,
+        "fig-5.6",
+        "K=10: best live option on the task without the highest mode",
+        "normalised reward",
+        &k10,
+        |r| r.best_option_reward_without_best_mode,
+        by_algo,
+    )?;
+    lines(
+        w,
+        "fig-5.8",
+        "K=10: best live option on the task without the two highest modes",
+        "normalised reward",
+        &k10,
+        |r| r.best_option_reward_without_two_best_modes,
+        by_algo,
+    )?;
+    let non_em = pick(
+        cells,
+        g,
+        &[
+            ("lhireps", 5),
+            ("lhireps", 10),
+            ("lhireps", 20),
+            ("hireps", 20),
+        ],
+    );
+    lines(
+        w,
+        "fig-5.9",
+        "Diversity (mean over modes of the best normalised reward): non-EM and HiREPS K=20",
+        "diversity",
+        &non_em,
+        |r| r.diversity,
+        by_k,
+    )?;
+    let em = pick(
+        cells,
+        g,
+        &[("lhireps-em", 5), ("lhireps-em", 10), ("lhireps-em", 20)],
+    );
+    lines(
+        w,
+        "fig-5.10",
+        "Diversity: LHiREPS EM",
+        "diversity",
+        &em,
+        |r| r.diversity,
+        by_k,
+    )
 }
 
 fn reward_grid(task: &GaussianTask) -> (Vec<f64>, Vec<f64>) {
-    let x: Vec<f64> = (0..=400).map(|i| -11.0 + 22.0 * f64::from(i) / 400.0).collect();
+    let x: Vec<f64> = (0..=400)
+        .map(|i| -11.0 + 22.0 * f64::from(i) / 400.0)
+        .collect();
     let y = x.iter().map(|a| task.reward(*a)).collect();
     (x, y)
 }
@@ -260,7 +336,11 @@ fn reward_function(w: &mut Writer<'_>, name: &str, task: &GaussianTask, what: &s
         .x_label("a")
         .y_label("R(a)")
         .legend(Legend::Hidden)
-        .series(LineSeries::new("reward", x, y).color(Color::palette(0)).width(2.0));
+        .series(
+            LineSeries::new("reward", x, y)
+                .color(Color::palette(0))
+                .width(2.0),
+        );
     w.svg(name, &plot.to_svg())
 }
 
@@ -277,20 +357,33 @@ fn initial_options(
     let policy = task.initial_policy(k, &mut rng)?;
     let (x, y) = reward_grid(task);
     let mut plot = LinePlot::new()
-        .title(format!("Reward function and the {k} initial options of trial 0"))
+        .title(format!(
+            "Reward function and the {k} initial options of trial 0"
+        ))
         .x_label("a")
         .y_label("R(a), π(a|o)")
         .legend(Legend::TopLeft)
-        .series(LineSeries::new("reward", x.clone(), y).color(Color::palette(0)).width(2.5));
+        .series(
+            LineSeries::new("reward", x.clone(), y)
+                .color(Color::palette(0))
+                .width(2.5),
+        );
     for (o, option) in policy.options.iter().enumerate() {
         let mean = option.bias()[0];
         let var = option.covariance()[(0, 0)];
         let density: Vec<f64> = x
             .iter()
-            .map(|a| (-(a - mean).powi(2) / (2.0 * var)).exp() / (2.0 * std::f64::consts::PI * var).sqrt())
+            .map(|a| {
+                (-(a - mean).powi(2) / (2.0 * var)).exp()
+                    / (2.0 * std::f64::consts::PI * var).sqrt()
+            })
             .collect();
         let label = if o == 0 { "initial options" } else { "" };
-        plot = plot.series(LineSeries::new(label, x.clone(), density).color(Color::palette(1 + o % 9)).width(1.0));
+        plot = plot.series(
+            LineSeries::new(label, x.clone(), density)
+                .color(Color::palette(1 + o % 9))
+                .width(1.0),
+        );
     }
     w.svg(name, &plot.to_svg())
 }
@@ -302,25 +395,65 @@ fn reach_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
     }
     let best = |row: &MetricsRow| row.best_option_reward;
     for (name, k) in [("fig-5.13a", 2), ("fig-5.13b", 5), ("fig-5.13c", 10)] {
-        let c = pick(cells, r, &[("hireps", k), ("lhireps-em", k), ("lhireps", k)]);
-        lines(w, name, &format!("Reaching, K={k}: best option's reward"), "reward", &c, best, by_algo)?;
+        let c = pick(
+            cells,
+            r,
+            &[("hireps", k), ("lhireps-em", k), ("lhireps", k)],
+        );
+        lines(
+            w,
+            name,
+            &format!("Reaching, K={k}: best option's reward"),
+            "reward",
+            &c,
+            best,
+            by_algo,
+        )?;
     }
     let non_em = pick(cells, r, &[("lhireps", 2), ("lhireps", 5), ("lhireps", 10)]);
-    lines(w, "fig-5.13d", "Reaching, LHiREPS non-EM: best option's reward", "reward", &non_em, best, by_k)?;
+    lines(
+        w,
+        "fig-5.13d",
+        "Reaching, LHiREPS non-EM: best option's reward",
+        "reward",
+        &non_em,
+        best,
+        by_k,
+    )?;
     loo_bars(w, cells)?;
     let hireps = pick(cells, r, &[("hireps", 2), ("hireps", 5), ("hireps", 10)]);
-    lines(w, "fig-5.15", "HiREPS on the reaching task: options with p(o) > 1e-10", "active options", &hireps, |r| r.active_options as f64, by_k)?;
+    lines(
+        w,
+        "fig-5.15",
+        "HiREPS on the reaching task: options with p(o) > 1e-10",
+        "active options",
+        &hireps,
+        |r| r.active_options as f64,
+        by_k,
+    )?;
     if let Some(c) = find(cells, r, "lhireps", 2).or_else(|| find(cells, r, "lhireps-em", 2)) {
         effective_per_option(w, c)?;
     }
     let all: Vec<&CellData> = cells.iter().filter(|c| c.task == r).collect();
-    lines(w, "fig-5.17", "Reaching: Σ_o samples with q(o|s,a) > 1e-10", "effective samples", &all, |r| r.effective_samples as f64, by_k)?;
+    lines(
+        w,
+        "fig-5.17",
+        "Reaching: Σ_o samples with q(o|s,a) > 1e-10",
+        "effective samples",
+        &all,
+        |r| r.effective_samples as f64,
+        by_k,
+    )?;
     trajectories(w, cells)
 }
 
 /// Fig. 5.14: final leave-one-out diversity, grouped by learner, one bar per K.
 fn loo_bars(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
-    let colors = [Color::rgb(23, 190, 207), Color::rgb(44, 160, 44), Color::rgb(188, 189, 34)];
+    let colors = [
+        Color::rgb(23, 190, 207),
+        Color::rgb(44, 160, 44),
+        Color::rgb(188, 189, 34),
+    ];
     let mut plot = BarPlot::new(super::reproduce::ALGOS.iter().map(|a| algo_name(a)))
         .title("Reaching: leave-one-out diversity (sum over removed P50 points of the best option)")
         .y_label("summed reward")
@@ -332,9 +465,14 @@ fn loo_bars(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
                 .and_then(|c| c.summary.final_metrics.get("leave_one_out_diversity"))
                 .map_or((f64::NAN, f64::NAN), |s| (s.mean, s.std))
         };
-        let (means, stds): (Vec<f64>, Vec<f64>) = super::reproduce::ALGOS.iter().map(|a| stat(a)).unzip();
+        let (means, stds): (Vec<f64>, Vec<f64>) =
+            super::reproduce::ALGOS.iter().map(|a| stat(a)).unzip();
         any |= means.iter().any(|m| m.is_finite());
-        plot = plot.series(BarSeries::new(format!("K={k}"), means).std(stds).color(colors[i]));
+        plot = plot.series(
+            BarSeries::new(format!("K={k}"), means)
+                .std(stds)
+                .color(colors[i]),
+        );
     }
     if any {
         w.svg("fig-5.14", &plot.to_svg())?;
@@ -358,21 +496,35 @@ fn effective_per_option(w: &mut Writer<'_>, c: &CellData) -> Result<()> {
         let mut order: Vec<usize> = (0..k).collect();
         order.sort_by_key(|o| std::cmp::Reverse(last(*o)));
         for r in &rows {
-            if let (Some(rank), true) = (order.iter().position(|o| *o == r.option), r.iteration < iterations) {
+            if let (Some(rank), true) = (
+                order.iter().position(|o| *o == r.option),
+                r.iteration < iterations,
+            ) {
                 ranked[rank][r.iteration].push(r.effective_samples as f64);
             }
         }
     }
     let mut plot = LinePlot::new()
-        .title(format!("{} K={k}: samples with q(o|s,a) > 1e-10", algo_name(&c.algo)))
+        .title(format!(
+            "{} K={k}: samples with q(o|s,a) > 1e-10",
+            algo_name(&c.algo)
+        ))
         .x_label("iteration")
         .y_label("effective samples")
         .legend(Legend::BottomLeft);
     for (rank, values) in ranked.iter().enumerate() {
         let stats: (Vec<f64>, Vec<f64>) = values.iter().map(|v| mean_std(v)).unzip();
-        plot = plot.series(series(format!("option {} (ranked)", rank + 1), stats, Color::palette([2, 0, 4, 5, 6, 7, 8, 9, 1, 3][rank % 10])));
+        plot = plot.series(series(
+            format!("option {} (ranked)", rank + 1),
+            stats,
+            Color::palette([2, 0, 4, 5, 6, 7, 8, 9, 1, 3][rank % 10]),
+        ));
     }
-    plot = plot.series(series("sum".into(), curve(&c.rows, |r| r.effective_samples as f64), Color::palette(3)));
+    plot = plot.series(series(
+        "sum".into(),
+        curve(&c.rows, |r| r.effective_samples as f64),
+        Color::palette(3),
+    ));
     w.svg("fig-5.16", &plot.to_svg())
 }
 
@@ -421,19 +573,34 @@ fn trajectories(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
                     reason: e.to_string(),
                 })?;
             let task = ReachTask::new(task_config)?;
-            panels.extend(tip_panels(&task, policy, &format!("{} K={k}", algo_name(algo)), c.config.seed)?);
+            panels.extend(tip_panels(
+                &task,
+                policy,
+                &format!("{} K={k}", algo_name(algo)),
+                c.config.seed,
+            )?);
         }
     }
     if panels.is_empty() {
         return Ok(());
     }
-    let panels: Vec<String> = panels.into_iter().map(|p| p.size(pw, ph).to_svg()).collect();
+    let panels: Vec<String> = panels
+        .into_iter()
+        .map(|p| p.size(pw, ph).to_svg())
+        .collect();
     w.svg("fig-A.1", &compose(&panels, 4, pw, ph))
 }
 
-fn tip_panels(task: &ReachTask, policy: &MixedOptions, label: &str, seed: u64) -> Result<[TrajectoryPlot; 2]> {
+fn tip_panels(
+    task: &ReachTask,
+    policy: &MixedOptions,
+    label: &str,
+    seed: u64,
+) -> Result<[TrajectoryPlot; 2]> {
     let (lo, hi) = task.config().context_range;
-    let grid: Vec<[f64; 1]> = (0..=20).map(|i| [lo + (hi - lo) * f64::from(i) / 20.0]).collect();
+    let grid: Vec<[f64; 1]> = (0..=20)
+        .map(|i| [lo + (hi - lo) * f64::from(i) / 20.0])
+        .collect();
     let p = policy.option_probabilities(grid.iter().map(|s| &s[..]));
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(u64::MAX);
@@ -452,11 +619,14 @@ fn tip_panels(task: &ReachTask, policy: &MixedOptions, label: &str, seed: u64) -
         for _ in 0..5 {
             let s = task.sample_context(&mut rng);
             let a = option.sample(&policy.option_features.of(s.as_slice()), &mut rng);
-            let tip = task.rollout(&mut worker, &s, &DVector::from_vec(a.as_slice().to_vec()))?.tip;
+            let tip = task
+                .rollout(&mut worker, &s, &DVector::from_vec(a.as_slice().to_vec()))?
+                .tip;
             for (axis, plot) in plots.iter_mut().enumerate() {
-                let line = Polyline::new("", tip.iter().enumerate().map(|(t, q)| (t as f64, q[axis])))
-                    .color(Color::palette(o))
-                    .opacity(0.8);
+                let line =
+                    Polyline::new("", tip.iter().enumerate().map(|(t, q)| (t as f64, q[axis])))
+                        .color(Color::palette(o))
+                        .opacity(0.8);
                 *plot = std::mem::take(plot).line(line);
             }
         }
@@ -464,7 +634,12 @@ fn tip_panels(task: &ReachTask, policy: &MixedOptions, label: &str, seed: u64) -
     for via in &task.config().via_points {
         for (axis, plot) in plots.iter_mut().enumerate() {
             let points = via.points.iter().map(|q| (via.step as f64, q[axis]));
-            *plot = std::mem::take(plot).markers(Markers::new("", points).color(Color::BLACK).shape(MarkerShape::Circle).radius(4.0));
+            *plot = std::mem::take(plot).markers(
+                Markers::new("", points)
+                    .color(Color::BLACK)
+                    .shape(MarkerShape::Circle)
+                    .radius(4.0),
+            );
         }
     }
     Ok(plots)

@@ -127,7 +127,11 @@ pub fn gaussian_claims(cells: &[CellData]) -> Vec<Claim> {
     let k10: Vec<&CellData> = ALGOS.iter().filter_map(|a| g(a, 10)).collect();
     let mut claims = Vec::new();
 
-    let mut c = claim("5.4", "“All three algorithms find the best reward.”", "final best-option normalised reward ≥ 0.95 for each learner, K=10");
+    let mut c = claim(
+        "5.4",
+        "“All three algorithms find the best reward.”",
+        "final best-option normalised reward ≥ 0.95 for each learner, K=10",
+    );
     let mut checks = Vec::new();
     for cell in &k10 {
         let s = ms(&at(cell, None, best));
@@ -155,7 +159,11 @@ pub fn gaussian_claims(cells: &[CellData]) -> Vec<Claim> {
     if let Some(h) = g("hireps", 10) {
         let (a10, aend) = (ms(&at(h, Some(10), active)), ms(&at(h, None, active)));
         c.ours = format!("iteration 10: {}; final: {}", pm(a10), pm(aend));
-        c.verdict = if a10.0.is_nan() { Verdict::NotRun } else { Verdict::of(&[a10.0 <= 5.0, aend.0 <= 1.5]) };
+        c.verdict = if a10.0.is_nan() {
+            Verdict::NotRun
+        } else {
+            Verdict::of(&[a10.0 <= 5.0, aend.0 <= 1.5])
+        };
     }
     claims.push(c);
 
@@ -164,21 +172,41 @@ pub fn gaussian_claims(cells: &[CellData]) -> Vec<Claim> {
         let [vh, ve, vn] = [h, e, n].map(|x| at(x, None, without1));
         let (sh, se, sn) = (ms(&vh), ms(&ve), ms(&vn));
         let all = |v: &[f64]| v.iter().all(|x| *x >= 0.9);
-        c.ours = format!("HiREPS {}; EM {} (min {:.3}); non-EM {} (min {:.3})", pm(sh), pm(se), min(&ve), pm(sn), min(&vn));
-        c.verdict = Verdict::of(&[se.0 >= 0.95 && all(&ve), sn.0 >= 0.95 && all(&vn), sh.0 < se.0.min(sn.0)]);
+        c.ours = format!(
+            "HiREPS {}; EM {} (min {:.3}); non-EM {} (min {:.3})",
+            pm(sh),
+            pm(se),
+            min(&ve),
+            pm(sn),
+            min(&vn)
+        );
+        c.verdict = Verdict::of(&[
+            se.0 >= 0.95 && all(&ve),
+            sn.0 >= 0.95 && all(&vn),
+            sh.0 < se.0.min(sn.0),
+        ]);
     }
     claims.push(c);
 
     let mut c = claim("5.8", "Without the two highest modes “both LHiREPS variants find the third-best mode often but not always … HiREPS never finds the third-best mode”.", "K=10, final reward ≥ 0.9 counts as found: LHiREPS in ≥ 50% and < 100% of trials, HiREPS in none");
     if let (Some(h), Some(e), Some(n)) = (g("hireps", 10), g("lhireps-em", 10), g("lhireps", 10)) {
         let [fh, fe, fnn] = [h, e, n].map(|x| found(&at(x, None, without2)));
-        c.ours = format!("found in: HiREPS {:.0}%, EM {:.0}%, non-EM {:.0}% of trials", 100.0 * fh, 100.0 * fe, 100.0 * fnn);
+        c.ours = format!(
+            "found in: HiREPS {:.0}%, EM {:.0}%, non-EM {:.0}% of trials",
+            100.0 * fh,
+            100.0 * fe,
+            100.0 * fnn
+        );
         let often = |f: f64| (0.5..1.0).contains(&f);
         c.verdict = Verdict::of(&[often(fe), often(fnn), fh == 0.0]);
     }
     claims.push(c);
 
-    let mut c = claim("5.8", "“On average the non-EM variant is slightly more diverse than the EM variant.”", "K=10, final reward without the two highest modes: non-EM mean > EM mean");
+    let mut c = claim(
+        "5.8",
+        "“On average the non-EM variant is slightly more diverse than the EM variant.”",
+        "K=10, final reward without the two highest modes: non-EM mean > EM mean",
+    );
     if let (Some(e), Some(n)) = (g("lhireps-em", 10), g("lhireps", 10)) {
         let (se, sn) = (ms(&at(e, None, without2)), ms(&at(n, None, without2)));
         c.ours = format!("EM {}, non-EM {}", pm(se), pm(sn));
@@ -193,7 +221,10 @@ pub fn gaussian_claims(cells: &[CellData]) -> Vec<Claim> {
             let m = curve(&e.rows, diversity).0;
             if let Some((peak_it, peak)) = argmax(&m) {
                 let last = m.last().copied().unwrap_or(f64::NAN);
-                let _ = write!(c.ours, "K={k}: peak {peak:.3} at {peak_it}, final {last:.3}; ");
+                let _ = write!(
+                    c.ours,
+                    "K={k}: peak {peak:.3} at {peak_it}, final {last:.3}; "
+                );
                 checks.push(peak_it < 20 && last < peak - 0.005);
             }
         }
@@ -208,7 +239,12 @@ pub fn gaussian_claims(cells: &[CellData]) -> Vec<Claim> {
             let m = curve(&n.rows, diversity).0;
             let peak = argmax(&m).map_or(f64::NAN, |p| p.1);
             let (fe, fnn) = (ms(&at(e, None, diversity)), ms(&at(n, None, diversity)));
-            let _ = write!(c.ours, "K={k}: non-EM {} (peak {peak:.3}), EM {}; ", pm(fnn), pm(fe));
+            let _ = write!(
+                c.ours,
+                "K={k}: non-EM {} (peak {peak:.3}), EM {}; ",
+                pm(fnn),
+                pm(fe)
+            );
             checks.push(fnn.0 >= 0.95 * peak && fnn.0 > fe.0);
         }
     }
@@ -224,10 +260,21 @@ pub fn gaussian_claims(cells: &[CellData]) -> Vec<Claim> {
     }
     claims.push(c);
 
-    let mut c = claim("5.9", "HiREPS with 20 options were “the most diverse HiREPS trials”.", "final HiREPS diversity: K=20 ≥ K=5 and K=10");
-    let d: Vec<(usize, (f64, f64))> = [5, 10, 20].iter().filter_map(|k| g("hireps", *k).map(|h| (*k, ms(&at(h, None, diversity))))).collect();
+    let mut c = claim(
+        "5.9",
+        "HiREPS with 20 options were “the most diverse HiREPS trials”.",
+        "final HiREPS diversity: K=20 ≥ K=5 and K=10",
+    );
+    let d: Vec<(usize, (f64, f64))> = [5, 10, 20]
+        .iter()
+        .filter_map(|k| g("hireps", *k).map(|h| (*k, ms(&at(h, None, diversity)))))
+        .collect();
     if d.len() == 3 {
-        c.ours = d.iter().map(|(k, s)| format!("K={k}: {}", pm(*s))).collect::<Vec<_>>().join("; ");
+        c.ours = d
+            .iter()
+            .map(|(k, s)| format!("K={k}: {}", pm(*s)))
+            .collect::<Vec<_>>()
+            .join("; ");
         c.verdict = Verdict::of(&[d[2].1 .0 >= d[0].1 .0 && d[2].1 .0 >= d[1].1 .0]);
     }
     claims.push(c);
@@ -272,7 +319,11 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
     c.verdict = Verdict::of(&checks);
     claims.push(c);
 
-    let mut c = claim("5.13", "“For 10 options HiREPS is slightly better than our two variants.”", "K=10 final best-option reward: HiREPS > EM and > non-EM");
+    let mut c = claim(
+        "5.13",
+        "“For 10 options HiREPS is slightly better than our two variants.”",
+        "K=10 final best-option reward: HiREPS > EM and > non-EM",
+    );
     if let (Some(h), Some(e), Some(n)) = (r("hireps", 10), r("lhireps-em", 10), r("lhireps", 10)) {
         let (sh, se, sn) = (fin(h), fin(e), fin(n));
         c.ours = format!("HiREPS {}, EM {}, non-EM {}", pm(sh), pm(se), pm(sn));
@@ -280,10 +331,21 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
     }
     claims.push(c);
 
-    let mut c = claim("5.13", "“Using more options improves the learning speed of our algorithm.”", "non-EM: mean best-option reward averaged over all iterations increases with K");
-    let speed: Vec<(usize, f64)> = [2, 5, 10].iter().filter_map(|k| r("lhireps", *k).map(|n| (*k, mean_of(&curve(&n.rows, best).0)))).collect();
+    let mut c = claim(
+        "5.13",
+        "“Using more options improves the learning speed of our algorithm.”",
+        "non-EM: mean best-option reward averaged over all iterations increases with K",
+    );
+    let speed: Vec<(usize, f64)> = [2, 5, 10]
+        .iter()
+        .filter_map(|k| r("lhireps", *k).map(|n| (*k, mean_of(&curve(&n.rows, best).0))))
+        .collect();
     if speed.len() == 3 {
-        c.ours = speed.iter().map(|(k, v)| format!("K={k}: {v:.0}")).collect::<Vec<_>>().join("; ");
+        c.ours = speed
+            .iter()
+            .map(|(k, v)| format!("K={k}: {v:.0}"))
+            .collect::<Vec<_>>()
+            .join("; ");
         c.verdict = Verdict::of(&[speed[1].1 > speed[0].1, speed[2].1 > speed[1].1]);
     }
     claims.push(c);
@@ -294,12 +356,25 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
     for a in ALGOS {
         let v: Vec<Option<(f64, f64)>> = [2, 5, 10].iter().map(|k| loo(a, *k)).collect();
         if let [Some(v2), Some(v5), Some(v10)] = v[..] {
-            let _ = write!(c.ours, "{}: {} / {} / {}; ", algo_name(a), pm(v2), pm(v5), pm(v10));
-            checks.push(if a == "hireps" { v10.0 <= v2.0 + v2.1 } else { v2.0 < v5.0 && v5.0 < v10.0 });
+            let _ = write!(
+                c.ours,
+                "{}: {} / {} / {}; ",
+                algo_name(a),
+                pm(v2),
+                pm(v5),
+                pm(v10)
+            );
+            checks.push(if a == "hireps" {
+                v10.0 <= v2.0 + v2.1
+            } else {
+                v2.0 < v5.0 && v5.0 < v10.0
+            });
         }
     }
     for k in [5, 10] {
-        if let (Some(h), Some(e), Some(n)) = (loo("hireps", k), loo("lhireps-em", k), loo("lhireps", k)) {
+        if let (Some(h), Some(e), Some(n)) =
+            (loo("hireps", k), loo("lhireps-em", k), loo("lhireps", k))
+        {
             checks.push(e.0 > h.0 && n.0 > h.0);
         }
     }
@@ -309,7 +384,11 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
     c.verdict = Verdict::of(&checks);
     claims.push(c);
 
-    let mut c = claim("5.14", "“The non-EM variant has much higher standard deviation than the EM variant.”", "leave-one-out diversity std: non-EM > EM for K=5 and 10");
+    let mut c = claim(
+        "5.14",
+        "“The non-EM variant has much higher standard deviation than the EM variant.”",
+        "leave-one-out diversity std: non-EM > EM for K=5 and 10",
+    );
     let mut checks = Vec::new();
     for k in [5, 10] {
         if let (Some(e), Some(n)) = (loo("lhireps-em", k), loo("lhireps", k)) {
@@ -320,7 +399,11 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
     c.verdict = Verdict::of(&checks);
     claims.push(c);
 
-    let mut c = claim("5.15", "For HiREPS on the reaching task “most options end with zero probability”.", "HiREPS final active options < K/2 for K=5 and 10");
+    let mut c = claim(
+        "5.15",
+        "For HiREPS on the reaching task “most options end with zero probability”.",
+        "HiREPS final active options < K/2 for K=5 and 10",
+    );
     let mut checks = Vec::new();
     for k in [2, 5, 10] {
         if let Some(h) = r("hireps", k) {
@@ -336,13 +419,24 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
 
     let mut c = claim("5.16", "K=2: “In the beginning both options can use effectively 1000 samples, but after 50 iterations option 1 has only about 700 effective samples and option 2 has only about 300.”", "non-EM K=2: summed effective samples = 2000 at iteration 0 and ≤ 1300 at iteration 50");
     if let Some(n) = r("lhireps", 2) {
-        let (s0, s50) = (ms(&at(n, Some(0), effective)), ms(&at(n, Some(50), effective)));
+        let (s0, s50) = (
+            ms(&at(n, Some(0), effective)),
+            ms(&at(n, Some(50), effective)),
+        );
         c.ours = format!("sum at 0: {}; at 50: {}", pm(s0), pm(s50));
-        c.verdict = if s50.0.is_nan() { Verdict::NotRun } else { Verdict::of(&[s0.0 >= 1999.0, s50.0 <= 1300.0]) };
+        c.verdict = if s50.0.is_nan() {
+            Verdict::NotRun
+        } else {
+            Verdict::of(&[s0.0 >= 1999.0, s50.0 <= 1300.0])
+        };
     }
     claims.push(c);
 
-    let mut c = claim("5.17", "“For all algorithms the sum is below 2000 at the 40th iteration.”", "summed effective samples at iteration 40 < 2000 for every learner and K");
+    let mut c = claim(
+        "5.17",
+        "“For all algorithms the sum is below 2000 at the 40th iteration.”",
+        "summed effective samples at iteration 40 < 2000 for every learner and K",
+    );
     let mut checks = Vec::new();
     for a in ALGOS {
         for k in [2, 5, 10] {
@@ -366,8 +460,12 @@ fn mean_of(v: &[f64]) -> f64 {
 }
 
 fn record_line(g: &GridRecord) -> String {
-    let rss = g.peak_rss_kb.map_or("?".into(), |k| format!("{:.0} MB", k as f64 / 1024.0));
-    let backend = g.backend.map_or(String::new(), |b| format!(", backend {b:?}"));
+    let rss = g
+        .peak_rss_kb
+        .map_or("?".into(), |k| format!("{:.0} MB", k as f64 / 1024.0));
+    let backend = g
+        .backend
+        .map_or(String::new(), |b| format!(", backend {b:?}"));
     format!(
         "- **{}**: `{}` — {} trials × {} iterations × {} new samples (+{} reused), seed {}{backend}, \
          versatile {}, {} threads, wall time {:.0} s{}, peak RSS {rss}\n",
@@ -388,8 +486,20 @@ fn record_line(g: &GridRecord) -> String {
 fn table(out: &mut String, claims: &[Claim]) {
     out.push_str("| Fig. | Thesis | Criterion | Ours (mean ± std over trials) | Verdict |\n|---|---|---|---|---|\n");
     for c in claims {
-        let ours = if c.ours.is_empty() { "—" } else { c.ours.trim_end_matches("; ") };
-        let _ = writeln!(out, "| {} | {} | {} | {} | {} |", c.figure, c.thesis, c.criterion, ours.replace('|', "\\|"), c.verdict.text());
+        let ours = if c.ours.is_empty() {
+            "—"
+        } else {
+            c.ours.trim_end_matches("; ")
+        };
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {} | {} |",
+            c.figure,
+            c.thesis,
+            c.criterion,
+            ours.replace('|', "\\|"),
+            c.verdict.text()
+        );
     }
     out.push('\n');
 }
@@ -399,9 +509,20 @@ fn embed(out: &mut String, figures: &[PathBuf], prefix: &str, task: &str) {
         .iter()
         .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
         .filter(|n| {
-            let gaussian = ["fig-5.1.", "fig-5.2.", "fig-5.3.", "fig-5.4.", "fig-5.5.", "fig-5.6.", "fig-5.7.", "fig-5.8.", "fig-5.9.", "fig-5.10."]
-                .iter()
-                .any(|p| n.starts_with(p));
+            let gaussian = [
+                "fig-5.1.",
+                "fig-5.2.",
+                "fig-5.3.",
+                "fig-5.4.",
+                "fig-5.5.",
+                "fig-5.6.",
+                "fig-5.7.",
+                "fig-5.8.",
+                "fig-5.9.",
+                "fig-5.10.",
+            ]
+            .iter()
+            .any(|p| n.starts_with(p));
             gaussian == (task == "gaussian")
         })
         .collect();
@@ -411,7 +532,12 @@ fn embed(out: &mut String, figures: &[PathBuf], prefix: &str, task: &str) {
 }
 
 /// The markdown text; figures are linked as `PREFIX/<file>`.
-pub fn markdown(cells: &[CellData], grids: &[GridRecord], figures: &[PathBuf], prefix: &str) -> Result<String> {
+pub fn markdown(
+    cells: &[CellData],
+    grids: &[GridRecord],
+    figures: &[PathBuf],
+    prefix: &str,
+) -> Result<String> {
     let mut out = String::from("# Reproducing the thesis (§5)\n\n");
     out.push_str(
         "Generated by `versatile reproduce` from its results directory (`versatile reproduce report \
@@ -424,8 +550,17 @@ pub fn markdown(cells: &[CellData], grids: &[GridRecord], figures: &[PathBuf], p
     }
     let reduced: Vec<String> = grids
         .iter()
-        .filter(|g| g.trials < 20 || g.iterations < if g.task == "gaussian" { 70 } else { 100 } || g.samples < 500)
-        .map(|g| format!("{} ({} trials, {} iterations, {} samples)", g.task, g.trials, g.iterations, g.samples))
+        .filter(|g| {
+            g.trials < 20
+                || g.iterations < if g.task == "gaussian" { 70 } else { 100 }
+                || g.samples < 500
+        })
+        .map(|g| {
+            format!(
+                "{} ({} trials, {} iterations, {} samples)",
+                g.task, g.trials, g.iterations, g.samples
+            )
+        })
         .collect();
     if !reduced.is_empty() {
         let _ = writeln!(
@@ -435,11 +570,18 @@ pub fn markdown(cells: &[CellData], grids: &[GridRecord], figures: &[PathBuf], p
             reduced.join(", ")
         );
     }
-    if grids.iter().any(|g| g.task == "reach" && g.backend == Some(crate::robot::Backend::Analytic)) {
+    if grids
+        .iter()
+        .any(|g| g.task == "reach" && g.backend == Some(crate::robot::Backend::Analytic))
+    {
         out.push_str("\nThe reaching grid ran on the analytic simulator (same chain and control law as the Rapier reference backend, not bit-identical to it).\n");
     }
     for (task, title, claims) in [
-        ("gaussian", "The Gaussian Task (§5.1)", gaussian_claims(cells)),
+        (
+            "gaussian",
+            "The Gaussian Task (§5.1)",
+            gaussian_claims(cells),
+        ),
         ("reach", "The reaching task (§5.2)", reach_claims(cells)),
     ] {
         let _ = writeln!(out, "\n## {title}\n");
@@ -447,8 +589,19 @@ pub fn markdown(cells: &[CellData], grids: &[GridRecord], figures: &[PathBuf], p
             out.push_str("Not run.\n");
             continue;
         }
-        let tallies = [Verdict::Reproduced, Verdict::Partly, Verdict::NotReproduced, Verdict::NotRun]
-            .map(|v| format!("{} {}", claims.iter().filter(|c| c.verdict == v).count(), v.text()));
+        let tallies = [
+            Verdict::Reproduced,
+            Verdict::Partly,
+            Verdict::NotReproduced,
+            Verdict::NotRun,
+        ]
+        .map(|v| {
+            format!(
+                "{} {}",
+                claims.iter().filter(|c| c.verdict == v).count(),
+                v.text()
+            )
+        });
         let _ = writeln!(out, "{}\n", tallies.join(", "));
         table(&mut out, &claims);
         summary_table(&mut out, cells, task);
@@ -459,14 +612,39 @@ pub fn markdown(cells: &[CellData], grids: &[GridRecord], figures: &[PathBuf], p
 
 fn summary_table(out: &mut String, cells: &[CellData], task: &str) {
     let metrics: &[&str] = if task == "gaussian" {
-        &["best_option_reward", "diversity", "best_option_reward_without_best_mode", "best_option_reward_without_two_best_modes", "active_options"]
+        &[
+            "best_option_reward",
+            "diversity",
+            "best_option_reward_without_best_mode",
+            "best_option_reward_without_two_best_modes",
+            "active_options",
+        ]
     } else {
-        &["best_option_reward", "leave_one_out_diversity", "active_options"]
+        &[
+            "best_option_reward",
+            "leave_one_out_diversity",
+            "active_options",
+        ]
     };
-    let _ = writeln!(out, "Final values per configuration:\n\n| learner | K | trials | {} |\n|---|---|---|{}", metrics.join(" | "), "---|".repeat(metrics.len()));
+    let _ = writeln!(
+        out,
+        "Final values per configuration:\n\n| learner | K | trials | {} |\n|---|---|---|{}",
+        metrics.join(" | "),
+        "---|".repeat(metrics.len())
+    );
     for c in cells.iter().filter(|c| c.task == task) {
-        let values: Vec<String> = metrics.iter().map(|m| final_stat(c, m).map_or("—".into(), pm)).collect();
-        let _ = writeln!(out, "| {} | {} | {} | {} |", algo_name(&c.algo), c.options, c.summary.trials, values.join(" | "));
+        let values: Vec<String> = metrics
+            .iter()
+            .map(|m| final_stat(c, m).map_or("—".into(), pm))
+            .collect();
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {} |",
+            algo_name(&c.algo),
+            c.options,
+            c.summary.trials,
+            values.join(" | ")
+        );
     }
     out.push('\n');
 }

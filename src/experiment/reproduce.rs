@@ -239,8 +239,7 @@ impl Observer for GridProgress<'_> {
             .ok()
             .and_then(|s| s.get(trial.trial).copied())
             .unwrap_or(0);
-        self.bar
-            .inc(self.iterations.saturating_sub(done) as u64);
+        self.bar.inc(self.iterations.saturating_sub(done) as u64);
     }
 }
 
@@ -249,12 +248,11 @@ fn check_resumable(dir: &Path, task_json: &serde_json::Value, config: &RunConfig
     let Ok(bytes) = std::fs::read(dir.join("run.json")) else {
         return Ok(());
     };
-    let old: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| {
-        Error::Serialization {
+    let old: serde_json::Value =
+        serde_json::from_slice(&bytes).map_err(|e| Error::Serialization {
             what: dir.join("run.json").display().to_string(),
             reason: e.to_string(),
-        }
-    })?;
+        })?;
     let new_config = serde_json::to_value(config).unwrap_or_default();
     if old.get("config") != Some(&new_config) || old.get("task_config") != Some(task_json) {
         return Err(Error::invalid(
