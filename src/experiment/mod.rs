@@ -1,11 +1,13 @@
 //! Experiments: the one run loop, its configuration, and what it records.
 
+pub mod claims;
 mod config;
 pub mod figures;
 pub mod plot;
 pub mod records;
 pub mod report;
 pub mod reproduce;
+pub mod results;
 mod runner;
 
 pub use config::RunConfig;
