@@ -264,6 +264,9 @@ fn reproduce(args: &ReproduceArgs) -> Result<()> {
             );
         }
         eprintln!("{}: {:.1} s", g.task, g.wall_seconds);
+        for (cell, error) in &g.failed {
+            eprintln!("FAILED {cell}: {error}");
+        }
     }
     eprintln!(
         "{} configurations, {} figures; wrote {} (interrupted? run the same command with --resume)",
@@ -271,6 +274,13 @@ fn reproduce(args: &ReproduceArgs) -> Result<()> {
         report.figures.len(),
         args.out.join("REPRODUCTION.md").display()
     );
+    if report.grids.iter().any(|g| !g.failed.is_empty()) {
+        return Err(Error::invalid(
+            "reproduce",
+            "grid",
+            "some configurations failed (listed above and in REPRODUCTION.md); the others were written",
+        ));
+    }
     Ok(())
 }
 

@@ -89,6 +89,15 @@ pub fn markdown(
     for g in grids {
         out.push_str(&record_line(g));
     }
+    for g in grids {
+        for (cell, error) in &g.failed {
+            let _ = writeln!(
+                out,
+                "\n**Failed configuration** `{cell}`: {error}. It has no summary; claims that need it \
+                 are marked “not run”."
+            );
+        }
+    }
     let reduced: Vec<String> = grids
         .iter()
         .filter(|g| {

@@ -193,6 +193,10 @@ pub struct GridRecord {
     pub resumed_trials: usize,
     /// Peak resident set size of the process so far (KiB, Linux `VmHWM`), if known.
     pub peak_rss_kb: Option<u64>,
+    /// Configurations that stopped with an error (`<task>/<algo>-k<K>`, error); the others
+    /// still ran. Their finished trials stay in `trials/` for a later `--resume`.
+    #[serde(default)]
+    pub failed: Vec<(String, String)>,
 }
 
 /// What a `reproduce` call did.
@@ -271,9 +275,9 @@ fn run_cells<T: Task>(
     cells: &[Cell],
     config: &ReproduceConfig,
     bar: &ProgressBar,
-) -> Result<usize> {
+) -> (usize, Vec<(String, String)>) {
     let resumed = AtomicUsize::new(0);
-    cells
+    let outcomes: Vec<Result<()>> = cells
         .par_iter()
         .map(|cell| {
             let run = config.run_config(cell)?;
@@ -295,19 +299,27 @@ fn run_cells<T: Task>(
             resumed.fetch_add(result.resumed_trials, Ordering::Relaxed);
             Ok(())
         })
-        .collect::<Result<Vec<()>>>()?;
-    Ok(resumed.into_inner())
+        .collect();
+    let failed = cells
+        .iter()
+        .zip(outcomes)
+        .filter_map(|(cell, r)| {
+            r.err()
+                .map(|e| (cell.dir().display().to_string(), e.to_string()))
+        })
+        .collect();
+    (resumed.into_inner(), failed)
 }
 
 fn run_grid(task: GridTask, config: &ReproduceConfig, bar: &ProgressBar) -> Result<GridRecord> {
     let start = Instant::now();
     let cells = task.cells();
-    let resumed = match task {
+    let (resumed, failed) = match task {
         GridTask::Gaussian => {
             let task_config = GaussianTaskConfig::default();
             let t = GaussianTask::new(task_config.clone())?;
             let json = serde_json::to_value(&task_config).unwrap_or_default();
-            run_cells(&t, &json, &cells, config, bar)?
+            run_cells(&t, &json, &cells, config, bar)
         }
         GridTask::Reach => {
             let mut task_config = ReachTaskConfig {
@@ -317,7 +329,7 @@ fn run_grid(task: GridTask, config: &ReproduceConfig, bar: &ProgressBar) -> Resu
             task_config.sim.backend = config.backend;
             let t = ReachTask::new(task_config.clone())?;
             let json = serde_json::to_value(&task_config).unwrap_or_default();
-            run_cells(&t, &json, &cells, config, bar)?
+            run_cells(&t, &json, &cells, config, bar)
         }
     };
     Ok(GridRecord {
@@ -333,10 +345,12 @@ fn run_grid(task: GridTask, config: &ReproduceConfig, bar: &ProgressBar) -> Resu
         wall_seconds: start.elapsed().as_secs_f64(),
         resumed_trials: resumed,
         peak_rss_kb: peak_rss_kb(),
+        failed,
     })
 }
 
-/// Runs the grids of `config.tasks`, then rebuilds `OUT/summary.json`, the figures and the report
+/// Runs the grids of `config.tasks` (a configuration that fails is recorded in
+/// [`GridRecord::failed`] and the others go on), then rebuilds `OUT/summary.json`, the figures and the report
 /// from everything in `OUT` (so grids run by separate calls into one `OUT` share one report).
 pub fn reproduce(config: &ReproduceConfig) -> Result<ReproduceReport> {
     if config.trials == 0 {
