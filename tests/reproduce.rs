@@ -102,8 +102,17 @@ fn resume_refuses_a_directory_of_another_configuration() {
     let mut config = tiny(tmp.path(), vec![GridTask::Gaussian]);
     config.resume = true;
     config.iterations = Some(4);
-    let err = reproduce(&config).expect_err("different iterations must not be resumed");
-    assert!(err.to_string().contains("different configuration"), "{err}");
+    let report = reproduce(&config).expect("the grid reports failed configurations");
+    let failed = &report.grids[0].failed;
+    assert_eq!(
+        failed.len(),
+        9,
+        "every configuration must refuse: {failed:?}"
+    );
+    assert!(
+        failed[0].1.contains("different configuration"),
+        "{failed:?}"
+    );
 }
 
 const FIGURES: [&str; 19] = [
