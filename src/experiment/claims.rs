@@ -204,12 +204,12 @@ pub fn gaussian_claims(cells: &[CellData]) -> Vec<Claim> {
     let mut c = claim(
         "5.8",
         "“On average the non-EM variant is slightly more diverse than the EM variant.”",
-        "K=10, final reward without the two highest modes: non-EM mean > EM mean",
+        "K=10, final reward without the two highest modes: non-EM mean > EM mean + 0.005",
     );
     if let (Some(e), Some(n)) = (g("lhireps-em", 10), g("lhireps", 10)) {
         let (se, sn) = (ms(&at(e, None, without2)), ms(&at(n, None, without2)));
         c.ours = format!("EM {}, non-EM {}", pm(se), pm(sn));
-        c.verdict = Verdict::of(&[sn.0 > se.0]);
+        c.verdict = Verdict::of(&[sn.0 > se.0 + 0.005]);
     }
     claims.push(c);
 

@@ -108,6 +108,15 @@ fn pick<'a>(cells: &'a [CellData], task: &str, which: &[(&str, usize)]) -> Vec<&
 /// Writes every figure the results allow into `dir`; returns the SVG paths.
 pub fn write_figures(cells: &[CellData], dir: &Path) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    // Figures of an earlier build of this directory must not outlive their data.
+    for (stem, _, _) in CAPTIONS {
+        for ext in ["svg", "png"] {
+            let stale = dir.join(format!("{stem}.{ext}"));
+            if stale.is_file() {
+                std::fs::remove_file(&stale).map_err(|e| Error::io(&stale, e))?;
+            }
+        }
+    }
     let mut w = Writer {
         dir,
         written: Vec::new(),

@@ -126,6 +126,9 @@ pub fn markdown(
     {
         out.push_str("\nThe reaching grid ran on the analytic simulator (same chain and control law as the Rapier reference backend, not bit-identical to it).\n");
     }
+    if let Ok(notes) = std::fs::read_to_string(notes_path(cells)) {
+        let _ = writeln!(out, "\n### Notes\n\n{}", notes.trim_end());
+    }
     for (task, title, claims) in [
         (
             "gaussian",
@@ -197,4 +200,12 @@ fn summary_table(out: &mut String, cells: &[CellData], task: &str) {
         );
     }
     out.push('\n');
+}
+
+/// `DIR/NOTES.md` (hand-written remarks appended to the report), found from a cell's directory.
+fn notes_path(cells: &[CellData]) -> PathBuf {
+    cells
+        .first()
+        .and_then(|c| c.dir.parent().and_then(std::path::Path::parent))
+        .map_or_else(|| PathBuf::from("NOTES.md"), |d| d.join("NOTES.md"))
 }
