@@ -19,7 +19,7 @@ fn record_line(g: &GridRecord) -> String {
         .map_or(String::new(), |b| format!(", backend {b:?}"));
     format!(
         "- **{}**: `{}` — {} trials × {} iterations × {} new samples (+{} reused), seed {}{backend}, \
-         versatile {}, {} threads, wall time {:.1} s{}, peak RSS {rss}\n",
+         versatile {}, {} threads, wall time {:.1} s{}, peak RSS at the end of the grid (VmHWM) {rss}\n",
         g.task,
         g.command,
         g.trials,
