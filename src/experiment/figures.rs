@@ -179,7 +179,7 @@ fn gaussian_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
     lines(
         w,
         "fig-5.6",
-        "K=10: best live option on the task without the highest mode",
+        "K=10: best live option without the highest mode",
         "normalised reward",
         &k10,
         |r| r.best_option_reward_without_best_mode,
@@ -188,7 +188,7 @@ fn gaussian_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
     lines(
         w,
         "fig-5.8",
-        "K=10: best live option on the task without the two highest modes",
+        "K=10: best live option without the two highest modes",
         "normalised reward",
         &k10,
         |r| r.best_option_reward_without_two_best_modes,
@@ -207,7 +207,7 @@ fn gaussian_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
     lines(
         w,
         "fig-5.9",
-        "Diversity (mean over modes of the best normalised reward): non-EM and HiREPS K=20",
+        "Diversity: LHiREPS non-EM and HiREPS K=20",
         "diversity",
         &non_em,
         |r| r.diversity,
@@ -363,9 +363,9 @@ fn loo_bars(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         Color::rgb(188, 189, 34),
     ];
     let mut plot = BarPlot::new(super::reproduce::ALGOS.iter().map(|a| algo_name(a)))
-        .title("Reaching: leave-one-out diversity (sum over removed P50 points of the best option)")
+        .title("Reaching: leave-one-out diversity (final)")
         .y_label("summed reward")
-        .legend(Legend::BottomLeft);
+        .legend(Legend::BottomRight);
     let mut any = false;
     for (i, k) in super::reproduce::REACH_OPTIONS.iter().enumerate() {
         let stat = |a: &str| {
