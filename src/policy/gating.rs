@@ -91,7 +91,9 @@ impl SoftmaxGating {
         }
         let n = features.nrows();
         let dim = k * d;
-        let ridge = 1e-8;
+        // A ridge only for conditioning: a larger one (1e-8 was tried) holds an option whose
+        // weights vanish at p ≈ ridge·|θ| ≈ 1e-7, so HiREPS options could never die.
+        let ridge = 1e-12;
         let mut theta = self.parameters.clone();
         let mut logp = Vec::with_capacity(k);
         for _ in 0..50 {
@@ -138,6 +140,15 @@ impl SoftmaxGating {
                 theta[(j / d, j % d)] += step[j];
             }
         }
+        // An option without weight has its ML score at −∞: give it the floor, as the closed form does.
+        let total: f64 = totals.iter().sum();
+        let has_bias = features.column(0).iter().all(|v| *v == 1.0);
+        for (o, t) in totals.iter().enumerate() {
+            if has_bias && *t <= 1e-300 * total.max(f64::MIN_POSITIVE) {
+                theta.row_mut(o).fill(0.0);
+                theta[(o, 0)] = LOG_PROBABILITY_FLOOR;
+            }
+        }
         // Scores are defined up to a shared offset per feature: centre them for readability.
         for a in 0..d {
             let mean = theta.column(a).mean();
@@ -167,6 +178,24 @@ mod tests {
         assert!((lp[0].exp() - 0.2).abs() < 1e-12);
         assert!((lp[1].exp() - 0.8).abs() < 1e-12);
         assert_eq!(lp[2], LOG_PROBABILITY_FLOOR);
+    }
+
+    #[test]
+    fn an_option_without_weight_dies_under_state_features_too() {
+        let n = 50;
+        let f = DMatrix::from_fn(n, 3, |i, c| {
+            let s = -0.5 + i as f64 / n as f64;
+            [1.0, s, s * s][c]
+        });
+        let mut w = DMatrix::from_element(n, 3, 1.0 / (2 * n) as f64);
+        w.column_mut(2).fill(0.0);
+        let g = SoftmaxGating::uniform(3, 3).refit(&f, &w);
+        for i in 0..n {
+            let phi: Vec<f64> = f.row(i).iter().copied().collect();
+            let p = g.log_probabilities(&phi);
+            assert!(p[2].exp() < 1e-10, "state {i}: p = {}", p[2].exp());
+            assert!((p[0].exp() - 0.5).abs() < 1e-6);
+        }
     }
 
     #[test]
