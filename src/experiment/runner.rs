@@ -58,11 +58,28 @@ struct Samples {
     rewards: Vec<f64>,
 }
 
+/// Task workers kept for a whole trial (one per chunk of a batch), so that a simulator is built
+/// once per trial and thread instead of once per rayon job and iteration.
+struct WorkerPool<W> {
+    workers: Vec<std::sync::Mutex<Option<W>>>,
+}
+
+impl<W: Send> WorkerPool<W> {
+    fn new(size: usize) -> Self {
+        Self {
+            workers: (0..size.max(1))
+                .map(|_| std::sync::Mutex::new(None))
+                .collect(),
+        }
+    }
+}
+
 fn draw<T: Task>(
     task: &T,
     policy: &MixedOptions,
     n: usize,
     rng: &mut ChaCha8Rng,
+    pool: &WorkerPool<T::Worker>,
 ) -> Result<Samples> {
     let mut contexts = Vec::with_capacity(n);
     let mut actions = Vec::with_capacity(n);
@@ -75,17 +92,27 @@ fn draw<T: Task>(
         options.push(o);
     }
     // Episodes are deterministic given (s, a), so evaluating them in parallel keeps the bits.
+    // One contiguous chunk per pooled worker; each chunk locks its own worker.
+    let chunk = n.div_ceil(pool.workers.len()).max(1);
     let rewards = contexts
-        .par_iter()
-        .zip(actions.par_iter())
-        .map_init(
-            || task.worker(),
-            |worker, (s, a)| match worker {
-                Ok(w) => task.evaluate(w, s, a).map(|e| e.reward),
-                Err(e) => Err(Error::invalid("task worker", task.name(), e.to_string())),
-            },
-        )
-        .collect::<Result<Vec<f64>>>()?;
+        .par_chunks(chunk)
+        .zip(actions.par_chunks(chunk))
+        .zip(pool.workers.par_iter())
+        .map(|((ss, aa), slot)| -> Result<Vec<f64>> {
+            let mut guard = slot
+                .lock()
+                .map_err(|_| Error::invalid("task worker", task.name(), "a worker panicked"))?;
+            if guard.is_none() {
+                *guard = Some(task.worker()?);
+            }
+            let worker = guard.as_mut().expect("just created");
+            ss.iter()
+                .zip(aa)
+                .map(|(s, a)| task.evaluate(worker, s, a).map(|e| e.reward))
+                .collect()
+        })
+        .collect::<Result<Vec<Vec<f64>>>>()?
+        .concat();
     Ok(Samples {
         contexts,
         actions,
@@ -162,12 +189,13 @@ pub fn run_trial<T: Task>(
     let algo = config.algorithm.label().to_string();
     let scale = task.reward_normaliser().unwrap_or(1.0);
     let k = config.options;
+    let pool = WorkerPool::new(rayon::current_num_threads());
     let mut previous: Option<Samples> = None;
     let mut rows = Vec::with_capacity(config.iterations);
     let mut option_rows = Vec::with_capacity(config.iterations * k);
     let mut last_batch = Batch::default();
     for iteration in 0..config.iterations {
-        let fresh = draw(task, &policy, config.samples, &mut rng)?;
+        let fresh = draw(task, &policy, config.samples, &mut rng, &pool)?;
         let batch = match (&previous, config.reuse_previous) {
             (Some(prev), true) => to_batch(&[prev, &fresh], task.context_dim(), task.action_dim()),
             _ => to_batch(&[&fresh], task.context_dim(), task.action_dim()),
