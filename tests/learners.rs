@@ -4,8 +4,8 @@ use nalgebra::{DMatrix, DVector};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use versatile::learner::{
-    gating_update, Algorithm, Batch, GatingDual, HiReps, HiRepsConfig, LHiReps, LHiRepsConfig,
-    LHiRepsVariant, Learner, PreparedBatch, Reps, RepsConfig,
+    gating_update, Algorithm, Batch, GatingDual, GatingProblem, HiReps, HiRepsConfig, LHiReps,
+    LHiRepsConfig, LHiRepsVariant, Learner, PreparedBatch, Reps, RepsConfig,
 };
 use versatile::policy::{Features, LinearGaussian, MixedOptions};
 use versatile::Error;
@@ -216,18 +216,16 @@ fn gating_step_meets_kl_and_entropy_bounds() {
         .sum::<f64>()
         / prepared.n as f64;
     for alpha in [0.3 * h_old, 0.9 * h_old] {
-        let (_, report) = gating_update(
-            &p.gating,
-            &theta,
-            &prepared.gating_features,
-            &prepared.log_gating,
-            &b.options,
-            0.5,
+        let step = GatingProblem {
+            option_reward: &theta,
+            features: &prepared.gating_features,
+            log_gating: &prepared.log_gating,
+            sampled_options: &b.options,
+            epsilon: 0.5,
             alpha,
-            GatingDual::Exact,
-            1.0,
-        )
-        .unwrap();
+            dual: GatingDual::Exact,
+        };
+        let (_, report) = gating_update(&p.gating, &step, 1.0).unwrap();
         assert!(!report.kept_old_gating);
         assert!(
             report.entropy >= alpha - 1e-6,
@@ -258,19 +256,16 @@ fn sampled_gating_dual_misses_the_bounds_the_exact_one_meets() {
         theta[(o, 0)] = -(o as f64);
     }
     let run = |dual| {
-        gating_update(
-            &p.gating,
-            &theta,
-            &prepared.gating_features,
-            &prepared.log_gating,
-            &b.options,
-            0.5,
-            0.1,
+        let step = GatingProblem {
+            option_reward: &theta,
+            features: &prepared.gating_features,
+            log_gating: &prepared.log_gating,
+            sampled_options: &b.options,
+            epsilon: 0.5,
+            alpha: 0.1,
             dual,
-            1.0,
-        )
-        .unwrap()
-        .1
+        };
+        gating_update(&p.gating, &step, 1.0).unwrap().1
     };
     let exact = run(GatingDual::Exact);
     let sampled = run(GatingDual::Sampled);

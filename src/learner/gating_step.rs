@@ -52,16 +52,36 @@ pub struct GatingReport {
     pub dual: GatingDual,
 }
 
+/// The data and bounds of one gating step.
+#[derive(Debug, Clone, Copy)]
+pub struct GatingProblem<'a> {
+    /// θ_o (K × d₂) of the option rewards R_so = θ_oᵀφ₂(s), on standardised rewards.
+    pub option_reward: &'a DMatrix<f64>,
+    /// φ₂(sᵢ), N × d₂.
+    pub features: &'a DMatrix<f64>,
+    /// log q(o|sᵢ), N × K.
+    pub log_gating: &'a DMatrix<f64>,
+    /// The option that generated each sample (used by the sampled dual).
+    pub sampled_options: &'a [usize],
+    /// The KL bound ε.
+    pub epsilon: f64,
+    /// The expected-entropy lower bound α.
+    pub alpha: f64,
+    /// Which dual.
+    pub dual: GatingDual,
+}
+
 /// Builds the dual in (τ, β): `g = τε − (ε + α)β + Σ_g π_g τ LSE(m + (R − β log q)/τ)`.
-fn build(
-    features: &DMatrix<f64>,
-    option_reward: &DMatrix<f64>,
-    log_gating: &DMatrix<f64>,
-    sampled_options: &[usize],
-    epsilon: f64,
-    alpha: f64,
-    dual: GatingDual,
-) -> DualProblem {
+fn build(problem: &GatingProblem<'_>) -> DualProblem {
+    let GatingProblem {
+        option_reward,
+        features,
+        log_gating,
+        sampled_options,
+        epsilon,
+        alpha,
+        dual,
+    } = *problem;
     let (n, k) = (log_gating.nrows(), log_gating.ncols());
     let reward = |i: usize, o: usize| -> f64 {
         option_reward
@@ -211,32 +231,38 @@ fn directly_updated(
     (new, kl / n as f64, h / n as f64)
 }
 
-/// The gating update: `option_reward` holds θ_o (K × d₂) of R_so = θ_oᵀφ₂(s) on standardised
-/// rewards, `features` φ₂(sᵢ) (N × d₂), `log_gating` log q(o|sᵢ) (N × K), `sampled_options` the
-/// option of each sample (used by the sampled dual). `reward_scale` converts η, β to reward units.
-#[allow(clippy::too_many_arguments)]
-pub fn gating_update(
-    old: &SoftmaxGating,
-    option_reward: &DMatrix<f64>,
-    features: &DMatrix<f64>,
-    log_gating: &DMatrix<f64>,
-    sampled_options: &[usize],
-    epsilon: f64,
-    alpha: f64,
-    dual: GatingDual,
-    reward_scale: f64,
-) -> Result<(SoftmaxGating, GatingReport)> {
-    let k = old.options();
-    if alpha >= (k as f64).ln() {
+/// Errors when no gating over `options` options can have an expected entropy of `alpha`.
+pub(crate) fn check_alpha(alpha: f64, options: usize) -> Result<()> {
+    let limit = (options as f64).ln();
+    if options > 1 && alpha >= limit {
         return Err(Error::InfeasibleBound {
             name: "alpha",
             value: alpha,
             reason: format!(
-                "the expected entropy of {k} options cannot exceed log K = {:.4}",
-                (k as f64).ln()
+                "the expected entropy of {options} options cannot reach log K = {limit:.4}"
             ),
         });
     }
+    Ok(())
+}
+
+/// The gating update from `old` for `step`; `reward_scale` converts η, β to reward units.
+pub fn gating_update(
+    old: &SoftmaxGating,
+    step: &GatingProblem<'_>,
+    reward_scale: f64,
+) -> Result<(SoftmaxGating, GatingReport)> {
+    let GatingProblem {
+        option_reward,
+        features,
+        log_gating,
+        epsilon,
+        alpha,
+        dual,
+        ..
+    } = *step;
+    let k = old.options();
+    check_alpha(alpha, k)?;
     let mut report = GatingReport {
         eta: f64::NAN,
         beta: 0.0,
@@ -272,15 +298,7 @@ pub fn gating_update(
         report.kept_old_gating = true;
         return Ok((old.clone(), report));
     }
-    let problem = build(
-        features,
-        option_reward,
-        log_gating,
-        sampled_options,
-        epsilon,
-        alpha,
-        dual,
-    );
+    let problem = build(step);
     let first = solve(&problem, 1.0, 0.0, false).ok_or_else(|| Error::DualFailed {
         dual: "gating".into(),
         reason: "not finite at the start".into(),
@@ -390,15 +408,15 @@ mod tests {
         let theta = rewards();
         let options: Vec<usize> = (0..p.n).map(|i| i % p.k).collect();
         for dual in [GatingDual::Exact, GatingDual::Sampled] {
-            let problem = build(
-                &p.gating_features,
-                &theta,
-                &p.log_gating,
-                &options,
-                0.5,
-                0.6,
+            let problem = build(&GatingProblem {
+                option_reward: &theta,
+                features: &p.gating_features,
+                log_gating: &p.log_gating,
+                sampled_options: &options,
+                epsilon: 0.5,
+                alpha: 0.6,
                 dual,
-            );
+            });
             for (eta, beta) in [(0.7, 0.3), (2.0, 0.05)] {
                 let value = problem.evaluate(eta + beta, &[beta]).unwrap().value;
                 let expected = direct(&p, &theta, eta, beta, 0.6, dual);

@@ -5,7 +5,7 @@ use nalgebra::DMatrix;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::gating_step::{gating_update, GatingDual};
+use super::gating_step::{check_alpha, gating_update, GatingDual, GatingProblem};
 use super::option_step::option_step;
 use super::reps::check_epsilon_feasible;
 use super::{
@@ -155,16 +155,7 @@ impl Learner for LHiReps {
     fn update(&self, policy: &MixedOptions, batch: &Batch) -> Result<Update> {
         let k = policy.len();
         let alpha = self.config.alpha_for(k);
-        if k > 1 && alpha >= (k as f64).ln() {
-            return Err(Error::InfeasibleBound {
-                name: "alpha",
-                value: alpha,
-                reason: format!(
-                    "must be below log K = {:.4} for K = {k} options",
-                    (k as f64).ln()
-                ),
-            });
-        }
+        check_alpha(alpha, k)?; // before the option steps: fail fast
         let prepared = PreparedBatch::new(policy, batch)?;
         let (weights, option_reports, kappa) = self.option_weights(&prepared)?;
         let mut new = policy.clone();
@@ -240,17 +231,16 @@ impl Learner for LHiReps {
         }
         report.kl_weights = if live > 0 { kl_sum / live as f64 } else { 0.0 };
         if k > 1 {
-            let (gating, g) = gating_update(
-                &policy.gating,
-                &option_reward,
-                &prepared.gating_features,
-                &prepared.log_gating,
-                &batch.options,
-                self.config.gating_epsilon,
+            let step = GatingProblem {
+                option_reward: &option_reward,
+                features: &prepared.gating_features,
+                log_gating: &prepared.log_gating,
+                sampled_options: &batch.options,
+                epsilon: self.config.gating_epsilon,
                 alpha,
-                self.config.gating_dual,
-                prepared.reward_scale,
-            )?;
+                dual: self.config.gating_dual,
+            };
+            let (gating, g) = gating_update(&policy.gating, &step, prepared.reward_scale)?;
             if g.kept_old_gating {
                 report.warnings.push(
                     "gating dual unsolvable (runaway β or no reward spread): gating kept".into(),

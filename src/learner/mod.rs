@@ -12,7 +12,7 @@ mod reps;
 mod solve;
 
 pub use batch::{Batch, PreparedBatch};
-pub use gating_step::{gating_update, GatingDual, GatingReport};
+pub use gating_step::{gating_update, GatingDual, GatingProblem, GatingReport};
 pub use hireps::{HiReps, HiRepsConfig, HiRepsWeights};
 pub use lhireps::{LHiReps, LHiRepsConfig, LHiRepsVariant};
 pub use option_step::OptionReport;
