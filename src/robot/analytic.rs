@@ -186,15 +186,7 @@ impl AnalyticArm {
             }
         }
         self.time += dt;
-        // A NaN or an infinity anywhere makes the sum non-finite (inf − inf is NaN).
-        let sum: f64 = self.q.iter().sum::<f64>() + self.qd.iter().sum::<f64>();
-        if sum.is_finite() {
-            Ok(())
-        } else {
-            Err(Error::Simulation {
-                reason: format!("state is not finite at t = {}", self.time),
-            })
-        }
+        super::simulator::check_finite_state(&self.q, &self.qd, self.time)
     }
 }
 

@@ -328,13 +328,7 @@ impl RapierArm {
             self.q[i] = self.sign[i] * f64::from(link.joint().coords()[2]);
             self.qd[i] = self.sign[i] * f64::from(mb.joint_velocity(link)[0]);
         }
-        if self.q.iter().chain(&self.qd).all(|x| x.is_finite()) {
-            Ok(())
-        } else {
-            Err(Error::Simulation {
-                reason: format!("state is not finite at t = {}", self.time),
-            })
-        }
+        super::simulator::check_finite_state(&self.q, &self.qd, self.time)
     }
 }
 

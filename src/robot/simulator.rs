@@ -215,6 +215,19 @@ pub trait ArmSimulator: Send {
     }
 }
 
+/// `Ok` when every joint coordinate and velocity is finite, else the error both backends report.
+/// The sum is one pass: a NaN or an infinity anywhere makes it non-finite (inf − inf is NaN).
+pub(crate) fn check_finite_state(q: &[f64], qd: &[f64], time: f64) -> Result<()> {
+    let sum: f64 = q.iter().sum::<f64>() + qd.iter().sum::<f64>();
+    if sum.is_finite() {
+        Ok(())
+    } else {
+        Err(Error::Simulation {
+            reason: format!("state is not finite at t = {time}"),
+        })
+    }
+}
+
 /// A simulator of `chain` for `config`.
 ///
 /// # Errors
