@@ -82,8 +82,9 @@ impl Batch {
         }
         if self
             .contexts
+            .as_slice()
             .iter()
-            .chain(self.actions.iter())
+            .chain(self.actions.as_slice())
             .any(|v| !v.is_finite())
         {
             return Err(Error::NonFinite {
@@ -122,6 +123,8 @@ pub struct PreparedBatch {
     pub responsibilities: DMatrix<f64>,
     /// The observed expected entropy of q(o|s,a) over the batch (the default κ).
     pub observed_entropy: f64,
+    /// log q(o) = log mean_i q(o|sᵢ,aᵢ) per option.
+    log_priors: Vec<f64>,
 }
 
 impl PreparedBatch {
@@ -137,37 +140,33 @@ impl PreparedBatch {
         } else {
             batch.rewards.iter().map(|r| (r - mean) / std).collect()
         };
-        let ds = batch.contexts.ncols();
-        let d1 = policy.option_features.dim(ds);
-        let d2 = policy.gating_features.dim(ds);
+        let option_features = policy.option_features.batch(&batch.contexts);
+        let gating_features = policy.gating_features.batch(&batch.contexts);
+        let d2 = gating_features.ncols();
         let bias = usize::from(policy.gating_features.has_bias());
-        let mut option_features = DMatrix::zeros(n, d1);
-        let mut gating_features = DMatrix::zeros(n, d2);
-        let mut buf = Vec::with_capacity(d1.max(d2));
-        for i in 0..n {
-            let s: &[f64] = &batch.context(i);
-            buf.clear();
-            policy.option_features.extend(s, &mut buf);
-            option_features.row_mut(i).copy_from_slice(&buf);
-            buf.clear();
-            policy.gating_features.extend(s, &mut buf);
-            gating_features.row_mut(i).copy_from_slice(&buf);
-        }
         let log_gating = policy.gating.log_probabilities_batch(&gating_features);
-        // log q(o|s,a) ∝ log q(o|s) + log q(a|s,o), normalised per sample in log space.
+        // log q(o|s,a) ∝ log q(o|s) + log q(a|s,o), normalised per sample in log space. With one
+        // option it is 0 whatever the densities: they are not computed.
         let mut log_responsibilities = log_gating.clone();
-        for (o, option) in policy.options.iter().enumerate() {
-            let dens = option.log_densities(&option_features, &batch.actions);
-            for (v, d) in log_responsibilities.column_mut(o).iter_mut().zip(dens) {
-                *v += d;
+        if k > 1 {
+            for (o, option) in policy.options.iter().enumerate() {
+                let dens = option.log_densities(&option_features, &batch.actions);
+                for (v, d) in log_responsibilities.column_mut(o).iter_mut().zip(dens) {
+                    *v += d;
+                }
             }
+            crate::math::log_normalise_rows(
+                &mut log_responsibilities,
+                crate::policy::LOG_PROBABILITY_FLOOR,
+            );
+        } else {
+            log_responsibilities.fill(0.0);
         }
-        for mut row in log_responsibilities.row_iter_mut() {
-            let max = row.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            let lse = max + row.iter().map(|v| (v - max).exp()).sum::<f64>().ln();
-            row.apply(|v| *v = (*v - lse).max(crate::policy::LOG_PROBABILITY_FLOOR));
-        }
-        let responsibilities = log_responsibilities.map(f64::exp);
+        let mut responsibilities = log_responsibilities.clone();
+        crate::math::simd::dispatch(
+            #[inline(always)]
+            || crate::math::exp_in_place(responsibilities.as_mut_slice()),
+        );
         let observed_entropy = -responsibilities
             .iter()
             .zip(log_responsibilities.iter())
@@ -175,6 +174,10 @@ impl PreparedBatch {
             .sum::<f64>()
             / n as f64;
         let baseline_features = gating_features.columns(bias, d2 - bias).into_owned();
+        let log_priors = log_responsibilities
+            .column_iter()
+            .map(|c| log_sum_exp(c.as_slice()) - (n as f64).ln())
+            .collect();
         Ok(Self {
             n,
             k,
@@ -187,6 +190,7 @@ impl PreparedBatch {
             log_responsibilities,
             responsibilities,
             observed_entropy,
+            log_priors,
         })
     }
 
@@ -199,13 +203,7 @@ impl PreparedBatch {
     /// log q(o) = log mean_i q(o|sᵢ,aᵢ): the option's prior under the sampling distribution.
     #[must_use]
     pub fn log_prior(&self, option: usize) -> f64 {
-        let col: Vec<f64> = self
-            .log_responsibilities
-            .column(option)
-            .iter()
-            .copied()
-            .collect();
-        log_sum_exp(&col) - (self.n as f64).ln()
+        self.log_priors[option]
     }
 
     /// Samples with q(o|s,a) > 1e-10 (the thesis's "effective samples", figs 5.16/5.17).

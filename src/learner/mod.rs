@@ -193,28 +193,21 @@ pub(crate) fn check_positive(name: &'static str, value: f64) -> Result<()> {
 /// E_s KL(new(o, a|s) ‖ old(o, a|s)) = E_s [KL(π_new(o|s) ‖ π_old(o|s)) + Σ_o π_new(o|s) KL(π_new(a|s,o) ‖ π_old(a|s,o))].
 #[must_use]
 pub fn policy_kl(new: &MixedOptions, old: &MixedOptions, prepared: &PreparedBatch) -> f64 {
-    let mut total = 0.0;
-    let terms: Vec<_> = new
-        .options
-        .iter()
-        .zip(&old.options)
-        .map(|(n, o)| n.kl_terms(o))
-        .collect();
     let new_log = new
         .gating
         .log_probabilities_batch(&prepared.gating_features);
-    let mut phi1 = vec![0.0; prepared.option_features.ncols()];
-    for i in 0..prepared.n {
-        for (c, v) in phi1.iter_mut().enumerate() {
-            *v = prepared.option_features[(i, c)];
-        }
-        for (o, terms) in terms.iter().enumerate() {
+    let mut probability = new_log.clone();
+    crate::math::simd::dispatch(
+        #[inline(always)]
+        || crate::math::exp_in_place(probability.as_mut_slice()),
+    );
+    let mut total = 0.0;
+    for (o, (n, old)) in new.options.iter().zip(&old.options).enumerate() {
+        let option_kl = n.kl_terms(old).at_batch(&prepared.option_features);
+        // A floored log-probability has p = 0, so the term vanishes without a special case.
+        for (i, kl) in option_kl.iter().enumerate() {
             let log_new = new_log[(i, o)];
-            let p = log_new.exp();
-            if p == 0.0 {
-                continue;
-            }
-            total += p * (log_new - prepared.log_gating[(i, o)] + terms.at(&phi1));
+            total += probability[(i, o)] * (log_new - prepared.log_gating[(i, o)] + kl);
         }
     }
     total / prepared.n as f64

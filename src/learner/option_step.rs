@@ -18,9 +18,11 @@
 
 use serde::Serialize;
 
+use nalgebra::DMatrix;
+
 use super::solve::solve_dual;
 use super::{LHiRepsConfig, LHiRepsVariant, PreparedBatch};
-use crate::math::{log_sum_exp, DualProblem};
+use crate::math::{exp_in_place, log_sum_exp, simd, DualProblem};
 use crate::policy::LOG_PROBABILITY_FLOOR;
 use crate::{Error, Result};
 
@@ -60,53 +62,87 @@ pub(crate) struct OptionStep {
     pub report: OptionReport,
 }
 
-/// Builds the dual of option j for log p̂ (N × K, row-major) and ζ (same layout; `None` = 0).
+/// The responsibilities p̂(o|s,a) of a non-EM alternation, N × K, as logs and as probabilities.
+#[derive(Clone)]
+struct Hat {
+    log: DMatrix<f64>,
+    probability: DMatrix<f64>,
+}
+
+impl Hat {
+    fn from_log(log: DMatrix<f64>) -> Self {
+        let mut probability = log.clone();
+        simd::dispatch(
+            #[inline(always)]
+            || exp_in_place(probability.as_mut_slice()),
+        );
+        Self { log, probability }
+    }
+}
+
+/// Builds the dual of option j for p̂ and ζ (both N × K; `None` = 0). Column by column, so the
+/// passes vectorise.
 fn build(
     prepared: &PreparedBatch,
     j: usize,
     kappa: f64,
     epsilon: f64,
     ridge: f64,
-    log_hat: &[f64],
-    zeta: Option<&[f64]>,
+    hat: &Hat,
+    zeta: Option<&DMatrix<f64>>,
 ) -> DualProblem {
     let (n, k) = (prepared.n, prepared.k);
     let ln_qj = prepared.log_prior(j);
     let qj = ln_qj.exp();
     let db = prepared.baseline_features.ncols();
     let m = db + 1;
-    let mut base = Vec::with_capacity(n);
-    let mut reward = Vec::with_capacity(n);
-    let mut design = Vec::with_capacity(n * m);
-    let mut others_log = 0.0;
-    let resp_j: Vec<f64> = prepared
-        .responsibilities
+    let base: Vec<f64> = prepared
+        .log_responsibilities
         .column(j)
+        .as_slice()
         .iter()
-        .copied()
+        .map(|l| l - ln_qj)
         .collect();
-    for i in 0..n {
-        base.push(prepared.log_responsibilities[(i, j)] - ln_qj);
-        let row = &log_hat[i * k..(i + 1) * k];
-        let zeta_offset = zeta.map_or(0.0, |z| {
-            let z = &z[i * k..(i + 1) * k];
-            z.iter().zip(row).map(|(z, l)| z * l.exp()).sum::<f64>()
-        });
-        let r = match zeta {
-            Some(z) => prepared.rewards[i] + qj * (zeta_offset - z[i * k + j]),
-            None => prepared.rewards[i],
-        };
-        reward.push(r);
-        design.extend(prepared.baseline_features.row(i).iter().map(|f| -f));
-        design.push(qj * row[j]);
-        for o in (0..k).filter(|&o| o != j) {
-            let q = prepared.responsibilities[(i, o)];
-            others_log += q * row[o];
+    let mut reward = prepared.rewards.clone();
+    if let Some(z) = zeta {
+        // rᵢ + q(o_j) (Σ_o ζᵢₒ p̂ᵢₒ − ζᵢⱼ)
+        let mut offset: Vec<f64> = z.column(j).as_slice().iter().map(|v| -v).collect();
+        for o in 0..k {
+            for ((x, z), p) in offset
+                .iter_mut()
+                .zip(z.column(o).as_slice())
+                .zip(hat.probability.column(o).as_slice())
+            {
+                *x += z * p;
+            }
         }
+        simd::axpy(qj, &offset, &mut reward);
     }
-    let mut linear = prepared.weighted_baseline_mean(&resp_j);
+    let mut columns = Vec::with_capacity(n * m);
+    for c in 0..db {
+        columns.extend(
+            prepared
+                .baseline_features
+                .column(c)
+                .as_slice()
+                .iter()
+                .map(|f| -f),
+        );
+    }
+    columns.extend(hat.log.column(j).as_slice().iter().map(|l| qj * l));
+    let others_log: f64 = (0..k)
+        .filter(|&o| o != j)
+        .map(|o| {
+            simd::dot(
+                prepared.responsibilities.column(o).as_slice(),
+                hat.log.column(o).as_slice(),
+            )
+        })
+        .sum();
+    let mut linear =
+        prepared.weighted_baseline_mean(prepared.responsibilities.column(j).as_slice());
     linear.push(kappa + others_log / n as f64);
-    let mut problem = DualProblem::single_group(epsilon, linear, base, reward, design);
+    let mut problem = DualProblem::single_group_columns(epsilon, linear, base, reward, columns);
     problem.ridge = vec![ridge; m];
     problem.ridge[m - 1] = 0.0;
     problem
@@ -138,6 +174,19 @@ fn solve(
     positive[m] = true;
     let mut free = vec![true; m + 1];
     free[m] = false;
+    // Warm start from an active bound (the non-EM alternations): try ξ > 0 first. A solution
+    // with ξ strictly inside its box satisfies the KKT conditions, so the ξ = 0 solve is skipped.
+    if start[m] > 0.0 {
+        let (x, outcome) = solve_dual(problem, start, &vec![true; m + 1], &positive, name)?;
+        if outcome.converged && !outcome.at_bound[m] {
+            return Ok(Solved {
+                eta_at_bound: outcome.at_bound[0],
+                x,
+                xi_active: true,
+                kappa_raises: 0,
+            });
+        }
+    }
     let mut first = start.to_vec();
     first[m] = 0.0;
     for raises in 0..=retries {
@@ -192,54 +241,98 @@ fn check_converged(outcome: &crate::math::NewtonOutcome, name: &str) -> Result<(
     Ok(())
 }
 
-/// log p(o|sᵢ,aᵢ) after the step: option j's new p(a,s|o_j)·q(o_j) against the others' old
-/// mass, from the log-weights so that an underflowing weight keeps a finite responsibility.
+/// LSE over the options other than j of log q(o|sᵢ,aᵢ), per sample: the part of every
+/// responsibility normaliser that option j's step leaves unchanged.
+fn others_log_mass(prepared: &PreparedBatch, j: usize) -> Vec<f64> {
+    let mut others = prepared.log_responsibilities.clone();
+    others.column_mut(j).fill(f64::NEG_INFINITY);
+    let (n, k) = others.shape();
+    let mut max = vec![f64::NEG_INFINITY; n];
+    for column in others.as_slice().chunks_exact(n.max(1)).take(k) {
+        for (m, v) in max.iter_mut().zip(column) {
+            *m = m.max(*v);
+        }
+    }
+    simd::dispatch(
+        #[inline(always)]
+        || {
+            let mut total = vec![0.0; n];
+            let mut shifted = vec![0.0; n];
+            for column in others.as_slice().chunks_exact(n.max(1)).take(k) {
+                for ((s, v), m) in shifted.iter_mut().zip(column).zip(&max) {
+                    *s = v - m;
+                }
+                exp_in_place(&mut shifted);
+                for (t, s) in total.iter_mut().zip(&shifted) {
+                    *t += s;
+                }
+            }
+            max.iter()
+                .zip(&total)
+                .map(|(m, t)| if m.is_finite() { m + t.ln() } else { *m })
+                .collect()
+        },
+    )
+}
+
+/// log p(o|sᵢ,aᵢ) after the step (N × K): option j's new p(a,s|o_j)·q(o_j) against the
+/// others' old mass `others` ([`others_log_mass`]), from the log-weights so that an
+/// underflowing weight keeps a finite responsibility. One log-add per sample.
 fn new_log_responsibilities(
     prepared: &PreparedBatch,
     j: usize,
     log_weights: &[f64],
-    out: &mut [f64],
-) {
-    let (n, k) = (prepared.n, prepared.k);
+    others: &[f64],
+) -> DMatrix<f64> {
+    let n = prepared.n;
     let shift = prepared.log_prior(j) + (n as f64).ln();
-    let mut row = vec![0.0; k];
-    for i in 0..n {
-        for (o, r) in row.iter_mut().enumerate() {
-            *r = if o == j {
-                log_weights[i] + shift
-            } else {
-                prepared.log_responsibilities[(i, o)]
-            };
-        }
-        let lse = log_sum_exp(&row);
-        for o in 0..k {
-            out[i * k + o] = (row[o] - lse).max(LOG_PROBABILITY_FLOOR);
+    let mut out = prepared.log_responsibilities.clone();
+    let mut lse = vec![0.0; n];
+    for (((v, l), o), lse) in out
+        .column_mut(j)
+        .as_mut_slice()
+        .iter_mut()
+        .zip(log_weights)
+        .zip(others)
+        .zip(lse.iter_mut())
+    {
+        *v = l + shift;
+        let (hi, lo) = if *v > *o { (*v, *o) } else { (*o, *v) };
+        *lse = if lo == f64::NEG_INFINITY {
+            hi
+        } else {
+            hi + (lo - hi).exp().ln_1p()
+        };
+    }
+    for column in out.as_mut_slice().chunks_exact_mut(n.max(1)) {
+        for (v, lse) in column.iter_mut().zip(&lse) {
+            *v = (*v - lse).max(LOG_PROBABILITY_FLOOR);
         }
     }
+    out
 }
 
 /// The exact minimiser over t ∈ [0, 1] of the (convex) dual along ζ + t·d at fixed (η, θ, ξ):
 /// `G(t) = η LSE(eᵢ + t sᵢ/η) + t c`, by Newton's method safeguarded with bisection
 /// (G'' = Var_w(s)/η ≥ 0).
 fn line_search(exponent: &[f64], slope: &[f64], eta: f64, constant_slope: f64) -> f64 {
-    let mut y = vec![0.0; exponent.len()];
+    let mut w = vec![0.0; exponent.len()];
     // (G'(t), G''(t)).
     let mut derivatives = |t: f64| -> (f64, f64) {
-        for ((y, e), s) in y.iter_mut().zip(exponent).zip(slope) {
-            *y = e + t * s / eta;
-        }
-        let max = y.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let (mut sum, mut first, mut second) = (0.0, 0.0, 0.0);
-        for (y, s) in y.iter().zip(slope) {
-            let w = (y - max).exp();
-            sum += w;
-            first += w * s;
-            second += w * s * s;
-        }
-        let mean = first / sum;
-        (
-            mean + constant_slope,
-            (second / sum - mean * mean).max(0.0) / eta,
+        simd::dispatch(
+            #[inline(always)]
+            || {
+                for ((w, e), s) in w.iter_mut().zip(exponent).zip(slope) {
+                    *w = e + t * s / eta;
+                }
+                let max = simd::max(&w);
+                w.iter_mut().for_each(|w| *w -= max);
+                exp_in_place(&mut w);
+                let sum = simd::sum(&w);
+                let mean = simd::dot(&w, slope) / sum;
+                let second = simd::weighted_dot(&w, slope, slope) / sum;
+                (mean + constant_slope, (second - mean * mean).max(0.0) / eta)
+            },
         )
     };
     let (d0, _) = derivatives(0.0);
@@ -274,52 +367,78 @@ fn line_search(exponent: &[f64], slope: &[f64], eta: f64, constant_slope: f64) -
     t
 }
 
-/// The ζ update and the p̂ update from a solved dual: returns (ζ, log p̂) for the next solve
-/// and the largest change of p̂.
+/// The ζ update and the p̂ update from a solved dual: returns ζ and p̂ for the next solve and
+/// the largest change of p̂.
 fn zeta_and_hat_update(
     prepared: &PreparedBatch,
     j: usize,
     problem: &DualProblem,
     x: &[f64],
-    log_hat: &[f64],
-    zeta: Option<&[f64]>,
-) -> (Vec<f64>, Vec<f64>, f64) {
+    hat: &Hat,
+    zeta: Option<&DMatrix<f64>>,
+    others: &[f64],
+) -> (DMatrix<f64>, Hat, f64) {
     let (n, k) = (prepared.n, prepared.k);
     let m = problem.multipliers();
     let (eta, xi) = (x[0], x[m]);
-    let mut fresh = vec![0.0; n * k];
-    new_log_responsibilities(prepared, j, &problem.log_weights(eta, &x[1..]), &mut fresh);
+    let fresh = new_log_responsibilities(prepared, j, &problem.log_weights(eta, &x[1..]), others);
     // ζ* = −ξ p/p̂ and the search direction d = ζ* − ζ.
-    let old_zeta = zeta.map_or_else(|| vec![0.0; n * k], <[f64]>::to_vec);
-    let direction: Vec<f64> = (0..n * k)
-        .map(|idx| -xi * (fresh[idx] - log_hat[idx]).min(MAX_LOG_RATIO).exp() - old_zeta[idx])
-        .collect();
+    let mut direction = fresh;
+    simd::dispatch(
+        #[inline(always)]
+        || {
+            let d = direction.as_mut_slice();
+            for (d, l) in d.iter_mut().zip(hat.log.as_slice()) {
+                *d = (*d - l).min(MAX_LOG_RATIO);
+            }
+            exp_in_place(d);
+            match zeta {
+                Some(z) => {
+                    for (d, z) in d.iter_mut().zip(z.as_slice()) {
+                        *d = -xi * *d - z;
+                    }
+                }
+                None => d.iter_mut().for_each(|d| *d *= -xi),
+            }
+        },
+    );
     let qj = prepared.log_prior(j).exp();
-    let mut exponent = Vec::with_capacity(n);
-    let mut slope = Vec::with_capacity(n);
-    let mut constant_slope = 0.0;
-    for i in 0..n {
-        let row = &log_hat[i * k..(i + 1) * k];
-        let d = &direction[i * k..(i + 1) * k];
-        let weighted: f64 = d.iter().zip(row).map(|(d, l)| d * l.exp()).sum();
-        let c = problem.reward[i]
-            + problem.design[i * m..(i + 1) * m]
-                .iter()
-                .zip(&x[1..])
-                .map(|(a, b)| a * b)
-                .sum::<f64>();
-        exponent.push(problem.base[i] + c / eta);
-        slope.push(qj * (weighted - d[j]));
-        for o in (0..k).filter(|&o| o != j) {
-            constant_slope += prepared.responsibilities[(i, o)] * (weighted - d[o]);
+    // Σ_o dᵢₒ p̂ᵢₒ per sample.
+    let mut weighted = vec![0.0; n];
+    for o in 0..k {
+        for ((w, d), p) in weighted
+            .iter_mut()
+            .zip(direction.column(o).as_slice())
+            .zip(hat.probability.column(o).as_slice())
+        {
+            *w += d * p;
         }
     }
-    let t = line_search(&exponent, &slope, eta, constant_slope / n as f64);
-    let new_zeta: Vec<f64> = old_zeta
+    let offsets = problem.offsets(&x[1..]);
+    let exponent: Vec<f64> = problem
+        .base
         .iter()
-        .zip(&direction)
-        .map(|(z, d)| z + t * d)
+        .zip(&offsets)
+        .map(|(b, c)| b + c / eta)
         .collect();
+    let slope: Vec<f64> = weighted
+        .iter()
+        .zip(direction.column(j).as_slice())
+        .map(|(w, d)| qj * (w - d))
+        .collect();
+    let constant_slope: f64 = (0..k)
+        .filter(|&o| o != j)
+        .map(|o| {
+            let q = prepared.responsibilities.column(o);
+            simd::dot(q.as_slice(), &weighted)
+                - simd::dot(q.as_slice(), direction.column(o).as_slice())
+        })
+        .sum();
+    let t = line_search(&exponent, &slope, eta, constant_slope / n as f64);
+    let new_zeta = match zeta {
+        Some(z) => z + &direction * t,
+        None => &direction * t,
+    };
     // p̂ ← p(a,s,o)/p(a,s) at the updated ζ: along the line the exponent is eᵢ + t sᵢ/η, so the
     // new log-weights need no rebuilt dual.
     let mut log_weights: Vec<f64> = exponent
@@ -329,13 +448,10 @@ fn zeta_and_hat_update(
         .collect();
     let lse = log_sum_exp(&log_weights);
     log_weights.iter_mut().for_each(|l| *l -= lse);
-    new_log_responsibilities(prepared, j, &log_weights, &mut fresh);
-    let change = fresh
-        .iter()
-        .zip(log_hat)
-        .map(|(a, b)| (a.exp() - b.exp()).abs())
-        .fold(0.0, f64::max);
-    (new_zeta, fresh, change)
+    let new_hat = Hat::from_log(new_log_responsibilities(prepared, j, &log_weights, others));
+    let change =
+        simd::max_abs_difference(new_hat.probability.as_slice(), hat.probability.as_slice());
+    (new_zeta, new_hat, change)
 }
 
 /// Runs the option step for option `j`.
@@ -384,20 +500,18 @@ pub(crate) fn option_step(
     let mut start = vec![0.0; m + 1];
     start[0] = 1.0;
     let mut kappa_used = kappa;
-    let mut log_hat: Vec<f64> = prepared
-        .log_responsibilities
-        .transpose()
-        .iter()
-        .copied()
-        .collect();
-    let mut zeta: Option<Vec<f64>> = None;
+    let mut hat = Hat {
+        log: prepared.log_responsibilities.clone(),
+        probability: prepared.responsibilities.clone(),
+    };
+    let mut zeta: Option<DMatrix<f64>> = None;
     let mut problem = build(
         prepared,
         j,
         kappa_used,
         config.option_epsilon,
         config.baseline_ridge,
-        &log_hat,
+        &hat,
         None,
     );
     let mut solved = solve(
@@ -410,9 +524,17 @@ pub(crate) fn option_step(
     let mut raises = solved.kappa_raises;
     let mut inner = 1;
     if config.variant == LHiRepsVariant::NonEm {
+        let others = others_log_mass(prepared, j);
         for _ in 0..config.non_em_iterations {
-            let (new_zeta, new_hat, change) =
-                zeta_and_hat_update(prepared, j, &problem, &solved.x, &log_hat, zeta.as_deref());
+            let (new_zeta, new_hat, change) = zeta_and_hat_update(
+                prepared,
+                j,
+                &problem,
+                &solved.x,
+                &hat,
+                zeta.as_ref(),
+                &others,
+            );
             let mut kappa_try = kappa_used;
             let mut candidate = build(
                 prepared,
@@ -435,7 +557,7 @@ pub(crate) fn option_step(
                     solved = next;
                     problem = candidate;
                     kappa_used = kappa_try;
-                    log_hat = new_hat;
+                    hat = new_hat;
                     zeta = Some(new_zeta);
                     inner += 1;
                 }
@@ -504,9 +626,9 @@ mod tests {
     #[test]
     fn em_dual_matches_appendix_a2_and_finite_differences() {
         let p = prepared(3, 200, 2);
-        let log_hat: Vec<f64> = p.log_responsibilities.transpose().iter().copied().collect();
+        let hat = Hat::from_log(p.log_responsibilities.clone());
         for j in 0..3 {
-            let problem = build(&p, j, 0.8, 0.5, 0.0, &log_hat, None);
+            let problem = build(&p, j, 0.8, 0.5, 0.0, &hat, None);
             let x = [0.6, 0.3, -0.2, 0.4];
             let value = problem.evaluate(x[0], &x[1..]).unwrap().value;
             let expected = direct(&p, j, 0.8, x[0], &x[1..3], x[3]);
@@ -521,12 +643,26 @@ mod tests {
     #[test]
     fn non_em_dual_derivatives_with_zeta() {
         let p = prepared(3, 120, 3);
-        let log_hat: Vec<f64> = p.log_responsibilities.transpose().iter().copied().collect();
-        let zeta: Vec<f64> = (0..p.n * p.k)
-            .map(|i| ((i % 7) as f64 - 3.0) * 0.1)
-            .collect();
-        let problem = build(&p, 1, 0.8, 0.5, 0.0, &log_hat, Some(&zeta));
+        let hat = Hat::from_log(p.log_responsibilities.clone());
+        let zeta = DMatrix::from_fn(p.n, p.k, |i, o| (((i * p.k + o) % 7) as f64 - 3.0) * 0.1);
+        let problem = build(&p, 1, 0.8, 0.5, 0.0, &hat, Some(&zeta));
         check_derivatives(&problem, &[0.9, 0.1, 0.2, 0.3]);
+    }
+
+    #[test]
+    fn one_log_add_gives_the_full_normalisation() {
+        let p = prepared(4, 50, 5);
+        for j in 0..4 {
+            let log_weights: Vec<f64> = (0..p.n).map(|i| -(i as f64) * 0.37 - 4.0).collect();
+            let fast = new_log_responsibilities(&p, j, &log_weights, &others_log_mass(&p, j));
+            let mut full = p.log_responsibilities.clone();
+            let shift = p.log_prior(j) + (p.n as f64).ln();
+            for i in 0..p.n {
+                full[(i, j)] = log_weights[i] + shift;
+            }
+            crate::math::log_normalise_rows(&mut full, LOG_PROBABILITY_FLOOR);
+            assert!((fast - full).amax() < 1e-12);
+        }
     }
 
     #[test]

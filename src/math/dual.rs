@@ -20,6 +20,8 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use super::simd;
+
 /// A dual of the family above, with its data laid out for fast evaluation.
 #[derive(Debug, Clone)]
 pub struct DualProblem {
@@ -31,10 +33,11 @@ pub struct DualProblem {
     pub ridge: Vec<f64>,
     /// `m_k`: log base mass per atom (`-inf` for an atom without mass).
     pub base: Vec<f64>,
-    /// `r_k`: reward per atom.
+    /// `r_k`: reward per atom (finite).
     pub reward: Vec<f64>,
-    /// `J`: row-major, `atoms × linear.len()`.
-    pub design: Vec<f64>,
+    /// `J`, column-major: multiplier a's coefficients for every atom are
+    /// `columns[a·atoms .. (a+1)·atoms]` (finite), so that every pass runs down contiguous memory.
+    columns: Vec<f64>,
     /// Groups as `(start, end, weight π_g, log n_g)` over contiguous atom ranges.
     pub groups: Vec<Group>,
 }
@@ -65,6 +68,7 @@ pub struct DualEvaluation {
 
 impl DualProblem {
     /// A problem over `atoms` atoms in one group normalised by the atom count (a sample mean).
+    /// `design` holds J row by row (`atoms × linear.len()`, row-major), as builders produce it.
     #[must_use]
     pub fn single_group(
         epsilon: f64,
@@ -74,14 +78,25 @@ impl DualProblem {
         design: Vec<f64>,
     ) -> Self {
         let n = base.len();
-        let ridge = vec![0.0; linear.len()];
+        let m = linear.len();
+        debug_assert!(
+            design.is_empty() || design.len() == n * m,
+            "design must be atoms × multipliers"
+        );
+        debug_assert!(reward.iter().chain(&design).all(|v| v.is_finite()));
+        let mut columns = vec![0.0; n * m];
+        for (k, row) in design.chunks_exact(m.max(1)).enumerate().take(n) {
+            for (a, v) in row.iter().enumerate().take(m) {
+                columns[a * n + k] = *v;
+            }
+        }
         Self {
             epsilon,
+            ridge: vec![0.0; m],
             linear,
-            ridge,
             base,
             reward,
-            design,
+            columns,
             groups: vec![Group {
                 start: 0,
                 end: n,
@@ -89,6 +104,22 @@ impl DualProblem {
                 log_norm: (n as f64).ln(),
             }],
         }
+    }
+
+    /// The same problem with J given column by column (`columns[a·atoms + k]`), as the hot
+    /// builders produce it.
+    #[must_use]
+    pub fn single_group_columns(
+        epsilon: f64,
+        linear: Vec<f64>,
+        base: Vec<f64>,
+        reward: Vec<f64>,
+        columns: Vec<f64>,
+    ) -> Self {
+        let mut problem = Self::single_group(epsilon, linear, base, reward, Vec::new());
+        debug_assert_eq!(columns.len(), problem.atoms() * problem.multipliers());
+        problem.columns = columns;
+        problem
     }
 
     /// Number of multipliers besides η.
@@ -103,29 +134,54 @@ impl DualProblem {
         self.base.len()
     }
 
-    /// The reward offsets `c_k = r_k + J_k v` into `out`.
-    fn offsets(&self, v: &[f64], out: &mut [f64]) {
-        let m = self.multipliers();
-        for (k, c) in out.iter_mut().enumerate() {
-            let row = &self.design[k * m..(k + 1) * m];
-            *c = self.reward[k] + row.iter().zip(v).map(|(j, v)| j * v).sum::<f64>();
+    /// J's entry for atom `k` and multiplier `a`.
+    #[must_use]
+    pub fn design(&self, k: usize, a: usize) -> f64 {
+        self.columns[a * self.atoms() + k]
+    }
+
+    fn column(&self, a: usize) -> &[f64] {
+        let n = self.atoms();
+        &self.columns[a * n..(a + 1) * n]
+    }
+
+    /// The reward offsets `c_k = r_k + J_k v` of every atom.
+    #[inline(always)]
+    #[must_use]
+    pub fn offsets(&self, v: &[f64]) -> Vec<f64> {
+        let mut out = self.reward.clone();
+        for (a, va) in v.iter().enumerate().take(self.multipliers()) {
+            simd::axpy(*va, self.column(a), &mut out);
         }
+        out
     }
 
     /// The normalised weights `w_k` at (η, v), each group summing to one (or to zero when the
     /// group has no mass).
     #[must_use]
     pub fn weights(&self, eta: f64, v: &[f64]) -> Vec<f64> {
-        let mut w = self.log_weights(eta, v);
-        w.iter_mut().for_each(|l| *l = l.exp());
-        w
+        simd::dispatch(
+            #[inline(always)]
+            || {
+                let mut w = self.log_weights_inner(eta, v);
+                super::exp_in_place(&mut w);
+                w
+            },
+        )
     }
 
     /// `log w_k`, finite wherever the base mass is (even where `w_k` underflows to 0).
     #[must_use]
     pub fn log_weights(&self, eta: f64, v: &[f64]) -> Vec<f64> {
-        let mut w = vec![0.0; self.atoms()];
-        self.offsets(v, &mut w);
+        simd::dispatch(
+            #[inline(always)]
+            || self.log_weights_inner(eta, v),
+        )
+    }
+
+    #[inline(always)]
+    fn log_weights_inner(&self, eta: f64, v: &[f64]) -> Vec<f64> {
+        let mut w = self.offsets(v);
         for (wk, mk) in w.iter_mut().zip(&self.base) {
             *wk = mk + *wk / eta;
         }
@@ -154,7 +210,16 @@ impl DualProblem {
     /// Evaluates g, ∇g and ∇²g at (η, v). `None` when the value is not finite.
     #[must_use]
     pub fn evaluate(&self, eta: f64, v: &[f64]) -> Option<DualEvaluation> {
+        simd::dispatch(
+            #[inline(always)]
+            || self.evaluate_inner(eta, v),
+        )
+    }
+
+    #[inline(always)]
+    fn evaluate_inner(&self, eta: f64, v: &[f64]) -> Option<DualEvaluation> {
         let m = self.multipliers();
+        let n = self.atoms();
         let dim = m + 1;
         let mut value = eta * self.epsilon;
         let mut gradient = DVector::zeros(dim);
@@ -165,91 +230,71 @@ impl DualProblem {
             gradient[i + 1] = self.linear[i] + self.ridge[i] * v[i];
             hessian[(i + 1, i + 1)] = self.ridge[i];
         }
-        let mut offsets = vec![0.0; self.atoms()];
-        self.offsets(v, &mut offsets);
+        let offsets = self.offsets(v);
         // Per group, offsets are taken relative to the atom with the largest exponent and the
         // moments are centred (two passes): near convergence η is often 1e-7 of the reward
-        // scale, and raw second moments would cancel to zero.
+        // scale, and raw second moments would cancel to zero. Every pass is a contiguous
+        // element-wise loop or a four-lane dot product, so it vectorises.
+        let longest = self
+            .groups
+            .iter()
+            .map(|g| g.end - g.start)
+            .max()
+            .unwrap_or(0);
+        let mut weight = vec![0.0; longest];
+        let mut gap = vec![0.0; longest];
+        let mut weighted_gap = vec![0.0; longest];
+        let mut centred = vec![0.0; longest * m];
         let mut mean_j = vec![0.0; m];
-        let mut cov_cj = vec![0.0; m];
-        let mut cov_jj = vec![0.0; m * m];
-        let mut exponent = Vec::new();
-        let mut weight = Vec::new();
-        let mut centred = vec![0.0; m];
-        // With no multiplier besides η the design is empty: iterate over empty rows.
-        let empty_rows = vec![0.0; if m == 0 { self.atoms() } else { 0 }];
         for g in &self.groups {
-            exponent.clear();
-            exponent.extend((g.start..g.end).map(|k| self.base[k] + offsets[k] / eta));
-            // One pass for the largest exponent, one exp per atom: w_k = exp(e_k − e_top)/Σ.
-            let (mut top, mut top_value) = (usize::MAX, f64::NEG_INFINITY);
-            for (i, e) in exponent.iter().enumerate() {
-                if *e > top_value {
-                    top = i;
-                    top_value = *e;
-                }
+            let len = g.end - g.start;
+            let base = &self.base[g.start..g.end];
+            let group_offsets = &offsets[g.start..g.end];
+            let w = &mut weight[..len];
+            for ((w, b), c) in w.iter_mut().zip(base).zip(group_offsets) {
+                *w = b + c / eta;
             }
-            if top == usize::MAX {
+            // The largest exponent by a vectorised maximum, then its first position (a
+            // compare-and-select scan would be one long dependency chain).
+            let top_value = simd::max(w);
+            if top_value == f64::NEG_INFINITY {
                 continue; // a group without mass contributes nothing
             }
             if !top_value.is_finite() {
                 return None;
             }
-            let reference = offsets[g.start + top];
-            weight.clear();
-            weight.extend(exponent.iter().map(|e| (e - top_value).exp()));
-            let sum: f64 = weight.iter().sum();
-            weight.iter_mut().for_each(|w| *w /= sum);
+            let top = w.iter().position(|e| *e == top_value).unwrap_or(0);
+            let reference = group_offsets[top];
+            w.iter_mut().for_each(|e| *e -= top_value);
+            super::exp_in_place(w);
+            let total = simd::sum(w);
+            w.iter_mut().for_each(|x| *x /= total);
+            let w = &weight[..len];
             // LSE_k(m_k + (c_k − c_ref)/η) = m_top + log Σ.
-            let lse = self.base[g.start + top] + sum.ln();
+            let lse = base[top] + total.ln();
             if !lse.is_finite() {
                 return None;
             }
-            mean_j.iter_mut().for_each(|x| *x = 0.0);
-            let mut mean_d = 0.0;
-            let design: &[f64] = if m == 0 {
-                &empty_rows[g.start..g.end]
-            } else {
-                &self.design[g.start * m..g.end * m]
-            };
-            let stride = m.max(1);
-            let group_offsets = &offsets[g.start..g.end];
-            // Exact slices and zips let the compiler drop the bounds checks in these hot loops.
-            for ((w, row), c) in weight
-                .iter()
-                .zip(design.chunks_exact(stride))
-                .zip(group_offsets)
-            {
-                if *w == 0.0 {
-                    continue;
-                }
-                mean_d += w * (c - reference);
-                for (mj, r) in mean_j.iter_mut().zip(&row[..m]) {
-                    *mj += w * r;
-                }
+            let d = &mut gap[..len];
+            for (d, c) in d.iter_mut().zip(group_offsets) {
+                *d = c - reference;
             }
-            cov_cj.iter_mut().for_each(|x| *x = 0.0);
-            cov_jj.iter_mut().for_each(|x| *x = 0.0);
-            let mut var_c = 0.0;
-            for ((w, row), c) in weight
-                .iter()
-                .zip(design.chunks_exact(stride))
-                .zip(group_offsets)
-            {
-                if *w == 0.0 {
-                    continue;
-                }
-                let dc = c - reference - mean_d;
-                var_c += w * dc * dc;
-                for ((x, r), mj) in centred.iter_mut().zip(&row[..m]).zip(&mean_j) {
-                    *x = r - mj;
-                }
-                for a in 0..m {
-                    let wja = w * centred[a];
-                    cov_cj[a] += wja * dc;
-                    for (cjj, cb) in cov_jj[a * m + a..(a + 1) * m].iter_mut().zip(&centred[a..]) {
-                        *cjj += wja * cb;
-                    }
+            let mean_d = simd::dot(w, d);
+            for (a, mj) in mean_j.iter_mut().enumerate() {
+                *mj = simd::dot(w, &self.column(a)[g.start..g.end]);
+            }
+            d.iter_mut().for_each(|d| *d -= mean_d);
+            let d = &gap[..len];
+            let wd = &mut weighted_gap[..len];
+            for ((x, w), d) in wd.iter_mut().zip(w).zip(d) {
+                *x = w * d;
+            }
+            let wd = &weighted_gap[..len];
+            let var_c = simd::dot(wd, d);
+            for (a, mj) in mean_j.iter().enumerate() {
+                let column = &self.column(a)[g.start..g.end];
+                for (x, j) in centred[a * len..(a + 1) * len].iter_mut().zip(column) {
+                    *x = j - mj;
                 }
             }
             let pi = g.weight;
@@ -258,10 +303,12 @@ impl DualProblem {
             gradient[0] += pi * (lse - g.log_norm - mean_d / eta);
             hessian[(0, 0)] += pi * var_c / (eta * eta * eta);
             for a in 0..m {
+                let ca = &centred[a * len..(a + 1) * len];
                 gradient[a + 1] += pi * mean_j[a];
-                hessian[(0, a + 1)] -= pi * cov_cj[a] / (eta * eta);
+                hessian[(0, a + 1)] -= pi * simd::dot(wd, ca) / (eta * eta);
                 for b in a..m {
-                    hessian[(a + 1, b + 1)] += pi * cov_jj[a * m + b] / eta;
+                    let cb = &centred[b * len..(b + 1) * len];
+                    hessian[(a + 1, b + 1)] += pi * simd::weighted_dot(w, ca, cb) / eta;
                 }
             }
         }
@@ -270,6 +317,7 @@ impl DualProblem {
                 hessian[(a, b)] = hessian[(b, a)];
             }
         }
+        debug_assert_eq!(offsets.len(), n);
         value.is_finite().then_some(DualEvaluation {
             value,
             gradient,

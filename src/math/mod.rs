@@ -2,22 +2,72 @@
 //! weighted regression and Gaussian fits.
 
 mod dual;
+mod exp;
 mod newton;
 mod regression;
+pub mod simd;
 
 pub use dual::{DualEvaluation, DualProblem, Group};
+pub use exp::{exp, exp_in_place, EXP_OVERFLOW, EXP_UNDERFLOW};
 pub use newton::{minimize, NewtonOptions, NewtonOutcome};
 pub use regression::{weighted_gaussian_fit, weighted_least_squares, GaussianFit};
 
 /// `log Σ exp(xᵢ)`, computed with the maximum subtracted. `-inf` for an empty slice or all `-inf`.
 #[must_use]
+#[inline]
 pub fn log_sum_exp(values: &[f64]) -> f64 {
-    let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let max = simd::max(values);
     if !max.is_finite() {
         return max;
     }
-    let sum: f64 = values.iter().map(|v| (v - max).exp()).sum();
-    max + sum.ln()
+    // Four partial sums of the branch-free exp, so that the loop vectorises.
+    let mut acc = [0.0; 4];
+    let chunks = values.chunks_exact(4);
+    let rest: f64 = chunks.remainder().iter().map(|v| exp(v - max)).sum();
+    for x in chunks {
+        for l in 0..4 {
+            acc[l] += exp(x[l] - max);
+        }
+    }
+    max + ((acc[0] + acc[1]) + (acc[2] + acc[3]) + rest).ln()
+}
+
+/// Normalises every row of an N × K matrix of log-masses in log space (`v − LSE(row)`), floored
+/// at `floor`. Works down the columns, so that every pass is contiguous and vectorises.
+pub fn log_normalise_rows(values: &mut nalgebra::DMatrix<f64>, floor: f64) {
+    let (n, k) = values.shape();
+    let data = values.as_mut_slice();
+    let mut max = vec![f64::NEG_INFINITY; n];
+    for column in data.chunks_exact(n.max(1)).take(k) {
+        for (m, v) in max.iter_mut().zip(column) {
+            *m = m.max(*v);
+        }
+    }
+    simd::dispatch(
+        #[inline(always)]
+        || {
+            let mut total = vec![0.0; n];
+            let mut shifted = vec![0.0; n];
+            for column in data.chunks_exact(n.max(1)).take(k) {
+                for ((s, v), m) in shifted.iter_mut().zip(column).zip(&max) {
+                    *s = v - m;
+                }
+                exp_in_place(&mut shifted);
+                for (t, s) in total.iter_mut().zip(&shifted) {
+                    *t += s;
+                }
+            }
+            // The log-sum-exp of each row; a row of one entry gives exactly that entry.
+            for (m, t) in max.iter_mut().zip(&total) {
+                *m += t.ln();
+            }
+            for column in data.chunks_exact_mut(n.max(1)).take(k) {
+                for (v, lse) in column.iter_mut().zip(&max) {
+                    *v = (*v - lse).max(floor);
+                }
+            }
+        },
+    );
 }
 
 /// Replaces log-weights by normalised weights `exp(xᵢ − LSE(x))`; returns the log-sum-exp.
@@ -75,6 +125,21 @@ mod tests {
         assert!((log_sum_exp(&v) - (-1000.0 + 2f64.ln())).abs() < 1e-12);
         assert_eq!(log_sum_exp(&[]), f64::NEG_INFINITY);
         assert_eq!(log_sum_exp(&[f64::NEG_INFINITY]), f64::NEG_INFINITY);
+    }
+
+    #[test]
+    fn rows_are_normalised_in_log_space() {
+        let mut m =
+            nalgebra::DMatrix::from_row_slice(3, 2, &[0.0, 0.0, 1000.0, 1001.0, -3.0, -1e5]);
+        log_normalise_rows(&mut m, -1e4);
+        assert!((m[(0, 0)] - 0.5f64.ln()).abs() < 1e-15);
+        let lse = 1001.0 + (1.0 + (-1.0f64).exp()).ln();
+        assert!((m[(1, 0)] - (1000.0 - lse)).abs() < 1e-12);
+        assert_eq!(m[(2, 0)], 0.0);
+        assert_eq!(m[(2, 1)], -1e4);
+        let mut one = nalgebra::DMatrix::from_row_slice(2, 1, &[-7.25, 3.5]);
+        log_normalise_rows(&mut one, -1e4);
+        assert!(one.iter().all(|v| *v == 0.0));
     }
 
     #[test]

@@ -2,6 +2,8 @@
 
 use nalgebra::DMatrix;
 
+use super::simd;
+
 /// `argmin_W Σᵢ wᵢ ‖yᵢ − Wᵀxᵢ‖² + ridge ‖W‖²`, rows of `inputs` are xᵢ, rows of `targets` yᵢ.
 /// Returns `W` (inputs × outputs) or `None` when the normal equations are singular.
 #[must_use]
@@ -12,15 +14,28 @@ pub fn weighted_least_squares(
     ridge: f64,
 ) -> Option<DMatrix<f64>> {
     let d = inputs.ncols();
-    let mut xtwx = DMatrix::zeros(d, d);
-    let mut xtwy = DMatrix::zeros(d, targets.ncols());
-    let mut weighted = inputs.clone();
-    // Column by column: contiguous in nalgebra's column-major storage.
-    for mut col in weighted.column_iter_mut() {
-        col.iter_mut().zip(weights).for_each(|(v, w)| *v *= w);
-    }
-    xtwx.gemm_tr(1.0, &weighted, inputs, 0.0);
-    xtwy.gemm_tr(1.0, &weighted, targets, 0.0);
+    // Every entry of XᵀWX and XᵀWY is a weighted dot product of two contiguous columns.
+    let (xtwx, xtwy) = simd::dispatch(
+        #[inline(always)]
+        || {
+            let mut xtwx = DMatrix::zeros(d, d);
+            let mut xtwy = DMatrix::zeros(d, targets.ncols());
+            for a in 0..d {
+                let xa = inputs.column(a);
+                let xa = xa.as_slice();
+                for b in a..d {
+                    let v = simd::weighted_dot(weights, xa, inputs.column(b).as_slice());
+                    xtwx[(a, b)] = v;
+                    xtwx[(b, a)] = v;
+                }
+                for j in 0..targets.ncols() {
+                    xtwy[(a, j)] = simd::weighted_dot(weights, xa, targets.column(j).as_slice());
+                }
+            }
+            (xtwx, xtwy)
+        },
+    );
+    let mut xtwx = xtwx;
     for i in 0..d {
         xtwx[(i, i)] += ridge;
     }
@@ -53,14 +68,32 @@ pub fn weighted_gaussian_fit(
     }
     let w: Vec<f64> = weights.iter().map(|w| w / total).collect();
     let coefficients = weighted_least_squares(inputs, targets, &w, ridge)?;
-    let residuals = targets - inputs * &coefficients;
-    let mut weighted = residuals.clone();
-    for mut col in weighted.column_iter_mut() {
-        col.iter_mut().zip(&w).for_each(|(v, w)| *v *= w);
-    }
-    let mut covariance = DMatrix::zeros(targets.ncols(), targets.ncols());
-    covariance.gemm_tr(1.0, &weighted, &residuals, 0.0);
-    covariance = (&covariance + covariance.transpose()) * 0.5;
+    let dy = targets.ncols();
+    let covariance = simd::dispatch(
+        #[inline(always)]
+        || {
+            // Residual columns scaled by √w, then Σ_jl = ⟨√w r_j, √w r_l⟩.
+            let root: Vec<f64> = w.iter().map(|w| w.sqrt()).collect();
+            let mut residual = targets.clone();
+            let n = targets.nrows();
+            let data = residual.as_mut_slice();
+            for (j, column) in data.chunks_exact_mut(n.max(1)).take(dy).enumerate() {
+                for a in 0..inputs.ncols() {
+                    simd::axpy(-coefficients[(a, j)], inputs.column(a).as_slice(), column);
+                }
+                column.iter_mut().zip(&root).for_each(|(r, s)| *r *= s);
+            }
+            let mut covariance = DMatrix::zeros(dy, dy);
+            for j in 0..dy {
+                for l in j..dy {
+                    let v = simd::dot(&data[j * n..(j + 1) * n], &data[l * n..(l + 1) * n]);
+                    covariance[(j, l)] = v;
+                    covariance[(l, j)] = v;
+                }
+            }
+            covariance
+        },
+    );
     let sum_sq: f64 = w.iter().map(|w| w * w).sum();
     Some(GaussianFit {
         weights: coefficients,

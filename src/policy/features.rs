@@ -1,5 +1,6 @@
 //! Feature maps φ(s) of the context.
 
+use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 /// A fixed feature map of the context s (applied element-wise to every context dimension).
@@ -52,6 +53,29 @@ impl Features {
         }
     }
 
+    /// φ(sᵢ) for every row of `contexts` (N × dim(s)): an N × dim(φ) matrix, built column by
+    /// column in the order of [`Features::extend`].
+    #[must_use]
+    pub fn batch(self, contexts: &DMatrix<f64>) -> DMatrix<f64> {
+        let (n, ds) = contexts.shape();
+        let mut out = DMatrix::zeros(n, self.dim(ds));
+        let mut c = 0;
+        if self.has_bias() {
+            out.column_mut(0).fill(1.0);
+            c = 1;
+        }
+        match self {
+            Self::None | Self::Bias => {}
+            Self::Linear | Self::Affine => out.columns_mut(c, ds).copy_from(contexts),
+            Self::Quadratic => {
+                out.columns_mut(c, ds).copy_from(contexts);
+                out.columns_mut(c + ds, ds)
+                    .copy_from(&contexts.component_mul(contexts));
+            }
+        }
+        out
+    }
+
     /// φ(s) as a new vector.
     #[must_use]
     pub fn of(self, context: &[f64]) -> Vec<f64> {
@@ -64,6 +88,24 @@ impl Features {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn batch_rows_are_the_single_features() {
+        let contexts = DMatrix::from_row_slice(3, 2, &[0.5, -1.0, 2.0, 0.25, 0.0, 3.0]);
+        for f in [
+            Features::None,
+            Features::Bias,
+            Features::Linear,
+            Features::Affine,
+            Features::Quadratic,
+        ] {
+            let m = f.batch(&contexts);
+            for i in 0..3 {
+                let row: Vec<f64> = contexts.row(i).iter().copied().collect();
+                assert_eq!(m.row(i).iter().copied().collect::<Vec<_>>(), f.of(&row));
+            }
+        }
+    }
 
     #[test]
     fn feature_values_and_dimensions() {

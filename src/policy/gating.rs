@@ -51,11 +51,7 @@ impl SoftmaxGating {
     #[must_use]
     pub fn log_probabilities_batch(&self, features: &DMatrix<f64>) -> DMatrix<f64> {
         let mut scores = features * self.parameters.transpose();
-        for mut row in scores.row_iter_mut() {
-            let max = row.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            let lse = max + row.iter().map(|v| (v - max).exp()).sum::<f64>().ln();
-            row.apply(|v| *v = (*v - lse).max(LOG_PROBABILITY_FLOOR));
-        }
+        crate::math::log_normalise_rows(&mut scores, LOG_PROBABILITY_FLOOR);
         scores
     }
 

@@ -47,27 +47,53 @@ impl From<LinearGaussian> for LinearGaussianData {
 #[derive(Debug, Clone)]
 pub struct KlTerms {
     constant: f64,
-    /// L_q⁻¹ [b_q − b_p, A_q − A_p].
-    whitened_gap: DMatrix<f64>,
+    /// GᵀG for the whitened mean gap G = L_q⁻¹ [b_q − b_p, A_q − A_p], so that the Mahalanobis
+    /// term at z = [1, φ₁(s)] is zᵀ GᵀG z: (1 + d₁)² operations per context instead of d(1 + d₁).
+    gap_gram: DMatrix<f64>,
 }
 
 impl KlTerms {
     /// The KL at features φ₁(s).
     #[must_use]
     pub fn at(&self, features: &[f64]) -> f64 {
-        let g = &self.whitened_gap;
-        let maha: f64 = (0..g.nrows())
-            .map(|r| {
-                let v = g[(r, 0)]
-                    + features
-                        .iter()
-                        .enumerate()
-                        .map(|(j, f)| g[(r, j + 1)] * f)
-                        .sum::<f64>();
-                v * v
-            })
-            .sum();
-        self.constant + 0.5 * maha
+        let m = &self.gap_gram;
+        let z = |i: usize| if i == 0 { 1.0 } else { features[i - 1] };
+        let size = m.nrows().min(features.len() + 1);
+        let mut maha = 0.0;
+        for a in 0..size {
+            let za = z(a);
+            maha += m[(a, a)] * za * za;
+            for b in a + 1..size {
+                maha += 2.0 * m[(a, b)] * za * z(b);
+            }
+        }
+        // Rounding can push a zero gap a hair below 0.
+        self.constant + 0.5 * maha.max(0.0)
+    }
+
+    /// The KL at every row of `features` (N × d₁), column by column.
+    #[must_use]
+    pub fn at_batch(&self, features: &DMatrix<f64>) -> Vec<f64> {
+        let n = features.nrows();
+        let m = &self.gap_gram;
+        let size = m.nrows().min(features.ncols() + 1);
+        let column = |a: usize| features.column(a - 1);
+        let mut maha = vec![m[(0, 0)]; n];
+        for a in 1..size {
+            let za = column(a);
+            for (v, x) in maha.iter_mut().zip(za.iter()) {
+                *v += 2.0 * m[(0, a)] * x;
+            }
+            for b in a..size {
+                let coefficient = if a == b { m[(a, b)] } else { 2.0 * m[(a, b)] };
+                for ((v, x), y) in maha.iter_mut().zip(za.iter()).zip(column(b).iter()) {
+                    *v += coefficient * x * y;
+                }
+            }
+        }
+        maha.iter_mut()
+            .for_each(|v| *v = self.constant + 0.5 * v.max(0.0));
+        maha
     }
 }
 
@@ -207,41 +233,47 @@ impl LinearGaussian {
         -0.5 * (d as f64 * LN_2PI + self.log_det + r.norm_squared())
     }
 
-    /// log N(aᵢ | b + A φ₁(sᵢ), Σ) for every row of `features` (N × d₁) and `actions` (N × d),
-    /// in one matrix product and one triangular solve.
+    /// log N(aᵢ | b + A φ₁(sᵢ), Σ) for every row of `features` (N × d₁) and `actions` (N × d).
+    ///
+    /// Works on whole columns (one action dimension over all samples): the residual columns,
+    /// then forward substitution L z = r as column updates z_j ← (r_j − Σ_{k<j} L_jk z_k)/L_jj,
+    /// then the squared norms. Every pass is contiguous, so it vectorises.
     #[must_use]
     pub fn log_densities(&self, features: &DMatrix<f64>, actions: &DMatrix<f64>) -> Vec<f64> {
         let d = self.action_dim();
-        // Residuals as columns: (a − b − Aφ)ᵀ, d × N.
-        let mut residual = actions.transpose();
-        for mut col in residual.column_iter_mut() {
-            col -= &self.bias;
-        }
-        if self.feature_dim() > 0 {
-            residual.gemm(-1.0, &self.gain, &features.transpose(), 1.0);
-        }
-        // Forward substitution L z = r per sample, with L copied row-major once (nalgebra's
-        // generic triangular solve is several times slower at these sizes).
-        let l = &self.cholesky;
-        let rows: Vec<f64> = (0..d)
-            .flat_map(|i| (0..d).map(move |k| l[(i, k)]))
-            .collect();
-        let inv_diag: Vec<f64> = (0..d).map(|i| 1.0 / l[(i, i)]).collect();
+        let n = actions.nrows();
         let constant = d as f64 * LN_2PI + self.log_det;
-        let mut z = vec![0.0; d];
-        residual
-            .column_iter()
-            .map(|r| {
-                let mut norm = 0.0;
-                for i in 0..d {
-                    let row = &rows[i * d..i * d + i];
-                    let dot: f64 = row.iter().zip(&z[..i]).map(|(a, b)| a * b).sum();
-                    z[i] = (r[i] - dot) * inv_diag[i];
-                    norm += z[i] * z[i];
+        crate::math::simd::dispatch(
+            #[inline(always)]
+            || {
+                let mut z = actions.clone();
+                let data = z.as_mut_slice();
+                for j in 0..d {
+                    let (done, rest) = data.split_at_mut(j * n);
+                    let column = &mut rest[..n];
+                    let bias = self.bias[j];
+                    column.iter_mut().for_each(|v| *v -= bias);
+                    for c in 0..self.feature_dim() {
+                        let feature = &features.as_slice()[c * n..(c + 1) * n];
+                        crate::math::simd::axpy(-self.gain[(j, c)], feature, column);
+                    }
+                    for k in 0..j {
+                        let solved = &done[k * n..(k + 1) * n];
+                        crate::math::simd::axpy(-self.cholesky[(j, k)], solved, column);
+                    }
+                    let inverse = 1.0 / self.cholesky[(j, j)];
+                    column.iter_mut().for_each(|v| *v *= inverse);
                 }
-                -0.5 * (constant + norm)
-            })
-            .collect()
+                let mut out = vec![0.0; n];
+                for column in data.chunks_exact(n.max(1)).take(d) {
+                    for (o, v) in out.iter_mut().zip(column) {
+                        *o += v * v;
+                    }
+                }
+                out.iter_mut().for_each(|o| *o = -0.5 * (constant + *o));
+                out
+            },
+        )
     }
 
     /// KL(self(·|s) ‖ other(·|s)) at the features φ₁(s).
@@ -269,9 +301,10 @@ impl LinearGaussian {
         mean_gap
             .columns_mut(1, self.feature_dim())
             .copy_from(&(&other.gain - &self.gain));
+        let gap = solve(&mean_gap);
         KlTerms {
             constant: 0.5 * (trace - d as f64 + other.log_det - self.log_det),
-            whitened_gap: solve(&mean_gap),
+            gap_gram: gap.tr_mul(&gap),
         }
     }
 
@@ -351,6 +384,25 @@ mod tests {
     }
 
     #[test]
+    fn batched_log_densities_match_the_single_ones() {
+        let p = LinearGaussian::new(
+            DVector::from_vec(vec![1.0, -2.0, 0.5]),
+            DMatrix::from_row_slice(3, 2, &[0.5, 3.0, -1.0, 0.2, 0.0, 1.5]),
+            DMatrix::from_row_slice(3, 3, &[1.0, 0.3, 0.1, 0.3, 0.5, -0.2, 0.1, -0.2, 2.0]),
+        )
+        .unwrap();
+        let n = 7;
+        let feats = DMatrix::from_fn(n, 2, |i, j| (i as f64 - 3.0) * 0.4 + j as f64);
+        let acts = DMatrix::from_fn(n, 3, |i, j| (i * 3 + j) as f64 * 0.3 - 2.0);
+        let batch = p.log_densities(&feats, &acts);
+        for (i, log_density) in batch.iter().enumerate() {
+            let f: Vec<f64> = feats.row(i).iter().copied().collect();
+            let a: Vec<f64> = acts.row(i).iter().copied().collect();
+            assert!((log_density - p.log_density(&f, &a)).abs() < 1e-12);
+        }
+    }
+
+    #[test]
     fn refit_recovers_the_sampling_distribution() {
         let truth = LinearGaussian::new(
             DVector::from_vec(vec![1.0, -2.0]),
@@ -396,6 +448,38 @@ mod tests {
             + (0.5 - mean0) * (0.5 - mean0))
             / 3.0;
         assert!((fit.covariance()[(0, 0)] - var0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn kl_matches_the_closed_form() {
+        let p = LinearGaussian::new(
+            DVector::from_vec(vec![1.0, -2.0]),
+            DMatrix::from_row_slice(2, 2, &[0.5, 3.0, -1.0, 0.2]),
+            DMatrix::from_row_slice(2, 2, &[1.0, 0.3, 0.3, 0.5]),
+        )
+        .unwrap();
+        let q = LinearGaussian::new(
+            DVector::from_vec(vec![0.2, -1.0]),
+            DMatrix::from_row_slice(2, 2, &[0.1, 2.0, 0.4, -0.3]),
+            DMatrix::from_row_slice(2, 2, &[2.0, -0.4, -0.4, 0.8]),
+        )
+        .unwrap();
+        let phi = [0.7, -1.3];
+        let q_inv = q.covariance().clone().try_inverse().unwrap();
+        let gap = q.mean(&phi) - p.mean(&phi);
+        let expected = 0.5
+            * ((&q_inv * p.covariance()).trace() + (gap.transpose() * &q_inv * &gap)[(0, 0)] - 2.0
+                + q.covariance().determinant().ln()
+                - p.covariance().determinant().ln());
+        assert!(
+            (p.kl_to(&q, &phi) - expected).abs() < 1e-12,
+            "{} vs {expected}",
+            p.kl_to(&q, &phi)
+        );
+        let feats = DMatrix::from_row_slice(2, 2, &[0.7, -1.3, 0.0, 2.0]);
+        let batch = p.kl_terms(&q).at_batch(&feats);
+        assert!((batch[0] - expected).abs() < 1e-12);
+        assert!((batch[1] - p.kl_to(&q, &[0.0, 2.0])).abs() < 1e-12);
     }
 
     #[test]

@@ -1,0 +1,196 @@
+//! Small dense kernels written so that the compiler vectorises them, and a run-time switch to
+//! AVX2 for the hot loops.
+//!
+//! Reductions keep sixteen partial sums in a fixed order (four AVX2 registers, so that the adds
+//! do not wait on each other), so they vectorise without changing results between runs. [`dispatch`] runs a closure compiled for AVX2 when the CPU has it; no
+//! fused multiply-add is enabled, so both paths give the same bits (tested).
+
+/// Runs `f`, compiled for AVX2 where the CPU supports it. Hot loops inside `f` (inlined into
+/// it) then use 256-bit vectors; results are identical either way.
+#[inline(always)]
+pub(crate) fn dispatch<R>(f: impl FnOnce() -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: `run_avx2` only requires AVX2, which the CPU was just found to have.
+            #[allow(unsafe_code)]
+            return unsafe { run_avx2(f) };
+        }
+    }
+    f()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+#[target_feature(enable = "avx2")]
+unsafe fn run_avx2<R>(f: impl FnOnce() -> R) -> R {
+    f()
+}
+
+const LANES: usize = 16;
+
+/// Pairwise sum of the partial sums (a fixed order).
+#[inline(always)]
+fn fold_lanes(acc: [f64; LANES]) -> f64 {
+    let mut half = [0.0; LANES / 2];
+    for l in 0..LANES / 2 {
+        half[l] = acc[l] + acc[l + LANES / 2];
+    }
+    let mut quarter = [0.0; LANES / 4];
+    for l in 0..LANES / 4 {
+        quarter[l] = half[l] + half[l + LANES / 4];
+    }
+    (quarter[0] + quarter[2]) + (quarter[1] + quarter[3])
+}
+
+/// `Σ aᵢ bᵢ` with sixteen partial sums.
+#[inline(always)]
+#[must_use]
+pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0; LANES];
+    for (x, y) in a.chunks_exact(LANES).zip(b.chunks_exact(LANES)) {
+        for l in 0..LANES {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let tail = n - n % LANES;
+    let mut rest = 0.0;
+    for i in tail..n {
+        rest += a[i] * b[i];
+    }
+    fold_lanes(acc) + rest
+}
+
+/// `Σ wᵢ aᵢ bᵢ` with sixteen partial sums.
+#[inline(always)]
+#[must_use]
+pub fn weighted_dot(w: &[f64], a: &[f64], b: &[f64]) -> f64 {
+    let n = w.len().min(a.len()).min(b.len());
+    let (w, a, b) = (&w[..n], &a[..n], &b[..n]);
+    let mut acc = [0.0; LANES];
+    for ((w, x), y) in w
+        .chunks_exact(LANES)
+        .zip(a.chunks_exact(LANES))
+        .zip(b.chunks_exact(LANES))
+    {
+        for l in 0..LANES {
+            acc[l] += w[l] * x[l] * y[l];
+        }
+    }
+    let tail = n - n % LANES;
+    let mut rest = 0.0;
+    for i in tail..n {
+        rest += w[i] * a[i] * b[i];
+    }
+    fold_lanes(acc) + rest
+}
+
+/// `Σ aᵢ` with sixteen partial sums.
+#[inline(always)]
+#[must_use]
+pub fn sum(a: &[f64]) -> f64 {
+    let mut acc = [0.0; LANES];
+    for x in a.chunks_exact(LANES) {
+        for l in 0..LANES {
+            acc[l] += x[l];
+        }
+    }
+    let rest: f64 = a[a.len() - a.len() % LANES..].iter().sum();
+    fold_lanes(acc) + rest
+}
+
+/// The largest entry (`-inf` for an empty slice; NaN entries are ignored), with sixteen lanes.
+#[inline(always)]
+#[must_use]
+pub fn max(a: &[f64]) -> f64 {
+    let mut acc = [f64::NEG_INFINITY; LANES];
+    for x in a.chunks_exact(LANES) {
+        for l in 0..LANES {
+            acc[l] = acc[l].max(x[l]);
+        }
+    }
+    let rest = a[a.len() - a.len() % LANES..]
+        .iter()
+        .fold(f64::NEG_INFINITY, |m, v| m.max(*v));
+    acc.iter().fold(rest, |m, v| m.max(*v))
+}
+
+/// `maxᵢ |aᵢ − bᵢ|` (0 for empty slices), with sixteen lanes.
+#[inline(always)]
+#[must_use]
+pub fn max_abs_difference(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0_f64; LANES];
+    for (x, y) in a.chunks_exact(LANES).zip(b.chunks_exact(LANES)) {
+        for l in 0..LANES {
+            acc[l] = acc[l].max((x[l] - y[l]).abs());
+        }
+    }
+    let tail = n - n % LANES;
+    let rest = (tail..n).fold(0.0_f64, |m, i| m.max((a[i] - b[i]).abs()));
+    acc.iter().fold(rest, |m, v| m.max(*v))
+}
+
+/// `y ← y + α x`.
+#[inline(always)]
+pub fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+    for (y, x) in y.iter_mut().zip(x) {
+        *y += alpha * x;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kernels_match_naive_sums() {
+        for n in [0, 1, 3, 4, 5, 17, 40] {
+            let a: Vec<f64> = (0..n).map(|i| i as f64 * 0.5 - 1.0).collect();
+            let b: Vec<f64> = (0..n).map(|i| 2.0 - i as f64 * 0.25).collect();
+            let w: Vec<f64> = (0..n).map(|i| 1.0 + i as f64).collect();
+            let naive: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+            assert!((dot(&a, &b) - naive).abs() < 1e-12);
+            let naive: f64 = (0..n).map(|i| w[i] * a[i] * b[i]).sum();
+            assert!((weighted_dot(&w, &a, &b) - naive).abs() < 1e-12);
+            assert!((sum(&a) - a.iter().sum::<f64>()).abs() < 1e-12);
+            let naive = a.iter().fold(f64::NEG_INFINITY, |m, v| m.max(*v));
+            assert_eq!(max(&a), naive);
+            let naive = a
+                .iter()
+                .zip(&b)
+                .fold(0.0_f64, |m, (x, y)| m.max((x - y).abs()));
+            assert_eq!(max_abs_difference(&a, &b), naive);
+            let mut y = b.clone();
+            axpy(2.0, &a, &mut y);
+            assert!(y
+                .iter()
+                .zip(&a)
+                .zip(&b)
+                .all(|((y, a), b)| *y == b + 2.0 * a));
+        }
+    }
+
+    #[test]
+    fn dispatch_gives_the_baseline_bits() {
+        let v: Vec<f64> = (0..1001).map(|i| (i as f64 - 500.0) * 0.731).collect();
+        let baseline: Vec<u64> = v.iter().map(|x| super::super::exp(*x).to_bits()).collect();
+        let dispatched: Vec<u64> = dispatch(
+            #[inline(always)]
+            || {
+                let mut w = v.clone();
+                super::super::exp_in_place(&mut w);
+                w.iter().map(|x| x.to_bits()).collect()
+            },
+        );
+        assert_eq!(dispatched, baseline);
+        let d = dispatch(
+            #[inline(always)]
+            || dot(&v, &v),
+        );
+        assert_eq!(d.to_bits(), dot(&v, &v).to_bits());
+    }
+}
