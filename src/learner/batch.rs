@@ -80,12 +80,8 @@ impl Batch {
         {
             return Err(Error::NonFiniteReward { index, value });
         }
-        if self
-            .contexts
-            .as_slice()
-            .iter()
-            .chain(self.actions.as_slice())
-            .any(|v| !v.is_finite())
+        if !crate::math::simd::all_finite(self.contexts.as_slice())
+            || !crate::math::simd::all_finite(self.actions.as_slice())
         {
             return Err(Error::NonFinite {
                 what: "batch contexts or actions",
@@ -167,12 +163,9 @@ impl PreparedBatch {
             #[inline(always)]
             || crate::math::exp_in_place(responsibilities.as_mut_slice()),
         );
-        let observed_entropy = -responsibilities
-            .iter()
-            .zip(log_responsibilities.iter())
-            .map(|(q, l)| q * l)
-            .sum::<f64>()
-            / n as f64;
+        let observed_entropy =
+            -crate::math::simd::dot(responsibilities.as_slice(), log_responsibilities.as_slice())
+                / n as f64;
         let baseline_features = gating_features.columns(bias, d2 - bias).into_owned();
         let log_priors = log_responsibilities
             .column_iter()
@@ -219,16 +212,10 @@ impl PreparedBatch {
     /// Mean of the baseline features weighted by `weights` (normalised inside).
     #[must_use]
     pub fn weighted_baseline_mean(&self, weights: &[f64]) -> Vec<f64> {
-        let total: f64 = weights.iter().sum();
+        let total = crate::math::simd::sum(weights);
         (0..self.baseline_features.ncols())
             .map(|c| {
-                self.baseline_features
-                    .column(c)
-                    .iter()
-                    .zip(weights)
-                    .map(|(f, w)| f * w)
-                    .sum::<f64>()
-                    / total
+                crate::math::simd::dot(self.baseline_features.column(c).as_slice(), weights) / total
             })
             .collect()
     }

@@ -36,6 +36,11 @@ pub fn log_sum_exp(values: &[f64]) -> f64 {
 /// at `floor`. Works down the columns, so that every pass is contiguous and vectorises.
 pub fn log_normalise_rows(values: &mut nalgebra::DMatrix<f64>, floor: f64) {
     let (n, k) = values.shape();
+    if k == 1 {
+        // A row of one entry normalises to log 1 (what the general path gives, without N logs).
+        values.fill(0.0_f64.max(floor));
+        return;
+    }
     let data = values.as_mut_slice();
     let mut max = vec![f64::NEG_INFINITY; n];
     for column in data.chunks_exact(n.max(1)).take(k) {

@@ -134,6 +134,21 @@ pub fn max_abs_difference(a: &[f64], b: &[f64]) -> f64 {
     acc.iter().fold(rest, |m, v| m.max(*v))
 }
 
+/// Whether every entry is finite (no NaN, no ±∞): `x·0` is 0 exactly for finite x and NaN
+/// otherwise, so one vectorised sum answers it.
+#[inline(always)]
+#[must_use]
+pub fn all_finite(a: &[f64]) -> bool {
+    let mut acc = [0.0; LANES];
+    for x in a.chunks_exact(LANES) {
+        for l in 0..LANES {
+            acc[l] += x[l] * 0.0;
+        }
+    }
+    let rest: f64 = a[a.len() - a.len() % LANES..].iter().map(|x| x * 0.0).sum();
+    fold_lanes(acc) + rest == 0.0
+}
+
 /// `y ← y + α x`.
 #[inline(always)]
 pub fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
@@ -171,6 +186,19 @@ mod tests {
                 .zip(&a)
                 .zip(&b)
                 .all(|((y, a), b)| *y == b + 2.0 * a));
+        }
+    }
+
+    #[test]
+    fn finite_check_finds_every_kind_of_bad_value() {
+        let mut v = vec![1e308; 37];
+        assert!(all_finite(&v) && all_finite(&[]));
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            for at in [0, 15, 16, 36] {
+                v[at] = bad;
+                assert!(!all_finite(&v), "{bad} at {at}");
+                v[at] = -1e308;
+            }
         }
     }
 

@@ -91,36 +91,61 @@ impl SoftmaxGating {
         // weights vanish at p ≈ ridge·|θ| ≈ 1e-7, so HiREPS options could never die.
         let ridge = 1e-12;
         let mut theta = self.parameters.clone();
-        let mut logp = Vec::with_capacity(k);
+        // Per-sample total weight; a sample without weight contributes nothing below.
+        let sample_weight: Vec<f64> = (0..n).map(|i| weights.row(i).sum()).collect();
+        let columns: Vec<&[f64]> = features.as_slice().chunks_exact(n.max(1)).take(d).collect();
+        let mut c = vec![0.0; n];
         for _ in 0..50 {
+            let mut p = Self {
+                parameters: theta.clone(),
+            }
+            .log_probabilities_batch(features);
+            crate::math::simd::dispatch(
+                #[inline(always)]
+                || crate::math::exp_in_place(p.as_mut_slice()),
+            );
             let mut grad = DVector::<f64>::zeros(dim);
             let mut hess = DMatrix::<f64>::zeros(dim, dim);
-            for i in 0..n {
-                let phi: Vec<f64> = features.row(i).iter().copied().collect();
-                let wi: f64 = weights.row(i).sum();
-                if wi == 0.0 {
-                    continue;
-                }
-                Self {
-                    parameters: theta.clone(),
-                }
-                .log_probabilities_into(&phi, &mut logp);
-                let p: Vec<f64> = logp.iter().map(|l| l.exp()).collect();
-                for o in 0..k {
-                    let r = weights[(i, o)] - wi * p[o];
-                    for a in 0..d {
-                        grad[o * d + a] += r * phi[a];
-                    }
-                    for o2 in 0..k {
-                        let c = wi * p[o] * (if o == o2 { 1.0 } else { 0.0 } - p[o2]);
+            // ∇ = Σᵢ (wᵢₒ − wᵢ pᵢₒ) φᵢ and ∇² = Σᵢ wᵢ (diag p − p pᵀ)ᵢ ⊗ φᵢφᵢᵀ, one weighted dot
+            // product over the batch per entry.
+            crate::math::simd::dispatch(
+                #[inline(always)]
+                || {
+                    for o in 0..k {
+                        let po = &p.as_slice()[o * n..(o + 1) * n];
+                        for ((r, w), (wi, p)) in c
+                            .iter_mut()
+                            .zip(&weights.as_slice()[o * n..(o + 1) * n])
+                            .zip(sample_weight.iter().zip(po))
+                        {
+                            *r = w - wi * p;
+                        }
                         for a in 0..d {
-                            for b in 0..d {
-                                hess[(o * d + a, o2 * d + b)] += c * phi[a] * phi[b];
+                            grad[o * d + a] = crate::math::simd::dot(&c, columns[a]);
+                        }
+                        for o2 in o..k {
+                            let p2 = &p.as_slice()[o2 * n..(o2 + 1) * n];
+                            for ((x, wi), (p, q)) in
+                                c.iter_mut().zip(&sample_weight).zip(po.iter().zip(p2))
+                            {
+                                let delta = if o == o2 { 1.0 } else { 0.0 };
+                                *x = wi * p * (delta - q);
+                            }
+                            for a in 0..d {
+                                for b in 0..d {
+                                    if o == o2 && b < a {
+                                        continue;
+                                    }
+                                    let v =
+                                        crate::math::simd::weighted_dot(&c, columns[a], columns[b]);
+                                    hess[(o * d + a, o2 * d + b)] = v;
+                                    hess[(o2 * d + b, o * d + a)] = v;
+                                }
                             }
                         }
                     }
-                }
-            }
+                },
+            );
             for j in 0..dim {
                 grad[j] -= ridge * theta[(j / d, j % d)];
                 hess[(j, j)] += ridge;
