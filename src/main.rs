@@ -32,6 +32,21 @@ enum Command {
     Robot(RobotArgs),
     /// Run the thesis's §5 grids and write their figures and REPRODUCTION.md.
     Reproduce(ReproduceArgs),
+    /// Compare two `reproduce` results directories (e.g. the two backends) configuration by
+    /// configuration: Welch and Mann–Whitney tests per final metric, Holm-adjusted.
+    Compare(CompareArgs),
+}
+
+/// `versatile compare FIRST SECOND`.
+#[derive(Args)]
+struct CompareArgs {
+    /// The first results directory.
+    first: PathBuf,
+    /// The second results directory.
+    second: PathBuf,
+    /// Also write the comparison as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
 }
 
 /// Which grid `versatile reproduce` runs.
@@ -354,6 +369,26 @@ fn robot(args: &RobotArgs) -> Result<()> {
     Ok(())
 }
 
+fn compare(args: &CompareArgs) -> Result<()> {
+    let comparison = versatile::experiment::compare::compare(&args.first, &args.second)?;
+    print!("{}", comparison.markdown());
+    let verdict = if comparison.indistinguishable(0.05) {
+        "no Holm-adjusted p below 0.05: indistinguishable at this sample size"
+    } else {
+        "some Holm-adjusted p below 0.05: the runs differ"
+    };
+    println!(
+        "\n{} comparisons; smallest Holm-adjusted p = {:.3} ({verdict})",
+        comparison.rows.len(),
+        comparison.smallest_adjusted_p
+    );
+    if let Some(path) = &args.json {
+        let bytes = versatile::experiment::records::to_json(&comparison, "comparison")?;
+        versatile::experiment::records::write_atomic(path, &bytes)?;
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
@@ -361,6 +396,7 @@ fn main() -> ExitCode {
         Command::Reach(args) => reach(args),
         Command::Robot(args) => robot(args),
         Command::Reproduce(args) => reproduce(args),
+        Command::Compare(args) => compare(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -241,3 +241,37 @@ fn the_cli_runs_a_grid_and_rebuilds_the_report() {
         "{md}"
     );
 }
+
+#[test]
+fn compare_finds_a_run_identical_to_itself_and_rejects_unrelated_directories() {
+    use versatile::experiment::compare::compare;
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let mut config = tiny(&a, vec![GridTask::Gaussian]);
+    config.trials = 4;
+    reproduce(&config).expect("first run");
+    let mut other = tiny(&b, vec![GridTask::Gaussian]);
+    other.trials = 4;
+    other.seed = 99;
+    reproduce(&other).expect("second run");
+
+    let same = compare(&a, &a).expect("self comparison");
+    assert!(!same.rows.is_empty());
+    assert!(same
+        .rows
+        .iter()
+        .all(|r| r.welch_p == 1.0 && r.adjusted_p == 1.0));
+    assert!(same.indistinguishable(0.05));
+
+    let different_seeds = compare(&a, &b).expect("comparison");
+    assert_eq!(different_seeds.rows.len(), same.rows.len());
+    assert!(different_seeds
+        .rows
+        .iter()
+        .all(|r| (0.0..=1.0).contains(&r.mann_whitney_p) && r.trials == (4, 4)));
+    assert!(different_seeds.markdown().lines().count() == same.rows.len() + 2);
+
+    let empty = tmp.path().join("empty");
+    std::fs::create_dir_all(&empty).expect("mkdir");
+    assert!(compare(&a, &empty).is_err());
+}

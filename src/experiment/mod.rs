@@ -1,6 +1,7 @@
 //! Experiments: the one run loop, its configuration, and what it records.
 
 pub mod claims;
+pub mod compare;
 mod config;
 pub mod figures;
 pub mod plot;

@@ -1,0 +1,261 @@
+//! Two-sample tests for comparing result sets (the simulator backends, two learners): Welch's
+//! t-test and the Mann–Whitney U test, two-sided. Checked against scipy 1.x
+//! (`ttest_ind(equal_var=False)`, `mannwhitneyu(method="asymptotic", use_continuity=True)`).
+
+use super::mean_std;
+
+/// A test's statistic and two-sided p-value.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct TestResult {
+    /// t (Welch) or U of the first sample (Mann–Whitney).
+    pub statistic: f64,
+    /// Two-sided p-value (NaN when a sample has fewer than two values).
+    pub p: f64,
+}
+
+/// Welch's unequal-variance t-test of `a` against `b`.
+#[must_use]
+pub fn welch_t_test(a: &[f64], b: &[f64]) -> TestResult {
+    let (na, nb) = (a.len() as f64, b.len() as f64);
+    if a.len() < 2 || b.len() < 2 {
+        return TestResult {
+            statistic: f64::NAN,
+            p: f64::NAN,
+        };
+    }
+    let (ma, sa) = mean_std(a);
+    let (mb, sb) = mean_std(b);
+    // Sample variances (n − 1).
+    let va = sa * sa * na / (na - 1.0) / na;
+    let vb = sb * sb * nb / (nb - 1.0) / nb;
+    let se2 = va + vb;
+    if se2 == 0.0 {
+        let equal = ma == mb;
+        return TestResult {
+            statistic: if equal { 0.0 } else { f64::INFINITY },
+            p: if equal { 1.0 } else { 0.0 },
+        };
+    }
+    let t = (ma - mb) / se2.sqrt();
+    let df = se2 * se2 / (va * va / (na - 1.0) + vb * vb / (nb - 1.0));
+    TestResult {
+        statistic: t,
+        p: student_t_two_sided_p(t, df),
+    }
+}
+
+/// The Mann–Whitney U test of `a` against `b` (normal approximation with tie correction and
+/// continuity correction). `statistic` is U of `a`.
+#[must_use]
+pub fn mann_whitney_u(a: &[f64], b: &[f64]) -> TestResult {
+    let (na, nb) = (a.len(), b.len());
+    if na == 0 || nb == 0 {
+        return TestResult {
+            statistic: f64::NAN,
+            p: f64::NAN,
+        };
+    }
+    let mut all: Vec<(f64, bool)> = a
+        .iter()
+        .map(|v| (*v, true))
+        .chain(b.iter().map(|v| (*v, false)))
+        .collect();
+    all.sort_by(|x, y| x.0.total_cmp(&y.0));
+    let n = all.len();
+    let mut rank_sum_a = 0.0;
+    let mut tie_term = 0.0;
+    let mut i = 0;
+    while i < n {
+        let mut j = i;
+        while j + 1 < n && all[j + 1].0 == all[i].0 {
+            j += 1;
+        }
+        // Ranks i+1 … j+1 share their average.
+        let rank = (i + j) as f64 / 2.0 + 1.0;
+        let ties = (j - i + 1) as f64;
+        tie_term += ties * ties * ties - ties;
+        rank_sum_a += rank * all[i..=j].iter().filter(|x| x.1).count() as f64;
+        i = j + 1;
+    }
+    let (fa, fb, fnn) = (na as f64, nb as f64, n as f64);
+    let u = rank_sum_a - fa * (fa + 1.0) / 2.0;
+    let mean = fa * fb / 2.0;
+    let variance = fa * fb / 12.0 * ((fnn + 1.0) - tie_term / (fnn * (fnn - 1.0)));
+    if variance <= 0.0 {
+        return TestResult {
+            statistic: u,
+            p: 1.0,
+        };
+    }
+    let z = ((u - mean).abs() - 0.5).max(0.0) / variance.sqrt();
+    TestResult {
+        statistic: u,
+        p: (2.0 * normal_upper_tail(z)).min(1.0),
+    }
+}
+
+/// Holm–Bonferroni adjusted p-values (same order as `p`; NaN entries stay NaN and do not count).
+#[must_use]
+pub fn holm_adjusted(p: &[f64]) -> Vec<f64> {
+    let mut order: Vec<usize> = (0..p.len()).filter(|&i| p[i].is_finite()).collect();
+    order.sort_by(|&x, &y| p[x].total_cmp(&p[y]));
+    let m = order.len();
+    let mut out = vec![f64::NAN; p.len()];
+    let mut running = 0.0_f64;
+    for (rank, &i) in order.iter().enumerate() {
+        running = running.max(((m - rank) as f64 * p[i]).min(1.0));
+        out[i] = running;
+    }
+    out
+}
+
+/// P(Z > z) for a standard normal Z, by `erfc` (relative error below 1.2e-7).
+fn normal_upper_tail(z: f64) -> f64 {
+    0.5 * erfc(z / std::f64::consts::SQRT_2)
+}
+
+/// Complementary error function (Numerical Recipes' Chebyshev fit, |relative error| < 1.2e-7).
+fn erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -z * z - 1.265_512_23
+        + t * (1.000_023_68
+            + t * (0.374_091_96
+                + t * (0.096_784_18
+                    + t * (-0.186_288_06
+                        + t * (0.278_868_07
+                            + t * (-1.135_203_98
+                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
+    let r = t * poly.exp();
+    if x >= 0.0 {
+        r
+    } else {
+        2.0 - r
+    }
+}
+
+/// Two-sided p-value of Student's t with `df` degrees of freedom: I_{df/(df+t²)}(df/2, 1/2).
+fn student_t_two_sided_p(t: f64, df: f64) -> f64 {
+    if !t.is_finite() {
+        return if t.is_nan() { f64::NAN } else { 0.0 };
+    }
+    regularized_incomplete_beta(df / 2.0, 0.5, df / (df + t * t))
+}
+
+fn ln_gamma(x: f64) -> f64 {
+    // Lanczos approximation (g = 7, n = 9), accurate to ~1e-15 for x > 0.
+    const C: [f64; 9] = [
+        0.999_999_999_999_809_9,
+        676.520_368_121_885_1,
+        -1_259.139_216_722_402_8,
+        771.323_428_777_653_1,
+        -176.615_029_162_140_6,
+        12.507_343_278_686_905,
+        -0.138_571_095_265_720_12,
+        9.984_369_578_019_572e-6,
+        1.505_632_735_149_311_6e-7,
+    ];
+    if x < 0.5 {
+        let pi = std::f64::consts::PI;
+        return (pi / (pi * x).sin()).ln() - ln_gamma(1.0 - x);
+    }
+    let x = x - 1.0;
+    let mut a = C[0];
+    let t = x + 7.5;
+    for (i, c) in C.iter().enumerate().skip(1) {
+        a += c / (x + i as f64);
+    }
+    0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
+}
+
+/// I_x(a, b) by the continued fraction (Lentz), with the symmetry for x > (a+1)/(a+b+2).
+fn regularized_incomplete_beta(a: f64, b: f64, x: f64) -> f64 {
+    if x <= 0.0 {
+        return 0.0;
+    }
+    if x >= 1.0 {
+        return 1.0;
+    }
+    let front =
+        (ln_gamma(a + b) - ln_gamma(a) - ln_gamma(b) + a * x.ln() + b * (1.0 - x).ln()).exp();
+    if x > (a + 1.0) / (a + b + 2.0) {
+        return 1.0 - regularized_incomplete_beta(b, a, 1.0 - x);
+    }
+    const TINY: f64 = 1e-300;
+    let (mut c, mut d) = (1.0, 1.0 - (a + b) * x / (a + 1.0));
+    if d.abs() < TINY {
+        d = TINY;
+    }
+    d = 1.0 / d;
+    let mut h = d;
+    for m in 1..300 {
+        let m = m as f64;
+        let even = m * (b - m) * x / ((a + 2.0 * m - 1.0) * (a + 2.0 * m));
+        for numerator in [
+            even,
+            -(a + m) * (a + b + m) * x / ((a + 2.0 * m) * (a + 2.0 * m + 1.0)),
+        ] {
+            d = 1.0 + numerator * d;
+            if d.abs() < TINY {
+                d = TINY;
+            }
+            c = 1.0 + numerator / c;
+            if c.abs() < TINY {
+                c = TINY;
+            }
+            d = 1.0 / d;
+            h *= d * c;
+        }
+        if (d * c - 1.0).abs() < 1e-15 {
+            break;
+        }
+    }
+    front * h / a
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const A: [f64; 6] = [1.0, 2.0, 3.5, 4.0, 5.5, 6.1];
+    const B: [f64; 5] = [2.2, 4.1, 6.3, 8.0, 10.5];
+    const TIED_A: [f64; 7] = [1.0, 2.0, 2.0, 3.0, 3.0, 3.0, 4.0];
+    const TIED_B: [f64; 8] = [3.0, 3.0, 4.0, 4.0, 5.0, 5.0, 6.0, 6.0];
+
+    #[test]
+    fn welch_matches_scipy() {
+        let r = welch_t_test(&A, &B);
+        assert!((r.statistic - -1.529_386_420_735_912).abs() < 1e-12);
+        assert!((r.p - 0.174_390_870_584_498_06).abs() < 1e-9, "{}", r.p);
+        let r = welch_t_test(&TIED_A, &TIED_B);
+        assert!((r.statistic - -3.438_258_515_821_872).abs() < 1e-12);
+        assert!((r.p - 0.004_426_394_509_831_376).abs() < 1e-9, "{}", r.p);
+    }
+
+    #[test]
+    fn mann_whitney_matches_scipy() {
+        let r = mann_whitney_u(&A, &B);
+        assert_eq!(r.statistic, 6.0);
+        assert!((r.p - 0.120_690_800_527_445_56).abs() < 1e-6, "{}", r.p);
+        let r = mann_whitney_u(&TIED_A, &TIED_B);
+        assert_eq!(r.statistic, 6.0);
+        assert!((r.p - 0.010_760_448_578_596_22).abs() < 1e-6, "{}", r.p);
+    }
+
+    #[test]
+    fn identical_samples_are_not_different() {
+        assert_eq!(welch_t_test(&[1.0, 1.0], &[1.0, 1.0]).p, 1.0);
+        assert!(mann_whitney_u(&A, &A).p > 0.9);
+        assert!(welch_t_test(&[1.0], &A).p.is_nan());
+    }
+
+    #[test]
+    fn holm_keeps_order_and_caps_at_one() {
+        let adjusted = holm_adjusted(&[0.01, 0.04, f64::NAN, 0.03, 0.5]);
+        assert!((adjusted[0] - 0.04).abs() < 1e-15);
+        assert!((adjusted[3] - 0.09).abs() < 1e-15);
+        assert!((adjusted[1] - 0.09).abs() < 1e-15);
+        assert!((adjusted[4] - 0.5).abs() < 1e-15);
+        assert!(adjusted[2].is_nan());
+    }
+}
