@@ -15,7 +15,7 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use crate::math::{entropy, kl_divergence, minimize, DualProblem, Group, NewtonOptions};
+use crate::math::{minimize, DualProblem, Group, NewtonOptions};
 use crate::policy::SoftmaxGating;
 use crate::{Error, Result};
 
@@ -218,17 +218,17 @@ fn directly_updated(
     let parameters = (&old.parameters * eta + option_reward) / (eta + beta);
     let new = SoftmaxGating { parameters };
     let n = features.nrows();
-    let (mut kl, mut h) = (0.0, 0.0);
-    let mut logp = Vec::new();
-    for i in 0..n {
-        let phi: Vec<f64> = features.row(i).iter().copied().collect();
-        new.log_probabilities_into(&phi, &mut logp);
-        let p: Vec<f64> = logp.iter().map(|l| l.exp()).collect();
-        let q: Vec<f64> = log_gating.row(i).iter().map(|l| l.exp()).collect();
-        kl += kl_divergence(&p, &q);
-        h += entropy(&p);
-    }
-    (new, kl / n as f64, h / n as f64)
+    let log_p = new.log_probabilities_batch(features);
+    let mut p = log_p.clone();
+    crate::math::simd::dispatch(
+        #[inline(always)]
+        || crate::math::exp_in_place(p.as_mut_slice()),
+    );
+    // Floored logs are finite, so a p = 0 term vanishes without a special case.
+    let (p, log_p, log_q) = (p.as_slice(), log_p.as_slice(), log_gating.as_slice());
+    let cross = crate::math::simd::dot(p, log_q);
+    let own = crate::math::simd::dot(p, log_p);
+    (new, (own - cross) / n as f64, -own / n as f64)
 }
 
 /// Errors when no gating over `options` options can have an expected entropy of `alpha`.

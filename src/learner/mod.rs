@@ -7,6 +7,7 @@ mod batch;
 mod gating_step;
 mod hireps;
 mod lhireps;
+mod non_em;
 mod option_step;
 mod reps;
 mod solve;

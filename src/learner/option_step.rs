@@ -18,16 +18,11 @@
 
 use serde::Serialize;
 
-use nalgebra::DMatrix;
-
+use super::non_em::{zeta_and_hat_update, Hat, OptionContext, Zeta};
 use super::solve::solve_dual;
 use super::{LHiRepsConfig, LHiRepsVariant, PreparedBatch};
-use crate::math::{exp_in_place, log_sum_exp, simd, DualProblem};
-use crate::policy::LOG_PROBABILITY_FLOOR;
+use crate::math::{log_sum_exp, simd, DualProblem};
 use crate::{Error, Result};
-
-/// p/p̂ in ζ* is capped at exp(50): a floored p̂ ≈ 0 must not turn ζ into infinity.
-const MAX_LOG_RATIO: f64 = 50.0;
 
 /// What one option's dual did.
 #[derive(Debug, Clone, Default, Serialize)]
@@ -62,38 +57,20 @@ pub(crate) struct OptionStep {
     pub report: OptionReport,
 }
 
-/// The responsibilities p̂(o|s,a) of a non-EM alternation, N × K, as logs and as probabilities.
-#[derive(Clone)]
-struct Hat {
-    log: DMatrix<f64>,
-    probability: DMatrix<f64>,
-}
-
-impl Hat {
-    fn from_log(log: DMatrix<f64>) -> Self {
-        let mut probability = log.clone();
-        simd::dispatch(
-            #[inline(always)]
-            || exp_in_place(probability.as_mut_slice()),
-        );
-        Self { log, probability }
-    }
-}
-
-/// Builds the dual of option j for p̂ and ζ (both N × K; `None` = 0). Column by column, so the
-/// passes vectorise.
+/// Builds the dual of option j for p̂ and ζ (`None` = 0). Column by column, so the passes
+/// vectorise; every sum over the other options comes from `context` in O(N).
 fn build(
-    prepared: &PreparedBatch,
-    j: usize,
+    context: &OptionContext<'_>,
     kappa: f64,
     epsilon: f64,
     ridge: f64,
     hat: &Hat,
-    zeta: Option<&DMatrix<f64>>,
+    zeta: Option<&Zeta>,
 ) -> DualProblem {
-    let (n, k) = (prepared.n, prepared.k);
+    let prepared = context.prepared;
+    let (n, j) = (prepared.n, context.j);
     let ln_qj = prepared.log_prior(j);
-    let qj = ln_qj.exp();
+    let qj = context.prior;
     let db = prepared.baseline_features.ncols();
     let m = db + 1;
     let base: Vec<f64> = prepared
@@ -106,17 +83,7 @@ fn build(
     let mut reward = prepared.rewards.clone();
     if let Some(z) = zeta {
         // rᵢ + q(o_j) (Σ_o ζᵢₒ p̂ᵢₒ − ζᵢⱼ)
-        let mut offset: Vec<f64> = z.column(j).as_slice().iter().map(|v| -v).collect();
-        for o in 0..k {
-            for ((x, z), p) in offset
-                .iter_mut()
-                .zip(z.column(o).as_slice())
-                .zip(hat.probability.column(o).as_slice())
-            {
-                *x += z * p;
-            }
-        }
-        simd::axpy(qj, &offset, &mut reward);
+        simd::axpy(qj, &z.reward_offset(hat), &mut reward);
     }
     let mut columns = Vec::with_capacity(n * m);
     for c in 0..db {
@@ -129,19 +96,10 @@ fn build(
                 .map(|f| -f),
         );
     }
-    columns.extend(hat.log.column(j).as_slice().iter().map(|l| qj * l));
-    let others_log: f64 = (0..k)
-        .filter(|&o| o != j)
-        .map(|o| {
-            simd::dot(
-                prepared.responsibilities.column(o).as_slice(),
-                hat.log.column(o).as_slice(),
-            )
-        })
-        .sum();
+    columns.extend(hat.own_log.iter().map(|l| qj * l));
     let mut linear =
         prepared.weighted_baseline_mean(prepared.responsibilities.column(j).as_slice());
-    linear.push(kappa + others_log / n as f64);
+    linear.push(kappa + context.others_log_hat(hat) / n as f64);
     let mut problem = DualProblem::single_group_columns(epsilon, linear, base, reward, columns);
     problem.ridge = vec![ridge; m];
     problem.ridge[m - 1] = 0.0;
@@ -241,219 +199,6 @@ fn check_converged(outcome: &crate::math::NewtonOutcome, name: &str) -> Result<(
     Ok(())
 }
 
-/// LSE over the options other than j of log q(o|sᵢ,aᵢ), per sample: the part of every
-/// responsibility normaliser that option j's step leaves unchanged.
-fn others_log_mass(prepared: &PreparedBatch, j: usize) -> Vec<f64> {
-    let mut others = prepared.log_responsibilities.clone();
-    others.column_mut(j).fill(f64::NEG_INFINITY);
-    let (n, k) = others.shape();
-    let mut max = vec![f64::NEG_INFINITY; n];
-    for column in others.as_slice().chunks_exact(n.max(1)).take(k) {
-        for (m, v) in max.iter_mut().zip(column) {
-            *m = m.max(*v);
-        }
-    }
-    simd::dispatch(
-        #[inline(always)]
-        || {
-            let mut total = vec![0.0; n];
-            let mut shifted = vec![0.0; n];
-            for column in others.as_slice().chunks_exact(n.max(1)).take(k) {
-                for ((s, v), m) in shifted.iter_mut().zip(column).zip(&max) {
-                    *s = v - m;
-                }
-                exp_in_place(&mut shifted);
-                for (t, s) in total.iter_mut().zip(&shifted) {
-                    *t += s;
-                }
-            }
-            max.iter()
-                .zip(&total)
-                .map(|(m, t)| if m.is_finite() { m + t.ln() } else { *m })
-                .collect()
-        },
-    )
-}
-
-/// log p(o|sᵢ,aᵢ) after the step (N × K): option j's new p(a,s|o_j)·q(o_j) against the
-/// others' old mass `others` ([`others_log_mass`]), from the log-weights so that an
-/// underflowing weight keeps a finite responsibility. One log-add per sample.
-fn new_log_responsibilities(
-    prepared: &PreparedBatch,
-    j: usize,
-    log_weights: &[f64],
-    others: &[f64],
-) -> DMatrix<f64> {
-    let n = prepared.n;
-    let shift = prepared.log_prior(j) + (n as f64).ln();
-    let mut out = prepared.log_responsibilities.clone();
-    let mut lse = vec![0.0; n];
-    for (((v, l), o), lse) in out
-        .column_mut(j)
-        .as_mut_slice()
-        .iter_mut()
-        .zip(log_weights)
-        .zip(others)
-        .zip(lse.iter_mut())
-    {
-        *v = l + shift;
-        let (hi, lo) = if *v > *o { (*v, *o) } else { (*o, *v) };
-        *lse = if lo == f64::NEG_INFINITY {
-            hi
-        } else {
-            hi + (lo - hi).exp().ln_1p()
-        };
-    }
-    for column in out.as_mut_slice().chunks_exact_mut(n.max(1)) {
-        for (v, lse) in column.iter_mut().zip(&lse) {
-            *v = (*v - lse).max(LOG_PROBABILITY_FLOOR);
-        }
-    }
-    out
-}
-
-/// The exact minimiser over t ∈ [0, 1] of the (convex) dual along ζ + t·d at fixed (η, θ, ξ):
-/// `G(t) = η LSE(eᵢ + t sᵢ/η) + t c`, by Newton's method safeguarded with bisection
-/// (G'' = Var_w(s)/η ≥ 0).
-fn line_search(exponent: &[f64], slope: &[f64], eta: f64, constant_slope: f64) -> f64 {
-    let mut w = vec![0.0; exponent.len()];
-    // (G'(t), G''(t)).
-    let mut derivatives = |t: f64| -> (f64, f64) {
-        simd::dispatch(
-            #[inline(always)]
-            || {
-                for ((w, e), s) in w.iter_mut().zip(exponent).zip(slope) {
-                    *w = e + t * s / eta;
-                }
-                let max = simd::max(&w);
-                w.iter_mut().for_each(|w| *w -= max);
-                exp_in_place(&mut w);
-                let sum = simd::sum(&w);
-                let mean = simd::dot(&w, slope) / sum;
-                let second = simd::weighted_dot(&w, slope, slope) / sum;
-                (mean + constant_slope, (second - mean * mean).max(0.0) / eta)
-            },
-        )
-    };
-    let (d0, _) = derivatives(0.0);
-    if d0 >= 0.0 {
-        return 0.0;
-    }
-    let (d1, _) = derivatives(1.0);
-    if d1 <= 0.0 {
-        return 1.0;
-    }
-    let (mut lo, mut hi, mut t) = (0.0, 1.0, 0.5);
-    for _ in 0..60 {
-        let (d, dd) = derivatives(t);
-        if d.abs() < 1e-13 {
-            break;
-        }
-        if d < 0.0 {
-            lo = t;
-        } else {
-            hi = t;
-        }
-        let newton = if dd > 0.0 { t - d / dd } else { f64::NAN };
-        t = if newton > lo && newton < hi {
-            newton
-        } else {
-            0.5 * (lo + hi)
-        };
-        if hi - lo < 1e-14 {
-            break;
-        }
-    }
-    t
-}
-
-/// The ζ update and the p̂ update from a solved dual: returns ζ and p̂ for the next solve and
-/// the largest change of p̂.
-fn zeta_and_hat_update(
-    prepared: &PreparedBatch,
-    j: usize,
-    problem: &DualProblem,
-    x: &[f64],
-    hat: &Hat,
-    zeta: Option<&DMatrix<f64>>,
-    others: &[f64],
-) -> (DMatrix<f64>, Hat, f64) {
-    let (n, k) = (prepared.n, prepared.k);
-    let m = problem.multipliers();
-    let (eta, xi) = (x[0], x[m]);
-    let fresh = new_log_responsibilities(prepared, j, &problem.log_weights(eta, &x[1..]), others);
-    // ζ* = −ξ p/p̂ and the search direction d = ζ* − ζ.
-    let mut direction = fresh;
-    simd::dispatch(
-        #[inline(always)]
-        || {
-            let d = direction.as_mut_slice();
-            for (d, l) in d.iter_mut().zip(hat.log.as_slice()) {
-                *d = (*d - l).min(MAX_LOG_RATIO);
-            }
-            exp_in_place(d);
-            match zeta {
-                Some(z) => {
-                    for (d, z) in d.iter_mut().zip(z.as_slice()) {
-                        *d = -xi * *d - z;
-                    }
-                }
-                None => d.iter_mut().for_each(|d| *d *= -xi),
-            }
-        },
-    );
-    let qj = prepared.log_prior(j).exp();
-    // Σ_o dᵢₒ p̂ᵢₒ per sample.
-    let mut weighted = vec![0.0; n];
-    for o in 0..k {
-        for ((w, d), p) in weighted
-            .iter_mut()
-            .zip(direction.column(o).as_slice())
-            .zip(hat.probability.column(o).as_slice())
-        {
-            *w += d * p;
-        }
-    }
-    let offsets = problem.offsets(&x[1..]);
-    let exponent: Vec<f64> = problem
-        .base
-        .iter()
-        .zip(&offsets)
-        .map(|(b, c)| b + c / eta)
-        .collect();
-    let slope: Vec<f64> = weighted
-        .iter()
-        .zip(direction.column(j).as_slice())
-        .map(|(w, d)| qj * (w - d))
-        .collect();
-    let constant_slope: f64 = (0..k)
-        .filter(|&o| o != j)
-        .map(|o| {
-            let q = prepared.responsibilities.column(o);
-            simd::dot(q.as_slice(), &weighted)
-                - simd::dot(q.as_slice(), direction.column(o).as_slice())
-        })
-        .sum();
-    let t = line_search(&exponent, &slope, eta, constant_slope / n as f64);
-    let new_zeta = match zeta {
-        Some(z) => z + &direction * t,
-        None => &direction * t,
-    };
-    // p̂ ← p(a,s,o)/p(a,s) at the updated ζ: along the line the exponent is eᵢ + t sᵢ/η, so the
-    // new log-weights need no rebuilt dual.
-    let mut log_weights: Vec<f64> = exponent
-        .iter()
-        .zip(&slope)
-        .map(|(e, s)| e + t * s / eta)
-        .collect();
-    let lse = log_sum_exp(&log_weights);
-    log_weights.iter_mut().for_each(|l| *l -= lse);
-    let new_hat = Hat::from_log(new_log_responsibilities(prepared, j, &log_weights, others));
-    let change =
-        simd::max_abs_difference(new_hat.probability.as_slice(), hat.probability.as_slice());
-    (new_zeta, new_hat, change)
-}
-
 /// Runs the option step for option `j`.
 ///
 /// The first solve is the EM step (p̂ = q(o|s,a), ζ = 0). The non-EM variant then alternates
@@ -500,14 +245,11 @@ pub(crate) fn option_step(
     let mut start = vec![0.0; m + 1];
     start[0] = 1.0;
     let mut kappa_used = kappa;
-    let mut hat = Hat {
-        log: prepared.log_responsibilities.clone(),
-        probability: prepared.responsibilities.clone(),
-    };
-    let mut zeta: Option<DMatrix<f64>> = None;
+    let context = OptionContext::new(prepared, j);
+    let mut hat = context.initial_hat();
+    let mut zeta: Option<Zeta> = None;
     let mut problem = build(
-        prepared,
-        j,
+        &context,
         kappa_used,
         config.option_epsilon,
         config.baseline_ridge,
@@ -524,21 +266,28 @@ pub(crate) fn option_step(
     let mut raises = solved.kappa_raises;
     let mut inner = 1;
     if config.variant == LHiRepsVariant::NonEm {
-        let others = others_log_mass(prepared, j);
         for _ in 0..config.non_em_iterations {
+            let x = &solved.x;
+            let offsets = problem.offsets(&x[1..]);
+            let exponent: Vec<f64> = problem
+                .base
+                .iter()
+                .zip(&offsets)
+                .map(|(b, c)| b + c / x[0])
+                .collect();
+            let lse = log_sum_exp(&exponent);
+            let log_weights: Vec<f64> = exponent.iter().map(|e| e - lse).collect();
             let (new_zeta, new_hat, change) = zeta_and_hat_update(
-                prepared,
-                j,
-                &problem,
-                &solved.x,
+                &context,
+                &exponent,
+                &log_weights,
+                (x[0], x[m]),
                 &hat,
                 zeta.as_ref(),
-                &others,
             );
             let mut kappa_try = kappa_used;
             let mut candidate = build(
-                prepared,
-                j,
+                &context,
                 kappa_try,
                 config.option_epsilon,
                 config.baseline_ridge,
@@ -626,9 +375,9 @@ mod tests {
     #[test]
     fn em_dual_matches_appendix_a2_and_finite_differences() {
         let p = prepared(3, 200, 2);
-        let hat = Hat::from_log(p.log_responsibilities.clone());
         for j in 0..3 {
-            let problem = build(&p, j, 0.8, 0.5, 0.0, &hat, None);
+            let context = OptionContext::new(&p, j);
+            let problem = build(&context, 0.8, 0.5, 0.0, &context.initial_hat(), None);
             let x = [0.6, 0.3, -0.2, 0.4];
             let value = problem.evaluate(x[0], &x[1..]).unwrap().value;
             let expected = direct(&p, j, 0.8, x[0], &x[1..3], x[3]);
@@ -643,46 +392,13 @@ mod tests {
     #[test]
     fn non_em_dual_derivatives_with_zeta() {
         let p = prepared(3, 120, 3);
-        let hat = Hat::from_log(p.log_responsibilities.clone());
-        let zeta = DMatrix::from_fn(p.n, p.k, |i, o| (((i * p.k + o) % 7) as f64 - 3.0) * 0.1);
-        let problem = build(&p, 1, 0.8, 0.5, 0.0, &hat, Some(&zeta));
-        check_derivatives(&problem, &[0.9, 0.1, 0.2, 0.3]);
-    }
-
-    #[test]
-    fn one_log_add_gives_the_full_normalisation() {
-        let p = prepared(4, 50, 5);
-        for j in 0..4 {
-            let log_weights: Vec<f64> = (0..p.n).map(|i| -(i as f64) * 0.37 - 4.0).collect();
-            let fast = new_log_responsibilities(&p, j, &log_weights, &others_log_mass(&p, j));
-            let mut full = p.log_responsibilities.clone();
-            let shift = p.log_prior(j) + (p.n as f64).ln();
-            for i in 0..p.n {
-                full[(i, j)] = log_weights[i] + shift;
-            }
-            crate::math::log_normalise_rows(&mut full, LOG_PROBABILITY_FLOOR);
-            assert!((fast - full).amax() < 1e-12);
-        }
-    }
-
-    #[test]
-    fn zeta_line_search_is_exact() {
-        // G(t) = η LSE(e + t s/η) + t c is convex; the returned t zeroes G' inside (0, 1).
-        let exponent = [0.0, -0.5, 0.3, -1.0];
-        let slope = [1.0, -2.0, 0.5, 3.0];
-        let (eta, c) = (0.7, -1.0);
-        let t = line_search(&exponent, &slope, eta, c);
-        let g = |t: f64| {
-            let y: Vec<f64> = exponent
-                .iter()
-                .zip(&slope)
-                .map(|(e, s)| e + t * s / eta)
-                .collect();
-            eta * log_sum_exp(&y) + t * c
+        let context = OptionContext::new(&p, 1);
+        let hat = context.hat_from_log_weights(&vec![-(p.n as f64).ln(); p.n]);
+        let zeta = Zeta {
+            own: (0..p.n).map(|i| ((i % 7) as f64 - 3.0) * 0.1).collect(),
+            others: (0..p.n).map(|i| ((i % 5) as f64 - 2.0) * 0.2).collect(),
         };
-        assert!(t > 0.0 && t < 1.0, "{t}");
-        for dt in [-1e-3, 1e-3] {
-            assert!(g(t + dt) >= g(t) - 1e-12);
-        }
+        let problem = build(&context, 0.8, 0.5, 0.0, &hat, Some(&zeta));
+        check_derivatives(&problem, &[0.9, 0.1, 0.2, 0.3]);
     }
 }

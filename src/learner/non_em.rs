@@ -1,0 +1,412 @@
+//! The state of the non-EM option step (thesis §4.2) for one option j, in O(N) per alternation.
+//!
+//! Option j's step changes only option j's mass p(a,s|o_j)q(o_j); every other option keeps its
+//! old q(o|s,a). So, per sample i, the responsibilities after any alternation are
+//! `log p̂ᵢₒ = log q(o|sᵢ,aᵢ) − λᵢ` for every o ≠ j, with one normaliser λᵢ, and `log p̂ᵢⱼ` on
+//! its own. The ζ update keeps the same structure: ζ* = −ξ p/p̂ has the same ratio
+//! `exp(λᵢ(old) − λᵢ(new))` for every o ≠ j, so ζᵢₒ is one value per sample for all o ≠ j. The
+//! N × K matrices of a direct implementation reduce to four vectors; every sum over o ≠ j is a
+//! per-sample constant computed once per option ([`OptionContext`]).
+//!
+//! (The floor `LOG_PROBABILITY_FLOOR` on log p̂ᵢₒ, o ≠ j, can only bind where q(o|s,a) is
+//! exactly 0 in f64: λᵢ ≤ log(N + 1), so L − λ < −10⁴ needs L < −10⁴ + 8. Such entries carry
+//! no mass in any sum, so the structure is exact.)
+
+use super::PreparedBatch;
+use crate::math::{exp_in_place, simd};
+use crate::policy::LOG_PROBABILITY_FLOOR;
+
+/// p/p̂ in ζ* is capped at exp(50): a floored p̂ ≈ 0 must not turn ζ into infinity.
+const MAX_LOG_RATIO: f64 = 50.0;
+
+/// The per-sample sums over the other options, computed once per option.
+pub(crate) struct OptionContext<'a> {
+    pub prepared: &'a PreparedBatch,
+    pub j: usize,
+    /// q(o_j).
+    pub prior: f64,
+    /// log q(o_j) + log N: turns the normalised log-weights into log p(a,s|o_j)q(o_j)·N.
+    shift: f64,
+    /// LSE_{o≠j} log q(o|sᵢ,aᵢ).
+    others: Vec<f64>,
+    /// max_{o≠j} log q(o|sᵢ,aᵢ).
+    others_max: Vec<f64>,
+    /// Σ_{o≠j} q(o|sᵢ,aᵢ).
+    others_mass: Vec<f64>,
+    /// Σᵢ Σ_{o≠j} q(o|sᵢ,aᵢ) log q(o|sᵢ,aᵢ).
+    others_entropy_term: f64,
+}
+
+impl<'a> OptionContext<'a> {
+    pub(crate) fn new(prepared: &'a PreparedBatch, j: usize) -> Self {
+        let (n, k) = (prepared.n, prepared.k);
+        let log = prepared.log_responsibilities.as_slice();
+        let q = prepared.responsibilities.as_slice();
+        let mut others_max = vec![f64::NEG_INFINITY; n];
+        let mut others_mass = vec![0.0; n];
+        let mut others_entropy_term = 0.0;
+        for o in (0..k).filter(|&o| o != j) {
+            let (lo, qo) = (&log[o * n..(o + 1) * n], &q[o * n..(o + 1) * n]);
+            for (m, l) in others_max.iter_mut().zip(lo) {
+                *m = m.max(*l);
+            }
+            for (s, q) in others_mass.iter_mut().zip(qo) {
+                *s += q;
+            }
+            others_entropy_term += simd::dot(qo, lo);
+        }
+        let others = simd::dispatch(
+            #[inline(always)]
+            || {
+                let mut total = vec![0.0; n];
+                let mut shifted = vec![0.0; n];
+                for o in (0..k).filter(|&o| o != j) {
+                    for ((s, l), m) in shifted
+                        .iter_mut()
+                        .zip(&log[o * n..(o + 1) * n])
+                        .zip(&others_max)
+                    {
+                        *s = l - m;
+                    }
+                    exp_in_place(&mut shifted);
+                    for (t, s) in total.iter_mut().zip(&shifted) {
+                        *t += s;
+                    }
+                }
+                others_max
+                    .iter()
+                    .zip(&total)
+                    .map(|(m, t)| if m.is_finite() { m + t.ln() } else { *m })
+                    .collect()
+            },
+        );
+        let log_prior = prepared.log_prior(j);
+        Self {
+            prepared,
+            j,
+            prior: log_prior.exp(),
+            shift: log_prior + (n as f64).ln(),
+            others,
+            others_max,
+            others_mass,
+            others_entropy_term,
+        }
+    }
+
+    /// The responsibilities after option j's step, from its normalised log-weights.
+    pub(crate) fn hat_from_log_weights(&self, log_weights: &[f64]) -> Hat {
+        let n = self.prepared.n;
+        let mut own_log = vec![0.0; n];
+        let mut normaliser = vec![0.0; n];
+        for (((own, lse), l), o) in own_log
+            .iter_mut()
+            .zip(normaliser.iter_mut())
+            .zip(log_weights)
+            .zip(&self.others)
+        {
+            let a = l + self.shift;
+            let (hi, lo) = if a > *o { (a, *o) } else { (*o, a) };
+            *lse = if lo == f64::NEG_INFINITY {
+                hi
+            } else {
+                hi + (lo - hi).exp().ln_1p()
+            };
+            *own = (a - *lse).max(LOG_PROBABILITY_FLOOR);
+        }
+        Hat::new(self, own_log, normaliser)
+    }
+
+    /// The EM responsibilities p̂ = q(o|s,a).
+    pub(crate) fn initial_hat(&self) -> Hat {
+        let own = self
+            .prepared
+            .log_responsibilities
+            .column(self.j)
+            .as_slice()
+            .to_vec();
+        Hat::new(self, own, vec![0.0; self.prepared.n])
+    }
+
+    /// `Σᵢ Σ_{o≠j} q(o|sᵢ,aᵢ) log p̂ᵢₒ`: the constant of ξ that the other options contribute.
+    pub(crate) fn others_log_hat(&self, hat: &Hat) -> f64 {
+        self.others_entropy_term - simd::dot(&self.others_mass, &hat.normaliser)
+    }
+}
+
+/// p̂(o|s,a) of one alternation: option j's entry and the shared normaliser of the others.
+#[derive(Clone)]
+pub(crate) struct Hat {
+    /// log p̂ᵢⱼ.
+    pub own_log: Vec<f64>,
+    /// p̂ᵢⱼ.
+    pub own: Vec<f64>,
+    /// λᵢ: log p̂ᵢₒ = log q(o|sᵢ,aᵢ) − λᵢ for o ≠ j.
+    normaliser: Vec<f64>,
+    /// Σ_{o≠j} p̂ᵢₒ.
+    pub others: Vec<f64>,
+    /// max_{o≠j} p̂ᵢₒ (for the change between alternations).
+    others_max: Vec<f64>,
+}
+
+impl Hat {
+    fn new(context: &OptionContext<'_>, own_log: Vec<f64>, normaliser: Vec<f64>) -> Self {
+        let mut own = own_log.clone();
+        let mut others: Vec<f64> = context
+            .others
+            .iter()
+            .zip(&normaliser)
+            .map(|(o, l)| o - l)
+            .collect();
+        let mut others_max: Vec<f64> = context
+            .others_max
+            .iter()
+            .zip(&normaliser)
+            .map(|(o, l)| (o - l).max(LOG_PROBABILITY_FLOOR))
+            .collect();
+        simd::dispatch(
+            #[inline(always)]
+            || {
+                exp_in_place(&mut own);
+                exp_in_place(&mut others);
+                exp_in_place(&mut others_max);
+            },
+        );
+        Self {
+            own_log,
+            own,
+            normaliser,
+            others,
+            others_max,
+        }
+    }
+
+    /// The largest change of any p̂ᵢₒ from `previous`.
+    pub(crate) fn change_from(&self, previous: &Hat) -> f64 {
+        simd::max_abs_difference(&self.own, &previous.own).max(simd::max_abs_difference(
+            &self.others_max,
+            &previous.others_max,
+        ))
+    }
+}
+
+/// ζ of one alternation: ζᵢⱼ and the one value ζᵢₒ shared by every o ≠ j.
+#[derive(Clone)]
+pub(crate) struct Zeta {
+    pub own: Vec<f64>,
+    pub others: Vec<f64>,
+}
+
+impl Zeta {
+    /// `Σ_o ζᵢₒ p̂ᵢₒ − ζᵢⱼ` per sample: the reward offset ζ adds to option j's samples (÷ q(o_j)).
+    pub(crate) fn reward_offset(&self, hat: &Hat) -> Vec<f64> {
+        self.own
+            .iter()
+            .zip(&self.others)
+            .zip(hat.own.iter().zip(&hat.others))
+            .map(|((z_own, z_other), (p_own, p_other))| z_other * p_other + z_own * p_own - z_own)
+            .collect()
+    }
+}
+
+/// The exact minimiser over t ∈ [0, 1] of the (convex) dual along ζ + t·d at fixed (η, θ, ξ):
+/// `G(t) = η LSE(eᵢ + t sᵢ/η) + t c`, by Newton's method safeguarded with bisection
+/// (G'' = Var_w(s)/η ≥ 0).
+pub(crate) fn line_search(exponent: &[f64], slope: &[f64], eta: f64, constant_slope: f64) -> f64 {
+    let mut w = vec![0.0; exponent.len()];
+    // (G'(t), G''(t)).
+    let mut derivatives = |t: f64| -> (f64, f64) {
+        simd::dispatch(
+            #[inline(always)]
+            || {
+                for ((w, e), s) in w.iter_mut().zip(exponent).zip(slope) {
+                    *w = e + t * s / eta;
+                }
+                let max = simd::max(&w);
+                w.iter_mut().for_each(|w| *w -= max);
+                exp_in_place(&mut w);
+                let sum = simd::sum(&w);
+                let mean = simd::dot(&w, slope) / sum;
+                let second = simd::weighted_dot(&w, slope, slope) / sum;
+                (mean + constant_slope, (second - mean * mean).max(0.0) / eta)
+            },
+        )
+    };
+    let (d0, _) = derivatives(0.0);
+    if d0 >= 0.0 {
+        return 0.0;
+    }
+    let (d1, _) = derivatives(1.0);
+    if d1 <= 0.0 {
+        return 1.0;
+    }
+    let (mut lo, mut hi, mut t) = (0.0, 1.0, 0.5);
+    for _ in 0..60 {
+        let (d, dd) = derivatives(t);
+        if d.abs() < 1e-13 {
+            break;
+        }
+        if d < 0.0 {
+            lo = t;
+        } else {
+            hi = t;
+        }
+        let newton = if dd > 0.0 { t - d / dd } else { f64::NAN };
+        t = if newton > lo && newton < hi {
+            newton
+        } else {
+            0.5 * (lo + hi)
+        };
+        if hi - lo < 1e-14 {
+            break;
+        }
+    }
+    t
+}
+
+/// One ζ and p̂ update from a solved dual with exponents `exponent` (mᵢ + cᵢ/η at the
+/// solution) and log-weights `log_weights`: ζ ← ζ + t(ζ* − ζ) with the exact line search, then
+/// p̂ ← p(a,s,o)/p(a,s) at the new ζ. Returns (ζ, p̂, largest change of p̂).
+pub(crate) fn zeta_and_hat_update(
+    context: &OptionContext<'_>,
+    exponent: &[f64],
+    log_weights: &[f64],
+    (eta, xi): (f64, f64),
+    hat: &Hat,
+    zeta: Option<&Zeta>,
+) -> (Zeta, Hat, f64) {
+    let n = context.prepared.n;
+    let fresh = context.hat_from_log_weights(log_weights);
+    let zero = vec![0.0; n];
+    let (old_own, old_others) = zeta.map_or((&zero, &zero), |z| (&z.own, &z.others));
+    // ζ* = −ξ p/p̂ and the direction d = ζ* − ζ, for option j and (shared) for the others.
+    let direction = |ratio_log: &mut Vec<f64>, old: &[f64]| {
+        ratio_log.iter_mut().for_each(|r| *r = r.min(MAX_LOG_RATIO));
+        simd::dispatch(
+            #[inline(always)]
+            || exp_in_place(ratio_log),
+        );
+        for (d, z) in ratio_log.iter_mut().zip(old) {
+            *d = -xi * *d - z;
+        }
+    };
+    let mut own: Vec<f64> = fresh
+        .own_log
+        .iter()
+        .zip(&hat.own_log)
+        .map(|(f, h)| f - h)
+        .collect();
+    direction(&mut own, old_own);
+    let mut others: Vec<f64> = hat
+        .normaliser
+        .iter()
+        .zip(&fresh.normaliser)
+        .map(|(h, f)| h - f)
+        .collect();
+    direction(&mut others, old_others);
+    // Σ_o dᵢₒ p̂ᵢₒ per sample.
+    let weighted: Vec<f64> = own
+        .iter()
+        .zip(&others)
+        .zip(hat.own.iter().zip(&hat.others))
+        .map(|((d_own, d_other), (p_own, p_other))| d_own * p_own + d_other * p_other)
+        .collect();
+    let slope: Vec<f64> = weighted
+        .iter()
+        .zip(&own)
+        .map(|(w, d)| context.prior * (w - d))
+        .collect();
+    // Σᵢ Σ_{o≠j} q(o|sᵢ,aᵢ) (Σ_o' dᵢₒ' p̂ᵢₒ' − dᵢₒ).
+    let constant_slope: f64 = context
+        .others_mass
+        .iter()
+        .zip(weighted.iter().zip(&others))
+        .map(|(q, (w, d))| q * (w - d))
+        .sum();
+    let t = line_search(exponent, &slope, eta, constant_slope / n as f64);
+    let new_zeta = Zeta {
+        own: old_own.iter().zip(&own).map(|(z, d)| z + t * d).collect(),
+        others: old_others
+            .iter()
+            .zip(&others)
+            .map(|(z, d)| z + t * d)
+            .collect(),
+    };
+    // Along the line the exponent is eᵢ + t sᵢ/η, so the new log-weights need no rebuilt dual.
+    let mut moved: Vec<f64> = exponent
+        .iter()
+        .zip(&slope)
+        .map(|(e, s)| e + t * s / eta)
+        .collect();
+    let lse = crate::math::log_sum_exp(&moved);
+    moved.iter_mut().for_each(|l| *l -= lse);
+    let new_hat = context.hat_from_log_weights(&moved);
+    let change = new_hat.change_from(hat);
+    (new_zeta, new_hat, change)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learner::test_support::prepared;
+    use crate::math::{log_normalise_rows, log_sum_exp};
+
+    #[test]
+    fn the_structured_responsibilities_equal_the_full_normalisation() {
+        let p = prepared(4, 50, 5);
+        for j in 0..4 {
+            let context = OptionContext::new(&p, j);
+            let log_weights: Vec<f64> = (0..p.n).map(|i| -(i as f64) * 0.37 - 4.0).collect();
+            let hat = context.hat_from_log_weights(&log_weights);
+            let mut full = p.log_responsibilities.clone();
+            let shift = p.log_prior(j) + (p.n as f64).ln();
+            for i in 0..p.n {
+                full[(i, j)] = log_weights[i] + shift;
+            }
+            log_normalise_rows(&mut full, LOG_PROBABILITY_FLOOR);
+            let probability = full.map(f64::exp);
+            for i in 0..p.n {
+                assert!((hat.own_log[i] - full[(i, j)]).abs() < 1e-12);
+                let others: f64 = (0..4)
+                    .filter(|&o| o != j)
+                    .map(|o| probability[(i, o)])
+                    .sum();
+                assert!((hat.others[i] - others).abs() < 1e-12);
+                for o in (0..4).filter(|&o| o != j) {
+                    let implied = p.log_responsibilities[(i, o)] - hat.normaliser[i];
+                    assert!((implied - full[(i, o)]).abs() < 1e-12);
+                }
+            }
+            // The ξ constant of the others, against its definition.
+            let direct: f64 = (0..p.n)
+                .map(|i| {
+                    (0..4)
+                        .filter(|&o| o != j)
+                        .map(|o| p.responsibilities[(i, o)] * full[(i, o)])
+                        .sum::<f64>()
+                })
+                .sum();
+            assert!((context.others_log_hat(&hat) - direct).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn zeta_line_search_is_exact() {
+        // G(t) = η LSE(e + t s/η) + t c is convex; the returned t zeroes G' inside (0, 1).
+        let exponent = [0.0, -0.5, 0.3, -1.0];
+        let slope = [1.0, -2.0, 0.5, 3.0];
+        let (eta, c) = (0.7, -1.0);
+        let t = line_search(&exponent, &slope, eta, c);
+        let g = |t: f64| {
+            let y: Vec<f64> = exponent
+                .iter()
+                .zip(&slope)
+                .map(|(e, s)| e + t * s / eta)
+                .collect();
+            eta * log_sum_exp(&y) + t * c
+        };
+        assert!(t > 0.0 && t < 1.0, "{t}");
+        for dt in [-1e-3, 1e-3] {
+            assert!(g(t + dt) >= g(t) - 1e-12);
+        }
+    }
+}
