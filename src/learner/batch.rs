@@ -134,7 +134,8 @@ impl PreparedBatch {
         let rewards = if equal {
             vec![0.0; n]
         } else {
-            batch.rewards.iter().map(|r| (r - mean) / std).collect()
+            let scale = 1.0 / std;
+            batch.rewards.iter().map(|r| (r - mean) * scale).collect()
         };
         let option_features = policy.option_features.batch(&batch.contexts);
         let gating_features = policy.gating_features.batch(&batch.contexts);
@@ -156,21 +157,30 @@ impl PreparedBatch {
                 crate::policy::LOG_PROBABILITY_FLOOR,
             );
         } else {
-            log_responsibilities.fill(0.0);
+            log_responsibilities.as_mut_slice().fill(0.0);
         }
         let mut responsibilities = log_responsibilities.clone();
-        crate::math::simd::dispatch(
-            #[inline(always)]
-            || crate::math::exp_in_place(responsibilities.as_mut_slice()),
-        );
+        if k > 1 {
+            crate::math::simd::dispatch(
+                #[inline(always)]
+                || crate::math::exp_in_place(responsibilities.as_mut_slice()),
+            );
+        } else {
+            responsibilities.as_mut_slice().fill(1.0);
+        }
         let observed_entropy =
             -crate::math::simd::dot(responsibilities.as_slice(), log_responsibilities.as_slice())
                 / n as f64;
-        let baseline_features = gating_features.columns(bias, d2 - bias).into_owned();
-        let log_priors = log_responsibilities
-            .column_iter()
-            .map(|c| log_sum_exp(c.as_slice()) - (n as f64).ln())
-            .collect();
+        let baseline_features =
+            DMatrix::from_column_slice(n, d2 - bias, &gating_features.as_slice()[bias * n..d2 * n]);
+        let log_priors = if k > 1 {
+            log_responsibilities
+                .column_iter()
+                .map(|c| log_sum_exp(c.as_slice()) - (n as f64).ln())
+                .collect()
+        } else {
+            vec![0.0]
+        };
         Ok(Self {
             n,
             k,

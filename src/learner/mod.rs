@@ -194,6 +194,13 @@ pub(crate) fn check_positive(name: &'static str, value: f64) -> Result<()> {
 /// E_s KL(new(o, a|s) ‖ old(o, a|s)) = E_s [KL(π_new(o|s) ‖ π_old(o|s)) + Σ_o π_new(o|s) KL(π_new(a|s,o) ‖ π_old(a|s,o))].
 #[must_use]
 pub fn policy_kl(new: &MixedOptions, old: &MixedOptions, prepared: &PreparedBatch) -> f64 {
+    if new.options.len() == 1 {
+        // One option: π(o|s) = 1 before and after, only the option's KL remains.
+        let kl = new.options[0]
+            .kl_terms(&old.options[0])
+            .at_batch(&prepared.option_features);
+        return crate::math::simd::sum(&kl) / prepared.n as f64;
+    }
     let new_log = new
         .gating
         .log_probabilities_batch(&prepared.gating_features);

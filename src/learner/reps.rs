@@ -75,6 +75,11 @@ impl Reps {
 
     /// The sample weights (summing to one), the multipliers (η, θ…) and whether η is at a bound.
     pub fn weights(&self, prepared: &PreparedBatch) -> Result<(Vec<f64>, Vec<f64>, bool)> {
+        let solution = self.solve(prepared)?;
+        Ok((solution.weights, solution.x, solution.eta_at_bound))
+    }
+
+    fn solve(&self, prepared: &PreparedBatch) -> Result<Solution> {
         let n = prepared.n;
         check_epsilon_feasible(self.config.epsilon, n)?;
         let db = prepared.baseline_features.ncols();
@@ -82,19 +87,26 @@ impl Reps {
             // Nothing to prefer: the old distribution (η = ∞) is the solution.
             let mut x = vec![0.0; 1 + db];
             x[0] = f64::INFINITY;
-            return Ok((vec![1.0 / n as f64; n], x, false));
+            return Ok(Solution {
+                weights: vec![1.0 / n as f64; n],
+                x,
+                eta_at_bound: false,
+                kl: 0.0,
+            });
         }
-        let mut design = Vec::with_capacity(n * db);
-        for i in 0..n {
-            design.extend(prepared.baseline_features.row(i).iter().map(|f| -f));
-        }
+        let columns: Vec<f64> = prepared
+            .baseline_features
+            .as_slice()
+            .iter()
+            .map(|f| -f)
+            .collect();
         let mean_features = prepared.weighted_baseline_mean(&vec![1.0; n]);
-        let mut problem = DualProblem::single_group(
+        let mut problem = DualProblem::single_group_columns(
             self.config.epsilon,
             mean_features,
             vec![0.0; n],
             prepared.rewards.clone(),
-            design,
+            columns,
         );
         problem.ridge = vec![self.config.baseline_ridge; db];
         let mut start = vec![0.0; 1 + db];
@@ -111,9 +123,34 @@ impl Reps {
                 ),
             });
         }
-        let w = problem.weights(x[0], &x[1..]);
-        Ok((w, x, outcome.at_bound[0]))
+        // KL(w ‖ uniform) = Σ w (log w + log N), from the log-weights (no logarithm per sample).
+        let log_weights = problem.log_weights(x[0], &x[1..]);
+        let mut weights = log_weights.clone();
+        crate::math::simd::dispatch(
+            #[inline(always)]
+            || crate::math::exp_in_place(&mut weights),
+        );
+        let ln_n = (n as f64).ln();
+        let kl = weights
+            .iter()
+            .zip(&log_weights)
+            .filter(|(w, _)| **w > 0.0)
+            .map(|(w, l)| w * (l + ln_n))
+            .sum();
+        Ok(Solution {
+            weights,
+            x,
+            eta_at_bound: outcome.at_bound[0],
+            kl,
+        })
     }
+}
+
+struct Solution {
+    weights: Vec<f64>,
+    x: Vec<f64>,
+    eta_at_bound: bool,
+    kl: f64,
 }
 
 impl Learner for Reps {
@@ -132,12 +169,12 @@ impl Learner for Reps {
             });
         }
         let prepared = PreparedBatch::new(policy, batch)?;
-        let (w, x, eta_at_bound) = self.weights(&prepared)?;
-        let problem_kl = w
-            .iter()
-            .filter(|w| **w > 0.0)
-            .map(|w| w * (w * prepared.n as f64).ln())
-            .sum::<f64>();
+        let Solution {
+            weights: w,
+            x,
+            eta_at_bound,
+            kl: problem_kl,
+        } = self.solve(&prepared)?;
         let old = &policy.options[0];
         let refit = old.refit(
             &prepared.option_features,

@@ -17,20 +17,26 @@ pub use regression::{weighted_gaussian_fit, weighted_least_squares, GaussianFit}
 #[must_use]
 #[inline]
 pub fn log_sum_exp(values: &[f64]) -> f64 {
-    let max = simd::max(values);
-    if !max.is_finite() {
-        return max;
-    }
-    // Four partial sums of the branch-free exp, so that the loop vectorises.
-    let mut acc = [0.0; 4];
-    let chunks = values.chunks_exact(4);
-    let rest: f64 = chunks.remainder().iter().map(|v| exp(v - max)).sum();
-    for x in chunks {
-        for l in 0..4 {
-            acc[l] += exp(x[l] - max);
-        }
-    }
-    max + ((acc[0] + acc[1]) + (acc[2] + acc[3]) + rest).ln()
+    simd::dispatch(
+        #[inline(always)]
+        || {
+            let max = simd::max(values);
+            if !max.is_finite() {
+                return max;
+            }
+            // Sixteen partial sums of the branch-free exp, so that the loop vectorises.
+            let mut acc = [0.0; 16];
+            let chunks = values.chunks_exact(16);
+            let rest: f64 = chunks.remainder().iter().map(|v| exp(v - max)).sum();
+            for x in chunks {
+                for l in 0..16 {
+                    acc[l] += exp(x[l] - max);
+                }
+            }
+            let total = acc.iter().sum::<f64>() + rest;
+            max + total.ln()
+        },
+    )
 }
 
 /// Normalises every row of an N × K matrix of log-masses in log space (`v − LSE(row)`), floored
@@ -39,7 +45,7 @@ pub fn log_normalise_rows(values: &mut nalgebra::DMatrix<f64>, floor: f64) {
     let (n, k) = values.shape();
     if k == 1 {
         // A row of one entry normalises to log 1 (what the general path gives, without N logs).
-        values.fill(0.0_f64.max(floor));
+        values.as_mut_slice().fill(0.0_f64.max(floor));
         return;
     }
     let data = values.as_mut_slice();

@@ -23,13 +23,22 @@ pub fn weighted_least_squares(
             for a in 0..d {
                 let xa = inputs.column(a);
                 let xa = xa.as_slice();
+                // A constant column of ones (the bias) needs plain dot products.
+                let ones = xa.iter().all(|v| *v == 1.0);
+                let product = |y: &[f64]| {
+                    if ones {
+                        simd::dot(weights, y)
+                    } else {
+                        simd::weighted_dot(weights, xa, y)
+                    }
+                };
                 for b in a..d {
-                    let v = simd::weighted_dot(weights, xa, inputs.column(b).as_slice());
+                    let v = product(inputs.column(b).as_slice());
                     xtwx[(a, b)] = v;
                     xtwx[(b, a)] = v;
                 }
                 for j in 0..targets.ncols() {
-                    xtwy[(a, j)] = simd::weighted_dot(weights, xa, targets.column(j).as_slice());
+                    xtwy[(a, j)] = product(targets.column(j).as_slice());
                 }
             }
             (xtwx, xtwy)
@@ -69,26 +78,48 @@ pub fn weighted_gaussian_fit(
     let w: Vec<f64> = weights.iter().map(|w| w / total).collect();
     let coefficients = weighted_least_squares(inputs, targets, &w, ridge)?;
     let dy = targets.ncols();
+    let n = targets.nrows();
     let covariance = simd::dispatch(
         #[inline(always)]
         || {
-            // Residual columns scaled by √w, then Σ_jl = ⟨√w r_j, √w r_l⟩.
+            // Residual columns scaled by √w, then Σ_jl = ⟨√w r_j, √w r_l⟩, a block of rows at a
+            // time: a reused 256-row buffer instead of an N × d copy per fit.
+            const BLOCK: usize = 256;
             let root: Vec<f64> = w.iter().map(|w| w.sqrt()).collect();
-            let mut residual = targets.clone();
-            let n = targets.nrows();
-            let data = residual.as_mut_slice();
-            for (j, column) in data.chunks_exact_mut(n.max(1)).take(dy).enumerate() {
-                for a in 0..inputs.ncols() {
-                    simd::axpy(-coefficients[(a, j)], inputs.column(a).as_slice(), column);
-                }
-                column.iter_mut().zip(&root).for_each(|(r, s)| *r *= s);
-            }
+            let constant: Vec<bool> = (0..inputs.ncols())
+                .map(|a| inputs.column(a).iter().all(|v| *v == 1.0))
+                .collect();
+            let mut buffer = vec![0.0; BLOCK * dy];
             let mut covariance = DMatrix::zeros(dy, dy);
+            for start in (0..n).step_by(BLOCK) {
+                let len = BLOCK.min(n - start);
+                for j in 0..dy {
+                    let column = &mut buffer[j * BLOCK..j * BLOCK + len];
+                    column.copy_from_slice(&targets.as_slice()[j * n + start..j * n + start + len]);
+                    for a in 0..inputs.ncols() {
+                        let b = coefficients[(a, j)];
+                        if constant[a] {
+                            column.iter_mut().for_each(|r| *r -= b);
+                        } else {
+                            let x = &inputs.as_slice()[a * n + start..a * n + start + len];
+                            simd::axpy(-b, x, column);
+                        }
+                    }
+                    column
+                        .iter_mut()
+                        .zip(&root[start..start + len])
+                        .for_each(|(r, s)| *r *= s);
+                }
+                for j in 0..dy {
+                    let rj = &buffer[j * BLOCK..j * BLOCK + len];
+                    for l in j..dy {
+                        covariance[(j, l)] += simd::dot(rj, &buffer[l * BLOCK..l * BLOCK + len]);
+                    }
+                }
+            }
             for j in 0..dy {
-                for l in j..dy {
-                    let v = simd::dot(&data[j * n..(j + 1) * n], &data[l * n..(l + 1) * n]);
-                    covariance[(j, l)] = v;
-                    covariance[(l, j)] = v;
+                for l in 0..j {
+                    covariance[(j, l)] = covariance[(l, j)];
                 }
             }
             covariance

@@ -59,18 +59,22 @@ impl Features {
     pub fn batch(self, contexts: &DMatrix<f64>) -> DMatrix<f64> {
         let (n, ds) = contexts.shape();
         let mut out = DMatrix::zeros(n, self.dim(ds));
+        // Whole columns as slices (column-major storage): plain copies.
+        let data = out.as_mut_slice();
+        let source = contexts.as_slice();
         let mut c = 0;
         if self.has_bias() {
-            out.column_mut(0).fill(1.0);
+            data[..n].fill(1.0);
             c = 1;
         }
         match self {
             Self::None | Self::Bias => {}
-            Self::Linear | Self::Affine => out.columns_mut(c, ds).copy_from(contexts),
+            Self::Linear | Self::Affine => data[c * n..(c + ds) * n].copy_from_slice(source),
             Self::Quadratic => {
-                out.columns_mut(c, ds).copy_from(contexts);
-                out.columns_mut(c + ds, ds)
-                    .copy_from(&contexts.component_mul(contexts));
+                data[c * n..(c + ds) * n].copy_from_slice(source);
+                for (square, s) in data[(c + ds) * n..(c + 2 * ds) * n].iter_mut().zip(source) {
+                    *square = s * s;
+                }
             }
         }
         out

@@ -77,16 +77,16 @@ impl KlTerms {
         let n = features.nrows();
         let m = &self.gap_gram;
         let size = m.nrows().min(features.ncols() + 1);
-        let column = |a: usize| features.column(a - 1);
+        let column = |a: usize| &features.as_slice()[(a - 1) * n..a * n];
         let mut maha = vec![m[(0, 0)]; n];
         for a in 1..size {
             let za = column(a);
-            for (v, x) in maha.iter_mut().zip(za.iter()) {
+            for (v, x) in maha.iter_mut().zip(za) {
                 *v += 2.0 * m[(0, a)] * x;
             }
             for b in a..size {
                 let coefficient = if a == b { m[(a, b)] } else { 2.0 * m[(a, b)] };
-                for ((v, x), y) in maha.iter_mut().zip(za.iter()).zip(column(b).iter()) {
+                for ((v, x), y) in maha.iter_mut().zip(za).zip(column(b)) {
                     *v += coefficient * x * y;
                 }
             }
@@ -326,9 +326,12 @@ impl LinearGaussian {
         let n = weights.len();
         let k = self.feature_dim();
         let mut inputs = DMatrix::zeros(n, k + 1);
-        inputs.column_mut(0).fill(1.0);
+        debug_assert_eq!(features.nrows(), n, "one feature row per weight");
+        // [1, φ₁] as whole columns (slices: nalgebra's element iterators are slow here).
+        let data = inputs.as_mut_slice();
+        data[..n].fill(1.0);
         if k > 0 {
-            inputs.view_mut((0, 1), (n, k)).copy_from(features);
+            data[n..].copy_from_slice(&features.as_slice()[..n * k]);
         }
         let fit = crate::math::weighted_gaussian_fit(&inputs, actions, weights, 1e-12)?;
         let bias = fit.weights.row(0).transpose();
