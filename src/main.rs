@@ -44,6 +44,9 @@ struct CompareArgs {
     first: PathBuf,
     /// The second results directory.
     second: PathBuf,
+    /// Compare only this task's configurations (`gaussian` or `reach`).
+    #[arg(long)]
+    task: Option<String>,
     /// Also write the comparison as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -370,7 +373,13 @@ fn robot(args: &RobotArgs) -> Result<()> {
 }
 
 fn compare(args: &CompareArgs) -> Result<()> {
-    let comparison = versatile::experiment::compare::compare(&args.first, &args.second)?;
+    if let Some(task) = args.task.as_deref() {
+        if task != "gaussian" && task != "reach" {
+            return Err(Error::invalid("task", task, "gaussian or reach"));
+        }
+    }
+    let comparison =
+        versatile::experiment::compare::compare(&args.first, &args.second, args.task.as_deref())?;
     print!("{}", comparison.markdown());
     let verdict = if comparison.indistinguishable(0.05) {
         "no Holm-adjusted p below 0.05: indistinguishable at this sample size"

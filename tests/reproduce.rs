@@ -255,7 +255,7 @@ fn compare_finds_a_run_identical_to_itself_and_rejects_unrelated_directories() {
     other.seed = 99;
     reproduce(&other).expect("second run");
 
-    let same = compare(&a, &a).expect("self comparison");
+    let same = compare(&a, &a, None).expect("self comparison");
     assert!(!same.rows.is_empty());
     assert!(same
         .rows
@@ -263,7 +263,7 @@ fn compare_finds_a_run_identical_to_itself_and_rejects_unrelated_directories() {
         .all(|r| r.welch_p == 1.0 && r.adjusted_p == 1.0));
     assert!(same.indistinguishable(0.05));
 
-    let different_seeds = compare(&a, &b).expect("comparison");
+    let different_seeds = compare(&a, &b, Some("gaussian")).expect("comparison");
     assert_eq!(different_seeds.rows.len(), same.rows.len());
     assert!(different_seeds
         .rows
@@ -273,5 +273,6 @@ fn compare_finds_a_run_identical_to_itself_and_rejects_unrelated_directories() {
 
     let empty = tmp.path().join("empty");
     std::fs::create_dir_all(&empty).expect("mkdir");
-    assert!(compare(&a, &empty).is_err());
+    assert!(compare(&a, &empty, None).is_err());
+    assert!(compare(&a, &b, Some("reach")).is_err());
 }

@@ -133,12 +133,13 @@ fn trial_values(cell: &CellData, metric: &str) -> Result<Vec<f64>> {
     Ok(values)
 }
 
-/// Compares every configuration the two results directories share.
-pub fn compare(first: &Path, second: &Path) -> Result<Comparison> {
+/// Compares every configuration the two results directories share (only those of `task`, when
+/// given: `gaussian` or `reach`).
+pub fn compare(first: &Path, second: &Path, task: Option<&str>) -> Result<Comparison> {
     let a = load_cells(first)?;
     let b = load_cells(second)?;
     let mut rows = Vec::new();
-    for cell in &a {
+    for cell in a.iter().filter(|c| task.is_none_or(|t| c.task == t)) {
         let Some(other) = b
             .iter()
             .find(|c| c.task == cell.task && c.algo == cell.algo && c.options == cell.options)

@@ -231,6 +231,26 @@ impl DualProblem {
             hessian[(i + 1, i + 1)] = self.ridge[i];
         }
         let offsets = self.offsets(v);
+        if let Some(k) = self.uniform_small_groups() {
+            self.accumulate_small_groups(
+                eta,
+                k,
+                &offsets,
+                &mut value,
+                &mut gradient,
+                &mut hessian,
+            )?;
+            for a in 0..dim {
+                for b in 0..a {
+                    hessian[(a, b)] = hessian[(b, a)];
+                }
+            }
+            return value.is_finite().then_some(DualEvaluation {
+                value,
+                gradient,
+                hessian,
+            });
+        }
         // Per group, offsets are taken relative to the atom with the largest exponent and the
         // moments are centred (two passes): near convergence η is often 1e-7 of the reward
         // scale, and raw second moments would cancel to zero. Every pass runs down contiguous
@@ -376,6 +396,183 @@ impl DualProblem {
             gradient,
             hessian,
         })
+    }
+}
+
+impl DualProblem {
+    /// `Some(K)` when the atoms are many consecutive groups of one small size K (the exact
+    /// gating dual: one group of K options per state). Those are evaluated across groups.
+    fn uniform_small_groups(&self) -> Option<usize> {
+        let first = self.groups.first()?;
+        let k = first.end - first.start;
+        let uniform = self.groups.len() >= 16
+            && (1..=64).contains(&k)
+            && self.groups.len() * k == self.atoms()
+            && self
+                .groups
+                .iter()
+                .enumerate()
+                .all(|(i, g)| g.start == i * k && g.end == g.start + k);
+        uniform.then_some(k)
+    }
+
+    /// The groups' terms for uniform small groups, vectorised across groups: every array is
+    /// transposed to K rows of one entry per group, so each step is a pass over all groups.
+    /// Same maths as the per-group path (reference atom, centred moments), tested against it.
+    #[inline(always)]
+    fn accumulate_small_groups(
+        &self,
+        eta: f64,
+        k: usize,
+        offsets: &[f64],
+        value: &mut f64,
+        gradient: &mut DVector<f64>,
+        hessian: &mut DMatrix<f64>,
+    ) -> Option<()> {
+        let groups = self.groups.len();
+        let m = self.multipliers();
+        let transpose = |x: &[f64]| -> Vec<f64> {
+            let mut t = vec![0.0; x.len()];
+            for (g, row) in x.chunks_exact(k).enumerate() {
+                for (o, v) in row.iter().enumerate() {
+                    t[o * groups + g] = *v;
+                }
+            }
+            t
+        };
+        let row = |o: usize| o * groups..(o + 1) * groups;
+        let c = transpose(offsets);
+        let b = transpose(&self.base);
+        let j: Vec<Vec<f64>> = (0..m).map(|a| transpose(self.column(a))).collect();
+        let mut w: Vec<f64> = b.iter().zip(&c).map(|(b, c)| b + c / eta).collect();
+        let mut top = vec![f64::NEG_INFINITY; groups];
+        for o in 0..k {
+            for (t, e) in top.iter_mut().zip(&w[row(o)]) {
+                *t = t.max(*e);
+            }
+        }
+        if top.iter().any(|t| t.is_nan() || *t == f64::INFINITY) {
+            return None;
+        }
+        // The first atom at the maximum gives the reference offset and its base mass.
+        let mut reference = vec![0.0; groups];
+        let mut top_base = vec![0.0; groups];
+        for o in (0..k).rev() {
+            let r = row(o);
+            for (((rf, tb), t), (e, (cc, bb))) in reference
+                .iter_mut()
+                .zip(top_base.iter_mut())
+                .zip(&top)
+                .zip(w[r.clone()].iter().zip(c[r.clone()].iter().zip(&b[r])))
+            {
+                if *e == *t {
+                    *rf = *cc;
+                    *tb = *bb;
+                }
+            }
+        }
+        // A group without mass (top = −∞) gets weights 0 and is skipped below.
+        let shift: Vec<f64> = top
+            .iter()
+            .map(|t| if t.is_finite() { *t } else { 0.0 })
+            .collect();
+        for o in 0..k {
+            let r = row(o);
+            for (e, s) in w[r].iter_mut().zip(&shift) {
+                *e -= s;
+            }
+        }
+        super::exp_in_place(&mut w);
+        let mut total = vec![0.0; groups];
+        let mut mean_d = vec![0.0; groups];
+        let mut mean_j = vec![vec![0.0; groups]; m];
+        for o in 0..k {
+            let r = row(o);
+            for (((t, md), wv), (cc, rf)) in total
+                .iter_mut()
+                .zip(mean_d.iter_mut())
+                .zip(&w[r.clone()])
+                .zip(c[r.clone()].iter().zip(&reference))
+            {
+                *t += wv;
+                *md += wv * (cc - rf);
+            }
+            for (mj, ja) in mean_j.iter_mut().zip(&j) {
+                for ((x, wv), jv) in mj.iter_mut().zip(&w[r.clone()]).zip(&ja[r.clone()]) {
+                    *x += wv * jv;
+                }
+            }
+        }
+        let inverse: Vec<f64> = total
+            .iter()
+            .map(|t| if *t > 0.0 { 1.0 / t } else { 0.0 })
+            .collect();
+        for (md, inv) in mean_d.iter_mut().zip(&inverse) {
+            *md *= inv;
+        }
+        for mj in &mut mean_j {
+            for (x, inv) in mj.iter_mut().zip(&inverse) {
+                *x *= inv;
+            }
+        }
+        let mut var = vec![0.0; groups];
+        let mut cross = vec![vec![0.0; groups]; m];
+        let mut second = vec![vec![0.0; groups]; m * m];
+        let mut dc = vec![0.0; groups];
+        let mut centred = vec![vec![0.0; groups]; m];
+        for o in 0..k {
+            let r = row(o);
+            let wo = &w[r.clone()];
+            for (((d, cc), rf), md) in dc
+                .iter_mut()
+                .zip(&c[r.clone()])
+                .zip(&reference)
+                .zip(&mean_d)
+            {
+                *d = cc - rf - md;
+            }
+            for ((x, wv), d) in var.iter_mut().zip(wo).zip(&dc) {
+                *x += wv * d * d;
+            }
+            for a in 0..m {
+                for ((x, jv), mj) in centred[a].iter_mut().zip(&j[a][r.clone()]).zip(&mean_j[a]) {
+                    *x = jv - mj;
+                }
+                for (((x, wv), d), ca) in cross[a].iter_mut().zip(wo).zip(&dc).zip(&centred[a]) {
+                    *x += wv * d * ca;
+                }
+            }
+            for a in 0..m {
+                for bb in a..m {
+                    let (ca, cb) = (&centred[a], &centred[bb]);
+                    for (((x, wv), p), q) in second[a * m + bb].iter_mut().zip(wo).zip(ca).zip(cb) {
+                        *x += wv * p * q;
+                    }
+                }
+            }
+        }
+        for (g, group) in self.groups.iter().enumerate() {
+            if total[g] <= 0.0 {
+                continue; // no mass: nothing to contribute
+            }
+            let inv = inverse[g];
+            let lse = top_base[g] + total[g].ln();
+            if !lse.is_finite() {
+                return None;
+            }
+            let pi = group.weight;
+            *value += pi * (reference[g] + eta * (lse - group.log_norm));
+            gradient[0] += pi * (lse - group.log_norm - mean_d[g] / eta);
+            hessian[(0, 0)] += pi * var[g] * inv / (eta * eta * eta);
+            for a in 0..m {
+                gradient[a + 1] += pi * mean_j[a][g];
+                hessian[(0, a + 1)] -= pi * cross[a][g] * inv / (eta * eta);
+                for bb in a..m {
+                    hessian[(a + 1, bb + 1)] += pi * second[a * m + bb][g] * inv / eta;
+                }
+            }
+        }
+        Some(())
     }
 }
 
@@ -548,6 +745,54 @@ mod tests {
                     "hess {i}{j}: {fd} vs {}",
                     e.hessian[(i, j)]
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn many_small_groups_take_the_cross_group_path_with_the_same_result() {
+        // 40 states × 5 options, two multipliers, atoms and one whole group without mass.
+        let (groups, k) = (40, 5);
+        let n = groups * k;
+        let f = |i: usize, a: f64| ((i as f64 * a).sin() * 1e4).fract();
+        let mut base: Vec<f64> = (0..n).map(|i| f(i, 1.3) - 1.0).collect();
+        base[7] = f64::NEG_INFINITY;
+        for b in &mut base[5 * k..6 * k] {
+            *b = f64::NEG_INFINITY;
+        }
+        let reward: Vec<f64> = (0..n).map(|i| 2.0 * f(i, 0.7)).collect();
+        let design: Vec<f64> = (0..2 * n).map(|i| f(i, 2.9)).collect();
+        let mut uniform = DualProblem::single_group(0.3, vec![0.2, -0.1], base, reward, design);
+        uniform.groups = (0..groups)
+            .map(|g| Group {
+                start: g * k,
+                end: (g + 1) * k,
+                weight: 1.0 / groups as f64 + 0.001 * g as f64,
+                log_norm: 0.0,
+            })
+            .collect();
+        assert_eq!(uniform.uniform_small_groups(), Some(k));
+        // An empty trailing group changes nothing but sends the problem down the per-group path.
+        let mut general = uniform.clone();
+        general.groups.push(Group {
+            start: n,
+            end: n,
+            weight: 1.0,
+            log_norm: 0.0,
+        });
+        assert_eq!(general.uniform_small_groups(), None);
+        for (eta, v) in [(0.8, [0.4, -0.3]), (0.05, [1.5, 0.2]), (7.0, [0.0, 0.0])] {
+            let (a, b) = (
+                uniform.evaluate(eta, &v).unwrap(),
+                general.evaluate(eta, &v).unwrap(),
+            );
+            let close = |x: f64, y: f64| (x - y).abs() <= 1e-10 * (1.0 + x.abs());
+            assert!(close(a.value, b.value), "{} vs {}", a.value, b.value);
+            for i in 0..3 {
+                assert!(close(a.gradient[i], b.gradient[i]));
+                for jj in 0..3 {
+                    assert!(close(a.hessian[(i, jj)], b.hessian[(i, jj)]), "h{i}{jj}");
+                }
             }
         }
     }
