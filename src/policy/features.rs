@@ -93,16 +93,18 @@ impl Features {
 mod tests {
     use super::*;
 
+    const ALL: [Features; 5] = [
+        Features::None,
+        Features::Bias,
+        Features::Linear,
+        Features::Affine,
+        Features::Quadratic,
+    ];
+
     #[test]
     fn batch_rows_are_the_single_features() {
         let contexts = DMatrix::from_row_slice(3, 2, &[0.5, -1.0, 2.0, 0.25, 0.0, 3.0]);
-        for f in [
-            Features::None,
-            Features::Bias,
-            Features::Linear,
-            Features::Affine,
-            Features::Quadratic,
-        ] {
+        for f in ALL {
             let m = f.batch(&contexts);
             for i in 0..3 {
                 let row: Vec<f64> = contexts.row(i).iter().copied().collect();
@@ -119,13 +121,7 @@ mod tests {
         assert_eq!(Features::Linear.of(&s), vec![0.5]);
         assert_eq!(Features::Affine.of(&s), vec![1.0, 0.5]);
         assert_eq!(Features::Quadratic.of(&s), vec![1.0, 0.5, 0.25]);
-        for f in [
-            Features::None,
-            Features::Bias,
-            Features::Linear,
-            Features::Affine,
-            Features::Quadratic,
-        ] {
+        for f in ALL {
             assert_eq!(f.of(&[1.0, 2.0]).len(), f.dim(2));
         }
     }
