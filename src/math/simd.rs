@@ -2,8 +2,9 @@
 //! AVX2 for the hot loops.
 //!
 //! Reductions keep sixteen partial sums in a fixed order (four AVX2 registers, so that the adds
-//! do not wait on each other), so they vectorise without changing results between runs. [`dispatch`] runs a closure compiled for AVX2 when the CPU has it; no
-//! fused multiply-add is enabled, so both paths give the same bits (tested).
+//! do not wait on each other), so they vectorise without changing results between runs.
+//! `dispatch` runs a closure compiled for AVX2 when the CPU has it; no fused multiply-add is
+//! enabled, so both paths give the same bits (tested).
 
 /// Runs `f`, compiled for AVX2 where the CPU supports it. Hot loops inside `f` (inlined into
 /// it) then use 256-bit vectors; results are identical either way.

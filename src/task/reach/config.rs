@@ -119,7 +119,7 @@ impl ReachTaskConfig {
         Ok(config)
     }
 
-    /// Checks every value that does not need the URDF (see [`ReachTask::new`] for the rest).
+    /// Checks every value that does not need the URDF (see [`ReachTask::new`](super::ReachTask::new) for the rest).
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] naming the first bad setting.
