@@ -127,15 +127,15 @@ impl HiReps {
         // Active set: first with ξ = 0; keep it if the entropy bound already holds.
         let mut free = vec![true; m + 1];
         free[m] = false;
-        let (mut x, mut outcome) = solve_dual(&problem, &start, &free, &positive, "hireps")?;
-        let grad_xi = problem
-            .evaluate(x[0], &x[1..])
-            .map_or(f64::NAN, |e| e.gradient[m]);
+        let (mut x, mut outcome, gradient) =
+            solve_dual(&problem, &start, &free, &positive, "hireps")?;
+        let grad_xi = gradient[m];
         let mut xi_at_bound = false;
         if grad_xi < -1e-9 {
             let mut start = x.clone();
             start[m] = 0.1 * x[0];
-            let (x2, o2) = solve_dual(&problem, &start, &vec![true; m + 1], &positive, "hireps")?;
+            let (x2, o2, _) =
+                solve_dual(&problem, &start, &vec![true; m + 1], &positive, "hireps")?;
             xi_at_bound = o2.at_bound[m];
             x = x2;
             outcome = o2;

@@ -135,7 +135,7 @@ fn solve(
     // Warm start from an active bound (the non-EM alternations): try ξ > 0 first. A solution
     // with ξ strictly inside its box satisfies the KKT conditions, so the ξ = 0 solve is skipped.
     if start[m] > 0.0 {
-        let (x, outcome) = solve_dual(problem, start, &vec![true; m + 1], &positive, name)?;
+        let (x, outcome, _) = solve_dual(problem, start, &vec![true; m + 1], &positive, name)?;
         if outcome.converged && !outcome.at_bound[m] {
             return Ok(Solved {
                 eta_at_bound: outcome.at_bound[0],
@@ -148,10 +148,8 @@ fn solve(
     let mut first = start.to_vec();
     first[m] = 0.0;
     for raises in 0..=retries {
-        let (x, outcome) = solve_dual(problem, &first, &free, &positive, name)?;
-        let grad_xi = problem
-            .evaluate(x[0], &x[1..])
-            .map_or(f64::NAN, |e| e.gradient[m]);
+        let (x, outcome, gradient) = solve_dual(problem, &first, &free, &positive, name)?;
+        let grad_xi = gradient[m];
         if grad_xi >= -1e-9 * (1.0 + kappa.abs()) {
             check_converged(&outcome, name)?;
             return Ok(Solved {
@@ -163,7 +161,7 @@ fn solve(
         }
         let mut with_xi = x.clone();
         with_xi[m] = if start[m] > 0.0 { start[m] } else { 0.1 * x[0] };
-        let (x2, outcome) = solve_dual(problem, &with_xi, &vec![true; m + 1], &positive, name)?;
+        let (x2, outcome, _) = solve_dual(problem, &with_xi, &vec![true; m + 1], &positive, name)?;
         if outcome.converged && !outcome.at_bound[m] {
             return Ok(Solved {
                 eta_at_bound: outcome.at_bound[0],

@@ -113,7 +113,7 @@ impl Reps {
         start[0] = 1.0;
         let mut positive = vec![false; 1 + db];
         positive[0] = true;
-        let (x, outcome) = solve_dual(&problem, &start, &vec![true; 1 + db], &positive, "reps")?;
+        let (x, outcome, _) = solve_dual(&problem, &start, &vec![true; 1 + db], &positive, "reps")?;
         if !outcome.converged && outcome.gradient_norm > super::solve::ACCEPTABLE_GRADIENT {
             return Err(Error::DualFailed {
                 dual: "reps".into(),

@@ -79,17 +79,30 @@ impl DualProblem {
     ) -> Self {
         let n = base.len();
         let m = linear.len();
-        debug_assert!(
-            design.is_empty() || design.len() == n * m,
-            "design must be atoms × multipliers"
-        );
-        debug_assert!(reward.iter().chain(&design).all(|v| v.is_finite()));
+        debug_assert_eq!(design.len(), n * m, "design must be atoms × multipliers");
         let mut columns = vec![0.0; n * m];
         for (k, row) in design.chunks_exact(m.max(1)).enumerate().take(n) {
             for (a, v) in row.iter().enumerate().take(m) {
                 columns[a * n + k] = *v;
             }
         }
+        Self::single_group_columns(epsilon, linear, base, reward, columns)
+    }
+
+    /// The same problem with J given column by column (`columns[a·atoms + k]`), as the hot
+    /// builders produce it.
+    #[must_use]
+    pub fn single_group_columns(
+        epsilon: f64,
+        linear: Vec<f64>,
+        base: Vec<f64>,
+        reward: Vec<f64>,
+        columns: Vec<f64>,
+    ) -> Self {
+        let n = base.len();
+        let m = linear.len();
+        debug_assert_eq!(columns.len(), n * m, "design must be atoms × multipliers");
+        debug_assert!(reward.iter().chain(&columns).all(|v| v.is_finite()));
         Self {
             epsilon,
             ridge: vec![0.0; m],
@@ -104,22 +117,6 @@ impl DualProblem {
                 log_norm: (n as f64).ln(),
             }],
         }
-    }
-
-    /// The same problem with J given column by column (`columns[a·atoms + k]`), as the hot
-    /// builders produce it.
-    #[must_use]
-    pub fn single_group_columns(
-        epsilon: f64,
-        linear: Vec<f64>,
-        base: Vec<f64>,
-        reward: Vec<f64>,
-        columns: Vec<f64>,
-    ) -> Self {
-        let mut problem = Self::single_group(epsilon, linear, base, reward, Vec::new());
-        debug_assert_eq!(columns.len(), problem.atoms() * problem.multipliers());
-        problem.columns = columns;
-        problem
     }
 
     /// Number of multipliers besides η.
@@ -219,7 +216,6 @@ impl DualProblem {
     #[inline(always)]
     fn evaluate_inner(&self, eta: f64, v: &[f64]) -> Option<DualEvaluation> {
         let m = self.multipliers();
-        let n = self.atoms();
         let dim = m + 1;
         let mut value = eta * self.epsilon;
         let mut gradient = DVector::zeros(dim);
@@ -240,17 +236,32 @@ impl DualProblem {
                 &mut gradient,
                 &mut hessian,
             )?;
-            for a in 0..dim {
-                for b in 0..a {
-                    hessian[(a, b)] = hessian[(b, a)];
-                }
-            }
-            return value.is_finite().then_some(DualEvaluation {
-                value,
-                gradient,
-                hessian,
-            });
+        } else {
+            self.accumulate_groups(eta, &offsets, &mut value, &mut gradient, &mut hessian)?;
         }
+        for a in 0..dim {
+            for b in 0..a {
+                hessian[(a, b)] = hessian[(b, a)];
+            }
+        }
+        value.is_finite().then_some(DualEvaluation {
+            value,
+            gradient,
+            hessian,
+        })
+    }
+
+    /// Adds every group's term to the value, gradient and (upper) Hessian, group by group.
+    #[inline(always)]
+    fn accumulate_groups(
+        &self,
+        eta: f64,
+        offsets: &[f64],
+        value: &mut f64,
+        gradient: &mut DVector<f64>,
+        hessian: &mut DMatrix<f64>,
+    ) -> Option<()> {
+        let m = self.multipliers();
         // Per group, offsets are taken relative to the atom with the largest exponent and the
         // moments are centred (two passes): near convergence η is often 1e-7 of the reward
         // scale, and raw second moments would cancel to zero. Every pass runs down contiguous
@@ -262,9 +273,11 @@ impl DualProblem {
             .max()
             .unwrap_or(0);
         let mut weight = vec![0.0; longest];
-        let mut gap = vec![0.0; longest];
-        let mut weighted_gap = vec![0.0; longest];
-        let mut centred = vec![0.0; longest * m];
+        // Scratch of the general passes (more than four multipliers) only.
+        let general = if m > 4 { longest } else { 0 };
+        let mut gap = vec![0.0; general];
+        let mut weighted_gap = vec![0.0; general];
+        let mut centred = vec![0.0; general * m];
         let mut mean_j = vec![0.0; m];
         let mut cov_cj = vec![0.0; m];
         let mut cov_jj = vec![0.0; m * m];
@@ -374,7 +387,7 @@ impl DualProblem {
             }
             let pi = g.weight;
             // η·LSE(m + c/η) = c_ref + η·LSE(m + (c − c_ref)/η).
-            value += pi * (reference + eta * (lse - g.log_norm));
+            *value += pi * (reference + eta * (lse - g.log_norm));
             gradient[0] += pi * (lse - g.log_norm - mean_d / eta);
             hessian[(0, 0)] += pi * var_c / (eta * eta * eta);
             for a in 0..m {
@@ -385,17 +398,7 @@ impl DualProblem {
                 }
             }
         }
-        for a in 0..dim {
-            for b in 0..a {
-                hessian[(a, b)] = hessian[(b, a)];
-            }
-        }
-        debug_assert_eq!(offsets.len(), n);
-        value.is_finite().then_some(DualEvaluation {
-            value,
-            gradient,
-            hessian,
-        })
+        Some(())
     }
 }
 
@@ -793,6 +796,35 @@ mod tests {
                 for jj in 0..3 {
                     assert!(close(a.hessian[(i, jj)], b.hessian[(i, jj)]), "h{i}{jj}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn more_than_four_multipliers_take_the_general_passes_correctly() {
+        let (n, m) = (9, 5);
+        let f = |i: usize, a: f64| ((i as f64 * a).sin() * 1e4).fract();
+        let base: Vec<f64> = (0..n).map(|i| f(i, 0.9) - 0.5).collect();
+        let reward: Vec<f64> = (0..n).map(|i| f(i, 1.7)).collect();
+        let design: Vec<f64> = (0..n * m).map(|i| f(i, 2.3)).collect();
+        let p =
+            DualProblem::single_group(0.3, vec![0.1, -0.2, 0.05, 0.3, -0.1], base, reward, design);
+        let x = [0.7, 0.2, -0.1, 0.3, 0.05, -0.4];
+        let eval = |x: &[f64]| p.evaluate(x[0], &x[1..]).unwrap();
+        let e = eval(&x);
+        let h = 1e-6;
+        for i in 0..=m {
+            let (mut xp, mut xm) = (x, x);
+            xp[i] += h;
+            xm[i] -= h;
+            let (fp, fm) = (eval(&xp), eval(&xm));
+            assert!(
+                ((fp.value - fm.value) / (2.0 * h) - e.gradient[i]).abs() < 1e-7,
+                "g{i}"
+            );
+            for j in 0..=m {
+                let fd = (fp.gradient[j] - fm.gradient[j]) / (2.0 * h);
+                assert!((fd - e.hessian[(i, j)]).abs() < 1e-6, "h{i}{j}");
             }
         }
     }
