@@ -142,13 +142,17 @@ impl PreparedBatch {
         let d2 = gating_features.ncols();
         let bias = usize::from(policy.gating_features.has_bias());
         let log_gating = policy.gating.log_probabilities_batch(&gating_features);
-        // log q(o|s,a) ∝ log q(o|s) + log q(a|s,o), normalised per sample in log space. With one
-        // option it is 0 whatever the densities: they are not computed.
-        let mut log_responsibilities = log_gating.clone();
-        if k > 1 {
+        // log q(o|s,a) ∝ log q(o|s) + log q(a|s,o), normalised per sample in log space, and
+        // log q(o) = log mean_i q(o|sᵢ,aᵢ). With one option q(o|s,a) = q(o) = 1 whatever the
+        // densities, so none of them is computed.
+        let (log_responsibilities, responsibilities, log_priors) = if k > 1 {
+            let mut log_responsibilities = log_gating.clone();
             for (o, option) in policy.options.iter().enumerate() {
                 let dens = option.log_densities(&option_features, &batch.actions);
-                for (v, d) in log_responsibilities.column_mut(o).iter_mut().zip(dens) {
+                for (v, d) in log_responsibilities.as_mut_slice()[o * n..(o + 1) * n]
+                    .iter_mut()
+                    .zip(dens)
+                {
                     *v += d;
                 }
             }
@@ -156,31 +160,28 @@ impl PreparedBatch {
                 &mut log_responsibilities,
                 crate::policy::LOG_PROBABILITY_FLOOR,
             );
-        } else {
-            log_responsibilities.as_mut_slice().fill(0.0);
-        }
-        let mut responsibilities = log_responsibilities.clone();
-        if k > 1 {
+            let mut responsibilities = log_responsibilities.clone();
             crate::math::simd::dispatch(
                 #[inline(always)]
                 || crate::math::exp_in_place(responsibilities.as_mut_slice()),
             );
+            let log_priors = log_responsibilities
+                .column_iter()
+                .map(|c| log_sum_exp(c.as_slice()) - (n as f64).ln())
+                .collect();
+            (log_responsibilities, responsibilities, log_priors)
         } else {
-            responsibilities.as_mut_slice().fill(1.0);
-        }
+            (
+                DMatrix::zeros(n, 1),
+                DMatrix::from_element(n, 1, 1.0),
+                vec![0.0],
+            )
+        };
         let observed_entropy =
             -crate::math::simd::dot(responsibilities.as_slice(), log_responsibilities.as_slice())
                 / n as f64;
         let baseline_features =
             DMatrix::from_column_slice(n, d2 - bias, &gating_features.as_slice()[bias * n..d2 * n]);
-        let log_priors = if k > 1 {
-            log_responsibilities
-                .column_iter()
-                .map(|c| log_sum_exp(c.as_slice()) - (n as f64).ln())
-                .collect()
-        } else {
-            vec![0.0]
-        };
         Ok(Self {
             n,
             k,

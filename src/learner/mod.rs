@@ -194,13 +194,6 @@ pub(crate) fn check_positive(name: &'static str, value: f64) -> Result<()> {
 /// E_s KL(new(o, a|s) ‖ old(o, a|s)) = E_s [KL(π_new(o|s) ‖ π_old(o|s)) + Σ_o π_new(o|s) KL(π_new(a|s,o) ‖ π_old(a|s,o))].
 #[must_use]
 pub fn policy_kl(new: &MixedOptions, old: &MixedOptions, prepared: &PreparedBatch) -> f64 {
-    if new.options.len() == 1 {
-        // One option: π(o|s) = 1 before and after, only the option's KL remains.
-        let kl = new.options[0]
-            .kl_terms(&old.options[0])
-            .at_batch(&prepared.option_features);
-        return crate::math::simd::sum(&kl) / prepared.n as f64;
-    }
     let new_log = new
         .gating
         .log_probabilities_batch(&prepared.gating_features);
@@ -213,9 +206,14 @@ pub fn policy_kl(new: &MixedOptions, old: &MixedOptions, prepared: &PreparedBatc
     for (o, (n, old)) in new.options.iter().zip(&old.options).enumerate() {
         let option_kl = n.kl_terms(old).at_batch(&prepared.option_features);
         // A floored log-probability has p = 0, so the term vanishes without a special case.
-        for (i, kl) in option_kl.iter().enumerate() {
-            let log_new = new_log[(i, o)];
-            total += probability[(i, o)] * (log_new - prepared.log_gating[(i, o)] + kl);
+        let rows = o * prepared.n..(o + 1) * prepared.n;
+        for (((kl, p), log_new), log_old) in option_kl
+            .iter()
+            .zip(&probability.as_slice()[rows.clone()])
+            .zip(&new_log.as_slice()[rows.clone()])
+            .zip(&prepared.log_gating.as_slice()[rows])
+        {
+            total += p * (log_new - log_old + kl);
         }
     }
     total / prepared.n as f64

@@ -50,6 +50,10 @@ impl SoftmaxGating {
     /// log π(o|sᵢ) for every row of `features` (N × d₂): an N × K matrix.
     #[must_use]
     pub fn log_probabilities_batch(&self, features: &DMatrix<f64>) -> DMatrix<f64> {
+        if self.options() == 1 {
+            // π(o|s) = 1: no scores to compute.
+            return DMatrix::zeros(features.nrows(), 1);
+        }
         let mut scores = features * self.parameters.transpose();
         crate::math::log_normalise_rows(&mut scores, LOG_PROBABILITY_FLOOR);
         scores
