@@ -11,6 +11,11 @@ use versatile::robot::{
     make_simulator, ArmSimulator, Backend, JointReference, PlanarChain, RapierArm, SimConfig,
 };
 
+// Measure with the allocator of the binaries (see src/main.rs).
+#[cfg(feature = "mimalloc")]
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 const STEPS: usize = 100;
 const DT: f64 = 0.01;
 

@@ -12,6 +12,11 @@ use rand_chacha::ChaCha8Rng;
 use versatile::learner::{Algorithm, Batch, Learner};
 use versatile::policy::{Features, LinearGaussian, MixedOptions};
 
+// Measure with the allocator of the binaries (see src/main.rs).
+#[cfg(feature = "mimalloc")]
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 const ACTIONS: usize = 15;
 const SAMPLES: usize = 1000;
 

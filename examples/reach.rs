@@ -26,6 +26,12 @@ use versatile::robot::Backend;
 use versatile::task::{ReachTask, ReachTaskConfig, Task};
 use versatile::Result;
 
+// rapier allocates and frees small buffers on every step; mimalloc serves them faster than
+// glibc's malloc (feature `mimalloc`, on by default; results are the same bits either way).
+#[cfg(feature = "mimalloc")]
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(about = "LHiREPS on the planar reaching task (thesis §5.2)")]
 struct Args {

@@ -11,6 +11,12 @@ use versatile::robot::{describe, fk_json, simulate_csv, Backend, PlanarChain};
 use versatile::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig};
 use versatile::{Error, Result};
 
+// rapier allocates and frees small buffers on every step; mimalloc serves them faster than
+// glibc's malloc (feature `mimalloc`, on by default; results are the same bits either way).
+#[cfg(feature = "mimalloc")]
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(
     name = "versatile",
