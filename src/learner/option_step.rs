@@ -19,9 +19,9 @@
 use serde::Serialize;
 
 use super::non_em::{zeta_and_hat_update, Hat, OptionContext, Zeta};
-use super::solve::solve_dual;
+use super::solve::{solve_dual, solve_dual_with};
 use super::{LHiRepsConfig, LHiRepsVariant, PreparedBatch};
-use crate::math::{log_sum_exp, simd, DualProblem};
+use crate::math::{log_sum_exp, simd, DualProblem, NewtonOptions, NewtonOutcome};
 use crate::{Error, Result};
 
 /// What one option's dual did.
@@ -135,7 +135,7 @@ fn solve(
     // Warm start from an active bound (the non-EM alternations): try ξ > 0 first. A solution
     // with ξ strictly inside its box satisfies the KKT conditions, so the ξ = 0 solve is skipped.
     if start[m] > 0.0 {
-        let (x, outcome, _) = solve_dual(problem, start, &vec![true; m + 1], &positive, name)?;
+        let (x, outcome, _) = solve_with_xi(problem, start, &positive, name)?;
         if outcome.converged && !outcome.at_bound[m] {
             return Ok(Solved {
                 eta_at_bound: outcome.at_bound[0],
@@ -161,7 +161,7 @@ fn solve(
         }
         let mut with_xi = x.clone();
         with_xi[m] = if start[m] > 0.0 { start[m] } else { 0.1 * x[0] };
-        let (x2, outcome, _) = solve_dual(problem, &with_xi, &vec![true; m + 1], &positive, name)?;
+        let (x2, outcome, _) = solve_with_xi(problem, &with_xi, &positive, name)?;
         if outcome.converged && !outcome.at_bound[m] {
             return Ok(Solved {
                 eta_at_bound: outcome.at_bound[0],
@@ -182,6 +182,28 @@ fn solve(
             "the entropy bound could not be met after raising κ {retries} times (κ = {kappa:.4})"
         ),
     })
+}
+
+/// The solve with ξ free. A ξ that reaches its box means the entropy bound cannot be met
+/// within the KL bound: the caller then raises κ, so the solver stops there.
+fn solve_with_xi(
+    problem: &DualProblem,
+    start: &[f64],
+    positive: &[bool],
+    name: &str,
+) -> Result<(Vec<f64>, NewtonOutcome, Vec<f64>)> {
+    let options = NewtonOptions {
+        stop_at_upper_bound: true,
+        ..NewtonOptions::default()
+    };
+    solve_dual_with(
+        problem,
+        start,
+        &vec![true; start.len()],
+        positive,
+        name,
+        options,
+    )
 }
 
 fn check_converged(outcome: &crate::math::NewtonOutcome, name: &str) -> Result<()> {
@@ -240,8 +262,6 @@ pub(crate) fn option_step(
     }
     let name = format!("lhireps option {j}");
     let m = prepared.baseline_features.ncols() + 1;
-    let mut start = vec![0.0; m + 1];
-    start[0] = 1.0;
     let mut kappa_used = kappa;
     let context = OptionContext::new(prepared, j);
     let mut hat = context.initial_hat();
@@ -254,6 +274,8 @@ pub(crate) fn option_step(
         &hat,
         None,
     );
+    let mut start = vec![0.0; m + 1];
+    start[0] = problem.initial_eta(&start[1..]);
     let mut solved = solve(
         &mut problem,
         &start,

@@ -21,6 +21,25 @@ pub(crate) fn solve_dual(
     positive: &[bool],
     name: &str,
 ) -> Result<(Vec<f64>, NewtonOutcome, Vec<f64>)> {
+    solve_dual_with(
+        problem,
+        start,
+        free,
+        positive,
+        name,
+        NewtonOptions::default(),
+    )
+}
+
+/// [`solve_dual`] with explicit solver options.
+pub(crate) fn solve_dual_with(
+    problem: &DualProblem,
+    start: &[f64],
+    free: &[bool],
+    positive: &[bool],
+    name: &str,
+    options: NewtonOptions,
+) -> Result<(Vec<f64>, NewtonOutcome, Vec<f64>)> {
     let idx: Vec<usize> = (0..start.len()).filter(|&i| free[i]).collect();
     let mut full = start.to_vec();
     let x0: Vec<f64> = idx.iter().map(|&i| start[i]).collect();
@@ -40,7 +59,7 @@ pub(crate) fn solve_dual(
         },
         &x0,
         &pos,
-        NewtonOptions::default(),
+        options,
     )
     .ok_or_else(|| Error::DualFailed {
         dual: name.to_string(),

@@ -153,6 +153,40 @@ impl DualProblem {
         out
     }
 
+    /// A starting η for a solve at multipliers `v`: `σ / √(2ε)`, the η at which tilting a
+    /// Gaussian reward distribution by `exp(c/η)` realises KL = ε, with σ² the base-weighted
+    /// variance of the offsets `c = r + J v` (each group's, averaged with the weights π_g).
+    /// 1 when the offsets do not vary. An option that owns a narrow slice of the rewards has an
+    /// η far below 1: starting there saves the Newton solver its unit steps in log η.
+    #[must_use]
+    pub fn initial_eta(&self, v: &[f64]) -> f64 {
+        let offsets = self.offsets(v);
+        let mut variance = 0.0;
+        for g in &self.groups {
+            let base = &self.base[g.start..g.end];
+            let top = base.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            if top == f64::NEG_INFINITY {
+                continue;
+            }
+            let mass: Vec<f64> = base.iter().map(|m| super::exp(m - top)).collect();
+            let c = &offsets[g.start..g.end];
+            let total = simd::sum(&mass);
+            let mean = simd::dot(&mass, c) / total;
+            let spread: f64 = mass
+                .iter()
+                .zip(c)
+                .map(|(w, x)| w * (x - mean) * (x - mean))
+                .sum();
+            variance += g.weight * spread / total;
+        }
+        let eta = variance.sqrt() / (2.0 * self.epsilon).sqrt();
+        if eta.is_finite() && eta > 0.0 {
+            eta.clamp(1e-12, 1e12)
+        } else {
+            1.0
+        }
+    }
+
     /// The normalised weights `w_k` at (η, v), each group summing to one (or to zero when the
     /// group has no mass).
     #[must_use]
@@ -852,5 +886,64 @@ mod tests {
         let e = p.evaluate(0.8, &v).unwrap();
         let w = p.weights(0.8, &v);
         assert!((e.gradient[0] - (p.epsilon - p.realised_kl(&w))).abs() < 1e-12);
+    }
+
+    #[test]
+    fn initial_eta_is_the_gaussian_tilt_of_the_weighted_spread() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let sigma = 0.1;
+        let n = 20_000;
+        // The first half has spread σ; the second half, wider, has no base mass and must not count.
+        let narrow = Normal::new(1.0, sigma).unwrap();
+        let wide = Normal::new(0.0, 5.0).unwrap();
+        let reward: Vec<f64> = (0..n)
+            .map(|i| {
+                if i < n / 2 {
+                    narrow.sample(&mut rng)
+                } else {
+                    wide.sample(&mut rng)
+                }
+            })
+            .collect();
+        // Base masses of mean one, as the learners build them.
+        let base: Vec<f64> = (0..n)
+            .map(|i| {
+                if i < n / 2 {
+                    2f64.ln()
+                } else {
+                    f64::NEG_INFINITY
+                }
+            })
+            .collect();
+        let epsilon = 0.05;
+        let p = DualProblem::single_group(epsilon, vec![], base, reward, vec![]);
+        let expected = sigma / (2.0 * epsilon).sqrt();
+        let start = p.initial_eta(&[]);
+        assert!(
+            (start / expected - 1.0).abs() < 0.03,
+            "{start} vs {expected}"
+        );
+        // For Gaussian rewards the start is close to the dual's minimiser.
+        let solved = crate::math::minimize(
+            |x| {
+                let e = p.evaluate(x[0], &[])?;
+                Some((e.value, e.gradient, e.hessian))
+            },
+            &[start],
+            &[true],
+            crate::math::NewtonOptions::default(),
+        )
+        .unwrap();
+        assert!(solved.converged);
+        assert!(
+            (solved.x[0] / start - 1.0).abs() < 0.15,
+            "{:?} vs {start}",
+            solved.x
+        );
+        // Offsets that do not vary give the neutral start.
+        let flat = DualProblem::single_group(0.5, vec![], vec![0.0; 4], vec![2.0; 4], vec![]);
+        assert_eq!(flat.initial_eta(&[]), 1.0);
     }
 }

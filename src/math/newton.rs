@@ -6,6 +6,9 @@
 
 use nalgebra::{DMatrix, DVector};
 
+/// How many e-folds a positive variable falls between two tries of the bottom of its box.
+const JUMP_EVERY: f64 = 7.0;
+
 /// Solver settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NewtonOptions {
@@ -15,6 +18,10 @@ pub struct NewtonOptions {
     pub gradient_tolerance: f64,
     /// Box for log-coordinates: a positive variable stays in `[exp(lo), exp(hi)]`.
     pub log_bounds: (f64, f64),
+    /// Stop, unconverged, as soon as a positive variable reaches the top of its box: for a
+    /// caller that rejects such a solution anyway (a multiplier running to infinity means its
+    /// constraint cannot be met), the iterations that would settle the others are wasted.
+    pub stop_at_upper_bound: bool,
 }
 
 impl Default for NewtonOptions {
@@ -23,6 +30,7 @@ impl Default for NewtonOptions {
             max_iterations: 200,
             gradient_tolerance: 1e-10,
             log_bounds: (-40.0, 40.0),
+            stop_at_upper_bound: false,
         }
     }
 }
@@ -93,6 +101,8 @@ where
         .collect();
     let (mut f, mut g, mut h) = eval_u(&u)?;
     let mut damping = 0.0_f64;
+    // Per positive variable: the log-coordinate below which the next jump to the box is tried.
+    let mut jump_below = vec![-JUMP_EVERY; n];
     let mut iterations = 0;
     let mut converged = false;
     let at_box = |u: &[f64], i: usize| positive[i] && (u[i] <= lo + 1e-12 || u[i] >= hi - 1e-12);
@@ -143,14 +153,41 @@ where
         if slope >= 0.0 {
             break;
         }
-        // Newton decrement small enough: converged to machine precision.
-        if -slope < 1e-24 * (1.0 + f.abs()) {
+        // Newton decrement small enough: the predicted decrease is four orders of magnitude
+        // below f's rounding, so no step can be verified any more (a variable settling near
+        // zero, where x·∂f/∂x is below that rounding, would otherwise stall to the cap).
+        if -slope < 1e-20 * (1.0 + f.abs()) {
             converged = true;
             break;
         }
         let mut t = 1.0;
         let mut accepted = None;
+        // A positive variable walking to zero where f is nearly linear in it: its log-coordinate
+        // Newton step is about −1, one e-fold per iteration, and once x·∂f/∂x is below f's
+        // rounding the line search can no longer resolve the steps. Try the bottom of the box:
+        // it is taken only if f is no larger there and the gradient still points out of the
+        // box, i.e. the minimiser is at x = 0 (f is convex in the natural coordinates).
+        for i in 0..n {
+            if !(positive[i] && u[i] < jump_below[i] && u[i] > lo && d[i] < -0.5 && g[i] > 0.0) {
+                continue;
+            }
+            jump_below[i] = u[i] - JUMP_EVERY;
+            let mut trial = u.clone();
+            trial[i] = lo;
+            if let Some((ft, gt, ht)) = eval_u(&trial) {
+                if ft <= f && gt[i] > 0.0 {
+                    accepted = Some((trial, ft, gt, ht));
+                    break;
+                }
+            }
+        }
+        // Backtrack until the step is below what u can resolve.
+        let longest = d.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+        let scale = u.iter().fold(1.0_f64, |a, v| a.max(v.abs()));
         for _ in 0..60 {
+            if accepted.is_some() || t * longest < 1e-15 * scale {
+                break;
+            }
             let trial: Vec<f64> = (0..n)
                 .map(|i| {
                     let v = u[i] + t * d[i];
@@ -184,6 +221,10 @@ where
                 g = gt;
                 h = ht;
                 damping = if t == 1.0 { damping * 0.1 } else { damping };
+                if options.stop_at_upper_bound && (0..n).any(|i| positive[i] && u[i] >= hi - 1e-12)
+                {
+                    break;
+                }
                 if stalled && free_norm(&u, &g) <= options.gradient_tolerance.sqrt() {
                     converged = true;
                     break;
@@ -245,5 +286,71 @@ mod tests {
         .unwrap();
         assert!(out.at_bound[0]);
         assert!(out.x[0] < 1e-15);
+    }
+
+    /// f = c + s·x with s > 0 and x > 0: the minimiser is x = 0. Newton in log x steps one
+    /// e-fold per iteration; the jump to the bottom of the box ends the walk.
+    #[test]
+    fn a_minimiser_at_zero_is_reached_without_walking_there() {
+        let out = minimize(
+            |x| {
+                Some((
+                    0.7 + 1e-3 * x[0],
+                    DVector::from_vec(vec![1e-3]),
+                    DMatrix::zeros(1, 1),
+                ))
+            },
+            &[1.0],
+            &[true],
+            NewtonOptions::default(),
+        )
+        .unwrap();
+        assert!(out.converged && out.at_bound[0]);
+        assert!(out.iterations <= 10, "{} iterations", out.iterations);
+    }
+
+    /// A minimiser at x ≈ 1e-13 on top of f ≈ 0.7: x·∂f/∂x is far below f's rounding long
+    /// before the gradient tolerance is met, and the solve must stop instead of stalling.
+    #[test]
+    fn a_minimiser_below_the_resolution_of_f_ends_the_solve() {
+        let target = 1e-13;
+        let out = minimize(
+            |x| {
+                let r = x[0] - target;
+                Some((
+                    0.7 + 1e-3 * (r + 1e-3 * r * r / target),
+                    DVector::from_vec(vec![1e-3 * (1.0 + 2e-3 * r / target)]),
+                    DMatrix::from_element(1, 1, 2e-6 / target),
+                ))
+            },
+            &[1.0],
+            &[true],
+            NewtonOptions::default(),
+        )
+        .unwrap();
+        assert!(out.converged, "{out:?}");
+        assert!(out.iterations <= 60, "{} iterations", out.iterations);
+        assert!(out.x[0] < 1e-11);
+    }
+
+    /// f = −x₀ for x₀ > 0 is unbounded below: with `stop_at_upper_bound` the solve ends as soon
+    /// as x₀ reaches its box, unconverged and marked at the bound.
+    #[test]
+    fn stops_at_the_upper_bound_when_asked() {
+        // x₁ alone would settle at 2.
+        let objective = |x: &[f64]| {
+            Some((
+                -x[0] + (x[1] - 2.0).powi(2),
+                DVector::from_vec(vec![-1.0, 2.0 * (x[1] - 2.0)]),
+                DMatrix::from_diagonal(&DVector::from_vec(vec![0.0, 2.0])),
+            ))
+        };
+        let options = NewtonOptions {
+            stop_at_upper_bound: true,
+            ..NewtonOptions::default()
+        };
+        let out = minimize(objective, &[1.0, 1.0], &[true, false], options).unwrap();
+        assert!(!out.converged && out.at_bound[0]);
+        assert!(out.iterations < NewtonOptions::default().max_iterations);
     }
 }
