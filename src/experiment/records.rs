@@ -19,7 +19,8 @@ pub struct MetricsRow {
     /// Iteration index (0 = the initial policy's samples).
     pub iteration: usize,
     /// Normalised mean reward of the best option (highest mean reward in the last iteration),
-    /// traced back over all iterations.
+    /// traced back over all iterations; NaN in an iteration where that option drew no samples
+    /// (a HiREPS option that died and later came back).
     pub best_option_reward: f64,
     /// Options with p(o) > 1e-10, p(o) averaged over the batch's states.
     pub active_options: usize,
