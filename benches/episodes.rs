@@ -1,14 +1,16 @@
 //! 100-step PD + feedforward episodes of the 3-link arm per second, for both backends, and the
 //! share of a rapier episode spent inside `PhysicsPipeline::step`.
 //!
-//! Targets (FACTS.md, one core): rapier ≥ 2,500 episodes/s, analytic ≥ 50,000 episodes/s.
+//! Targets (FACTS.md, one core): rapier ≥ 2,500 episodes/s, analytic ≥ 50,000 episodes/s; the
+//! analytic dynamics alone against FACTS.md's hand-written analytic simulator, 85,000 episodes/s.
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use versatile::robot::{
-    make_simulator, ArmSimulator, Backend, JointReference, PlanarChain, RapierArm, SimConfig,
+    make_simulator, ArmSimulator, Backend, ChainDynamics, JointReference, PlanarChain, RapierArm,
+    SimConfig,
 };
 
 // Measure with the allocator of the binaries (see src/main.rs).
@@ -76,6 +78,33 @@ fn episodes(c: &mut Criterion) {
             b.iter(|| black_box(episode(sim.as_mut(), black_box(&reference))));
         });
     }
+    // The analytic dynamics alone, as FACTS.md's "hand-written analytic planar dynamics" figure
+    // (85,000 episodes/s) measures it: the reference's inverse-dynamics torques replayed open
+    // loop through semi-implicit Euler, without the tracking controller (no feedforward pass per
+    // step, no implicit PD solve, no limits).
+    let mut dynamics = ChainDynamics::new(&chain);
+    let gravity = chain.gravity_in_plane([0.0, 0.0, 0.0]);
+    let torques: Vec<[f64; 3]> = reference
+        .iter()
+        .map(|r| {
+            let mut tau = [0.0; 3];
+            dynamics
+                .inverse_dynamics(&r[0], &r[1], &r[2], gravity, &mut tau)
+                .expect("inverse dynamics");
+            tau
+        })
+        .collect();
+    group.bench_function("analytic-dynamics-only", |b| {
+        b.iter(|| {
+            let (mut q, mut qd) = (reference[0][0], [0.0; 3]);
+            for tau in black_box(&torques) {
+                dynamics
+                    .step_semi_implicit(&mut q, &mut qd, tau, gravity, DT)
+                    .expect("step");
+            }
+            black_box(q[0])
+        });
+    });
     group.finish();
 }
 
