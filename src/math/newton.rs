@@ -309,18 +309,20 @@ mod tests {
         assert!(out.iterations <= 10, "{} iterations", out.iterations);
     }
 
-    /// A minimiser at x ≈ 1e-13 on top of f ≈ 0.7: x·∂f/∂x is far below f's rounding long
-    /// before the gradient tolerance is met, and the solve must stop instead of stalling.
+    /// f = 0.7 + s (x − x* ln x), convex with its minimiser at x* = 1e-13: near it f varies by
+    /// about s·x* ≈ 1e-16, below its own rounding, so the line search cannot verify the last
+    /// steps. The bottom of the box is no answer (the gradient there points inwards): the solve
+    /// must still end within 1 % of x* (the decrement stops it once f cannot see the rest), off
+    /// the box, well before the iteration cap.
     #[test]
-    fn a_minimiser_below_the_resolution_of_f_ends_the_solve() {
-        let target = 1e-13;
+    fn a_minimiser_below_the_resolution_of_f_is_found() {
+        let (target, s) = (1e-13, 1e-3);
         let out = minimize(
             |x| {
-                let r = x[0] - target;
                 Some((
-                    0.7 + 1e-3 * (r + 1e-3 * r * r / target),
-                    DVector::from_vec(vec![1e-3 * (1.0 + 2e-3 * r / target)]),
-                    DMatrix::from_element(1, 1, 2e-6 / target),
+                    0.7 + s * (x[0] - target * x[0].ln()),
+                    DVector::from_vec(vec![s * (1.0 - target / x[0])]),
+                    DMatrix::from_element(1, 1, s * target / (x[0] * x[0])),
                 ))
             },
             &[1.0],
@@ -330,7 +332,8 @@ mod tests {
         .unwrap();
         assert!(out.converged, "{out:?}");
         assert!(out.iterations <= 60, "{} iterations", out.iterations);
-        assert!(out.x[0] < 1e-11);
+        assert!((out.x[0] / target - 1.0).abs() < 1e-2, "{:?}", out.x);
+        assert!(!out.at_bound[0]);
     }
 
     /// f = −x₀ for x₀ > 0 is unbounded below: with `stop_at_upper_bound` the solve ends as soon
