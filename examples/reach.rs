@@ -10,20 +10,19 @@
 //! policy `policy.json` and `arm.svg`: the start poses for a few contexts, each live option's mean
 //! tip trajectory at those contexts in its own colour, and the reaching points.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Mutex;
 use std::time::Instant;
 
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
-use nalgebra::DVector;
-use versatile::experiment::plot::{Color, Legend, MarkerShape, Markers, Polyline, TrajectoryPlot};
 use versatile::experiment::records::{to_json, write_atomic};
-use versatile::experiment::{run_experiment, MetricsRow, Observer, OptionRow, Output, RunConfig};
+use versatile::experiment::{
+    run_experiment, write_arm_figure, MetricsRow, Observer, OptionRow, Output, RunConfig,
+};
 use versatile::learner::Algorithm;
-use versatile::policy::MixedOptions;
 use versatile::robot::Backend;
-use versatile::task::{ReachTask, ReachTaskConfig, Task};
+use versatile::task::{ReachTask, ReachTaskConfig};
 use versatile::Result;
 
 // rapier allocates and frees small buffers on every step; mimalloc serves them faster than
@@ -59,8 +58,9 @@ struct Args {
     /// Master seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Results directory.
-    #[arg(long, default_value = "results/reach")]
+    /// Results directory (not the `versatile reach` command's `results/reach`, so that the two
+    /// never mix their files).
+    #[arg(long, default_value = "results/reach-example")]
     out: PathBuf,
 }
 
@@ -68,6 +68,9 @@ struct Args {
 struct Progress {
     bar: ProgressBar,
     best: Mutex<f64>,
+    /// The bound the sample weights' KL is held to (the KL between the new and the old
+    /// parametric policy is the weighted fit's, which no bound constrains).
+    epsilon: f64,
 }
 
 impl Observer for Progress {
@@ -85,8 +88,16 @@ impl Observer for Progress {
     fn iteration(&self, row: &MetricsRow) {
         let best = self.best.lock().map_or(f64::NAN, |b| *b);
         let line = format!(
-            "trial {:>2} iter {:>3}  best option {:>10.1}  active {:>2}  mean {:>10.1}  KL {:.3}",
-            row.trial, row.iteration, best, row.active_options, row.mean_reward, row.kl_policy
+            "trial {:>2} iter {:>3}  best option {:>10.1}  active {:>2}  mean {:>10.1}  \
+             KL(weights) {:.3} (bound {})  KL(policy) {:.3}",
+            row.trial,
+            row.iteration,
+            best,
+            row.active_options,
+            row.mean_reward,
+            row.kl_weights,
+            self.epsilon,
+            row.kl_policy
         );
         // A hidden bar (stderr not a terminal) swallows `println`: print plainly then.
         if self.bar.is_hidden() {
@@ -123,6 +134,7 @@ fn run(args: &Args) -> Result<()> {
         samples: args.samples,
         reuse_previous: true,
         seed: args.seed,
+        strict: false,
     };
     let bar = ProgressBar::new((config.trials * config.iterations) as u64);
     bar.set_style(
@@ -131,16 +143,24 @@ fn run(args: &Args) -> Result<()> {
         )
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
+    // REPS's and HiREPS's ε, LHiREPS's option bound ε_o: what `kl_weights` is held to.
+    let epsilon = config.algorithm.kl_bounds()[0].1;
     let progress = Progress {
         bar,
         best: Mutex::new(f64::NAN),
+        epsilon,
     };
     let output = Output {
         dir: Some(args.out.clone()),
         resume: false,
         progress: false,
+        log_warnings: true,
     };
-    let task_json = serde_json::to_value(&task_config).unwrap_or_default();
+    let task_json =
+        serde_json::to_value(&task_config).map_err(|e| versatile::Error::Serialization {
+            what: "task configuration".into(),
+            reason: e.to_string(),
+        })?;
     let start = Instant::now();
     let result = run_experiment(&task, &task_json, &config, &output, &progress)?;
     let seconds = start.elapsed().as_secs_f64();
@@ -155,89 +175,15 @@ fn run(args: &Args) -> Result<()> {
     );
     println!(
         "{}",
-        serde_json::to_string_pretty(&result.summary).unwrap_or_default()
+        serde_json::to_string_pretty(&result.summary).unwrap_or_else(|e| e.to_string())
     );
     let policy = &result.trials[0].policy;
     write_atomic(&args.out.join("policy.json"), &to_json(policy, "policy")?)?;
     let svg_path = args.out.join("arm.svg");
-    arm_figure(&task, policy, &svg_path)?;
+    write_arm_figure(&task, policy, &svg_path)?;
     eprintln!(
         "wrote {} (policy.json, arm.svg, metrics.csv, summary.json, …)",
         args.out.display()
     );
     Ok(())
-}
-
-/// The figure: start poses, each live option's mean tip path at three contexts, reaching points.
-fn arm_figure(task: &ReachTask, policy: &MixedOptions, path: &Path) -> Result<()> {
-    let (lo, hi) = task.config().context_range;
-    let contexts = [lo, 0.5 * (lo + hi), hi];
-    let grid: Vec<[f64; 1]> = (0..=20)
-        .map(|i| [lo + (hi - lo) * f64::from(i) / 20.0])
-        .collect();
-    let p = policy.option_probabilities(grid.iter().map(|s| &s[..]));
-    let mut plot = TrajectoryPlot::new()
-        .title(format!(
-            "{} on {}: mean tip paths of the live options",
-            "reaching task",
-            task.chain().name()
-        ))
-        .x_label("x [m]")
-        .y_label("y [m]")
-        .equal_aspect(true)
-        .legend(Legend::BottomLeft);
-    let chain = task.chain();
-    for (i, &s) in contexts.iter().enumerate() {
-        let q0 = task.start_pose(s);
-        let mut points: Vec<(f64, f64)> =
-            chain.body_poses(&q0)?.iter().map(|b| (b.x, b.y)).collect();
-        let tip = chain.tip_position(&q0)?;
-        points.push((tip[0], tip[1]));
-        let name = if i == 0 { "start poses" } else { "" };
-        plot = plot.line(
-            Polyline::new(name, points)
-                .color(Color::GREY)
-                .opacity(0.7)
-                .vertex_markers(3.0),
-        );
-    }
-    let mut worker = task.worker()?;
-    for (o, option) in policy.options.iter().enumerate() {
-        if p[o] <= 1e-10 {
-            continue;
-        }
-        for (i, &s) in contexts.iter().enumerate() {
-            let mean = option.mean(&policy.option_features.of(&[s]));
-            let rollout = task.rollout(&mut worker, &DVector::from_element(1, s), &mean)?;
-            let name = if i == 1 {
-                format!(
-                    "option {o} (p {:.2}, R(s=0) {:.0})",
-                    p[o], rollout.evaluation.reward
-                )
-            } else {
-                String::new()
-            };
-            plot = plot.line(
-                Polyline::new(name, rollout.tip.iter().map(|t| (t[0], t[1])))
-                    .color(Color::palette(o))
-                    .width(1.5),
-            );
-        }
-    }
-    for (i, via) in task.config().via_points.iter().enumerate() {
-        plot = plot.markers(
-            Markers::new(
-                format!("P{}", via.step),
-                via.points.iter().map(|p| (p[0], p[1])),
-            )
-            .color(if i == 0 {
-                Color::BLACK
-            } else {
-                Color::palette(3)
-            })
-            .shape(MarkerShape::Cross)
-            .radius(6.0),
-        );
-    }
-    plot.write_svg(path)
 }

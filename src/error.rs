@@ -93,6 +93,23 @@ pub enum Error {
         reason: String,
     },
 
+    /// A results directory holds results made with other settings: resuming would mix them,
+    /// starting over would destroy them.
+    #[error(
+        "{dir} holds results made with other settings: `{setting}` was {old}, now {new}; \
+         nothing was changed (choose another output directory, or delete this one to start over)"
+    )]
+    ResultsMismatch {
+        /// The results directory.
+        dir: String,
+        /// The first setting that differs (a dotted path into `run.json`, e.g. `config.seed`).
+        setting: String,
+        /// Its value in the directory's `run.json`.
+        old: String,
+        /// Its value in this run.
+        new: String,
+    },
+
     // --- robot ---
     /// The URDF could not be read or is not well-formed XML.
     #[error("cannot read URDF `{path}`: {reason}")]
@@ -289,6 +306,20 @@ impl Error {
             value: value.to_string(),
             reason: reason.into(),
         }
+    }
+
+    /// Whether this is an update that failed on its batch (a dual that did not converge, a bound
+    /// the batch cannot meet, a refit that is not a valid Gaussian), which the run loop survives
+    /// by keeping the old policy for that iteration.
+    #[must_use]
+    pub fn is_update_failure(&self) -> bool {
+        matches!(
+            self,
+            Self::DualFailed { .. }
+                | Self::InfeasibleBound { .. }
+                | Self::NotPositiveDefinite { .. }
+                | Self::NonFinite { .. }
+        )
     }
 
     /// Wraps an I/O error with the path it concerns.

@@ -31,8 +31,16 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Train on the 1-D Gaussian Task of thesis §5.1.
+    #[command(
+        mut_arg("iterations", |a| a.help("Iterations per trial [default: 70, thesis §5.1]")),
+        mut_arg("out", |a| a.help("Results directory [default: results/gaussian]"))
+    )]
     Gaussian(RunArgs),
-    /// Train on the planar reaching task of thesis §5.2 (SPEC.md §3).
+    /// Train on the planar reaching task of thesis §5.2; also draws arm.svg.
+    #[command(
+        mut_arg("iterations", |a| a.help("Iterations per trial [default: 100, thesis §5.2]")),
+        mut_arg("out", |a| a.help("Results directory [default: results/reach]"))
+    )]
     Reach(ReachArgs),
     /// Load a planar URDF and describe it; optionally print FK or a passive simulation.
     Robot(RobotArgs),
@@ -146,64 +154,174 @@ struct RobotArgs {
     backend: Backend,
 }
 
-/// Options shared by every training command. Defaults: SPEC.md.
+/// A learner, as typed on the command line (any case).
+#[derive(Clone, Copy, PartialEq, Eq, Debug, clap::ValueEnum)]
+enum AlgoArg {
+    /// Episodic contextual REPS (thesis §2.2): one option.
+    Reps,
+    /// HiREPS (thesis §2.3).
+    Hireps,
+    /// LHiREPS, EM variant (thesis §4).
+    LhirepsEm,
+    /// LHiREPS, non-EM variant (thesis §4).
+    Lhireps,
+}
+
+impl AlgoArg {
+    fn label(self) -> &'static str {
+        match self {
+            Self::Reps => "reps",
+            Self::Hireps => "hireps",
+            Self::LhirepsEm => "lhireps-em",
+            Self::Lhireps => "lhireps",
+        }
+    }
+}
+
+/// Options shared by every training command.
 #[derive(Args)]
 struct RunArgs {
-    /// Learner: reps, hireps, lhireps-em, lhireps (non-EM).
-    #[arg(long, default_value = "lhireps")]
-    algo: String,
-    /// Number of options K (REPS: 1).
-    #[arg(long, default_value_t = 10)]
-    options: usize,
-    /// Independent trials.
+    /// Learner.
+    #[arg(long, value_enum, ignore_case = true, default_value_t = AlgoArg::Lhireps)]
+    algo: AlgoArg,
+    /// Number of options K [default: 10; 1 for reps].
+    #[arg(long)]
+    options: Option<usize>,
+    /// Independent trials (thesis §5: 20).
     #[arg(long, default_value_t = 20)]
     trials: usize,
-    /// Iterations per trial (default: 70 for gaussian, 100 for reach).
+    /// Iterations per trial.
     #[arg(long)]
     iterations: Option<usize>,
-    /// New samples per iteration (the previous iteration's are reused as well).
+    /// New samples per iteration (the previous iteration's are reused as well; thesis §5: 500).
     #[arg(long, default_value_t = 500)]
     samples: usize,
     /// Master seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Results directory (default: results/gaussian or results/reach).
+    /// Results directory.
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Every KL bound ε (default 0.5, SPEC.md).
-    #[arg(long)]
+    /// Every KL bound ε (thesis §5: 0.5).
+    #[arg(long, allow_hyphen_values = true)]
     epsilon: Option<f64>,
-    /// LHiREPS only: the options' KL bound ε_o (default: --epsilon).
-    #[arg(long)]
+    /// LHiREPS only: the options' KL bound ε_o [default: --epsilon].
+    #[arg(long, allow_hyphen_values = true)]
     option_epsilon: Option<f64>,
-    /// Reuse trials already finished in the results directory.
+    /// Continue the run in the results directory: trials already finished there are loaded, not
+    /// run again (the directory must have been made with the same settings).
     #[arg(long)]
     resume: bool,
+    /// Stop the run when an update fails (a dual that does not converge, a bound the batch cannot
+    /// meet). Default: keep the old policy for that iteration, record a warning and go on.
+    #[arg(long)]
+    strict: bool,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
 }
 
+/// A KL bound typed on the command line: finite and positive.
+fn check_bound(flag: &'static str, value: f64) -> Result<f64> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(Error::invalid(
+            flag,
+            value,
+            "a KL bound must be finite and > 0",
+        ))
+    }
+}
+
 impl RunArgs {
     fn config(&self, default_iterations: usize) -> Result<RunConfig> {
-        let mut algorithm = Algorithm::from_label(&self.algo)?;
+        let mut algorithm = Algorithm::from_label(self.algo.label())?;
         if let Some(e) = self.epsilon {
-            algorithm = algorithm.with_epsilon(e);
+            algorithm = algorithm.with_epsilon(check_bound("--epsilon", e)?);
         }
         if let Some(e) = self.option_epsilon {
-            if let Algorithm::Lhireps(c) = &mut algorithm {
-                c.option_epsilon = e;
+            let e = check_bound("--option-epsilon", e)?;
+            match &mut algorithm {
+                Algorithm::Lhireps(c) => c.option_epsilon = e,
+                other => {
+                    return Err(Error::invalid(
+                        "--option-epsilon",
+                        e,
+                        format!(
+                            "only LHiREPS (lhireps, lhireps-em) has a separate option bound; \
+                             {} has one bound, set it with --epsilon",
+                            other.label()
+                        ),
+                    ))
+                }
             }
         }
-        Ok(RunConfig {
+        let default_options = if self.algo == AlgoArg::Reps { 1 } else { 10 };
+        let config = RunConfig {
             algorithm,
-            options: self.options,
+            options: self.options.unwrap_or(default_options),
             trials: self.trials,
             iterations: self.iterations.unwrap_or(default_iterations),
             samples: self.samples,
             reuse_previous: true,
             seed: self.seed,
-        })
+            strict: self.strict,
+        };
+        config.validate().map_err(|e| self.name_flag(e))?;
+        Ok(config)
+    }
+
+    /// Names the command-line flag behind a configuration error (`--epsilon` rather than the
+    /// `option_epsilon` it was copied into).
+    fn name_flag(&self, error: Error) -> Error {
+        let Error::InvalidParameter {
+            name,
+            value,
+            reason,
+        } = error
+        else {
+            return error;
+        };
+        let flag = match name {
+            "option_epsilon" if self.option_epsilon.is_some() => "--option-epsilon",
+            "epsilon" | "option_epsilon" | "gating_epsilon" if self.epsilon.is_some() => {
+                "--epsilon"
+            }
+            "options" => "--options",
+            "samples" => "--samples",
+            "trials" => "--trials",
+            "iterations" => "--iterations",
+            other => other,
+        };
+        Error::InvalidParameter {
+            name: flag,
+            value,
+            reason,
+        }
+    }
+}
+
+/// What `train` writes besides the run loop's files.
+trait AfterTraining<T> {
+    fn write(
+        &self,
+        task: &T,
+        result: &versatile::experiment::ExperimentResult,
+        out: &std::path::Path,
+    ) -> Result<()>;
+}
+
+/// Nothing more.
+struct NothingMore;
+impl<T> AfterTraining<T> for NothingMore {
+    fn write(
+        &self,
+        _: &T,
+        _: &versatile::experiment::ExperimentResult,
+        _: &std::path::Path,
+    ) -> Result<()> {
+        Ok(())
     }
 }
 
@@ -213,6 +331,7 @@ fn train<T: versatile::task::Task>(
     args: &RunArgs,
     default_iterations: usize,
     default_out: &str,
+    after: &dyn AfterTraining<T>,
 ) -> Result<()> {
     let config = args.config(default_iterations)?;
     let out = args
@@ -223,6 +342,7 @@ fn train<T: versatile::task::Task>(
         dir: Some(out.clone()),
         resume: args.resume,
         progress: !args.quiet,
+        log_warnings: true,
     };
     let result = run_experiment(task, &task_json, &config, &output, &NoObserver)?;
     if result.resumed_trials > 0 {
@@ -233,19 +353,56 @@ fn train<T: versatile::task::Task>(
             out.display()
         );
     }
-    println!(
-        "{}",
-        serde_json::to_string_pretty(&result.summary).unwrap_or_default()
-    );
+    let warnings: usize = result.trials.iter().map(|t| t.warnings.len()).sum();
+    if warnings > 0 {
+        eprintln!(
+            "{warnings} warnings (listed above and in {})",
+            out.join("warnings.csv").display()
+        );
+    }
+    after.write(task, &result, &out)?;
+    println!("{}", json_text(&result.summary, "summary")?);
     eprintln!("results in {}", out.display());
     Ok(())
+}
+
+fn json_text<T: serde::Serialize>(value: &T, what: &str) -> Result<String> {
+    serde_json::to_string_pretty(value).map_err(|e| Error::Serialization {
+        what: what.into(),
+        reason: e.to_string(),
+    })
+}
+
+fn json_value<T: serde::Serialize>(value: &T, what: &str) -> Result<serde_json::Value> {
+    serde_json::to_value(value).map_err(|e| Error::Serialization {
+        what: what.into(),
+        reason: e.to_string(),
+    })
 }
 
 fn gaussian(args: &RunArgs) -> Result<()> {
     let task_config = GaussianTaskConfig::default();
     let task = GaussianTask::new(task_config.clone())?;
-    let task_json = serde_json::to_value(&task_config).unwrap_or_default();
-    train(&task, task_json, args, 70, "results/gaussian")
+    let task_json = json_value(&task_config, "task configuration")?;
+    train(&task, task_json, args, 70, "results/gaussian", &NothingMore)
+}
+
+/// `arm.svg` of the first trial's policy, as the reach example draws it.
+struct ArmFigure;
+impl AfterTraining<ReachTask> for ArmFigure {
+    fn write(
+        &self,
+        task: &ReachTask,
+        result: &versatile::experiment::ExperimentResult,
+        out: &std::path::Path,
+    ) -> Result<()> {
+        if let Some(first) = result.trials.first() {
+            let path = out.join("arm.svg");
+            versatile::experiment::write_arm_figure(task, &first.policy, &path)?;
+            eprintln!("arm figure of trial 0: {}", path.display());
+        }
+        Ok(())
+    }
 }
 
 fn reach(args: &ReachArgs) -> Result<()> {
@@ -255,8 +412,15 @@ fn reach(args: &ReachArgs) -> Result<()> {
     };
     task_config.sim.backend = args.backend;
     let task = ReachTask::new(task_config.clone())?;
-    let task_json = serde_json::to_value(&task_config).unwrap_or_default();
-    train(&task, task_json, &args.run, 100, "results/reach")
+    let task_json = json_value(&task_config, "task configuration")?;
+    train(
+        &task,
+        task_json,
+        &args.run,
+        100,
+        "results/reach",
+        &ArmFigure,
+    )
 }
 
 fn reproduce(args: &ReproduceArgs) -> Result<()> {
@@ -308,7 +472,7 @@ fn reproduce(args: &ReproduceArgs) -> Result<()> {
         }
     }
     eprintln!(
-        "{} configurations, {} figures; wrote {} (interrupted? run the same command with --resume)",
+        "{} configurations, {} figures; wrote {}",
         report.summaries.len(),
         report.figures.len(),
         args.out.join("REPRODUCTION.md").display()
@@ -317,7 +481,9 @@ fn reproduce(args: &ReproduceArgs) -> Result<()> {
         return Err(Error::invalid(
             "reproduce",
             "grid",
-            "some configurations failed (listed above and in REPRODUCTION.md); the others were written",
+            "some configurations failed (listed above and in REPRODUCTION.md); the others were \
+             written, and the finished trials of the failed ones are kept: fix the cause and run \
+             the same command with --resume",
         ));
     }
     Ok(())

@@ -30,6 +30,7 @@ fn run_counting(
         dir: Some(dir.to_path_buf()),
         resume,
         progress: false,
+        log_warnings: false,
     };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)

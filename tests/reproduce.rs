@@ -102,16 +102,11 @@ fn resume_refuses_a_directory_of_another_configuration() {
     let mut config = tiny(tmp.path(), vec![GridTask::Gaussian]);
     config.resume = true;
     config.iterations = Some(4);
-    let report = reproduce(&config).expect("the grid reports failed configurations");
-    let failed = &report.grids[0].failed;
-    assert_eq!(
-        failed.len(),
-        9,
-        "every configuration must refuse: {failed:?}"
-    );
+    let err = reproduce(&config).expect_err("a directory of other settings is refused");
     assert!(
-        failed[0].1.contains("different configuration"),
-        "{failed:?}"
+        matches!(&err, versatile::Error::ResultsMismatch { setting, old, new, .. }
+            if setting == "config.iterations" && old == "3" && new == "4"),
+        "{err}"
     );
 }
 

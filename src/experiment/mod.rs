@@ -1,9 +1,11 @@
 //! Experiments: the one run loop, its configuration, and what it records.
 
+mod arm_figure;
 pub mod claims;
 pub mod compare;
 mod config;
 pub mod figures;
+mod guard;
 pub mod plot;
 pub mod records;
 pub mod report;
@@ -11,9 +13,10 @@ pub mod reproduce;
 pub mod results;
 mod runner;
 
-pub use config::RunConfig;
+pub use arm_figure::write_arm_figure;
+pub use config::{RunConfig, MAX_OPTIONS, MAX_SAMPLES};
 pub use records::{MetricsRow, OptionRow};
 pub use runner::{
-    run_experiment, run_trial, summarize, ExperimentResult, NoObserver, Observer, Output, Stat,
-    Summary, TrialResult,
+    check_output_dir, run_experiment, run_trial, summarize, ExperimentResult, NoObserver, Observer,
+    Output, RunWarning, Stat, Summary, TrialResult,
 };

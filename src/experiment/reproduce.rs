@@ -17,7 +17,10 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::records::{to_json, write_atomic, MetricsRow};
-use super::{figures, report, run_experiment, Observer, Output, RunConfig, Summary, TrialResult};
+use super::{
+    check_output_dir, figures, report, run_experiment, Observer, Output, RunConfig, Summary,
+    TrialResult,
+};
 use crate::learner::Algorithm;
 use crate::robot::Backend;
 use crate::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig, Task};
@@ -162,6 +165,7 @@ impl ReproduceConfig {
             samples: self.samples,
             reuse_previous: true,
             seed: self.seed,
+            strict: false,
         })
     }
 }
@@ -247,24 +251,41 @@ impl Observer for GridProgress<'_> {
     }
 }
 
-/// With `--resume`, a directory holding a different configuration must not be mixed in.
-fn check_resumable(dir: &Path, task_json: &serde_json::Value, config: &RunConfig) -> Result<()> {
-    let Ok(bytes) = std::fs::read(dir.join("run.json")) else {
-        return Ok(());
+/// The reaching task's configuration for a grid run.
+fn reach_config(config: &ReproduceConfig) -> ReachTaskConfig {
+    let mut task_config = ReachTaskConfig {
+        urdf: config.urdf.clone(),
+        ..ReachTaskConfig::default()
     };
-    let old: serde_json::Value =
-        serde_json::from_slice(&bytes).map_err(|e| Error::Serialization {
-            what: dir.join("run.json").display().to_string(),
-            reason: e.to_string(),
-        })?;
-    let new_config = serde_json::to_value(config).unwrap_or_default();
-    if old.get("config") != Some(&new_config) || old.get("task_config") != Some(task_json) {
-        return Err(Error::invalid(
-            "resume",
-            dir.display(),
-            "the directory holds results of a different configuration (trials, iterations, \
-             samples, seed or task); use another --out or drop --resume",
-        ));
+    task_config.sim.backend = config.backend;
+    task_config
+}
+
+/// The task name and task configuration (as written to `run.json`) of a grid.
+fn task_json(
+    task: GridTask,
+    config: &ReproduceConfig,
+) -> Result<(&'static str, serde_json::Value)> {
+    let json = match task {
+        GridTask::Gaussian => serde_json::to_value(GaussianTaskConfig::default()),
+        GridTask::Reach => serde_json::to_value(reach_config(config)),
+    }
+    .map_err(|e| Error::Serialization {
+        what: "task configuration".into(),
+        reason: e.to_string(),
+    })?;
+    Ok((task.name(), json))
+}
+
+/// Refuses the whole call, before anything runs or is written, when a configuration's directory
+/// holds results of other settings (another seed, backend, arm, sample count, crate version…).
+fn check_cells(config: &ReproduceConfig) -> Result<()> {
+    for &task in &config.tasks {
+        let (name, json) = task_json(task, config)?;
+        for cell in task.cells() {
+            let dir = config.out.join(cell.dir());
+            check_output_dir(&dir, name, &json, &config.run_config(&cell)?)?;
+        }
     }
     Ok(())
 }
@@ -282,9 +303,6 @@ fn run_cells<T: Task>(
         .map(|cell| {
             let run = config.run_config(cell)?;
             let dir = config.out.join(cell.dir());
-            if config.resume {
-                check_resumable(&dir, task_json, &run)?;
-            }
             let observer = GridProgress {
                 bar,
                 iterations: run.iterations,
@@ -294,6 +312,7 @@ fn run_cells<T: Task>(
                 dir: Some(dir),
                 resume: config.resume,
                 progress: false,
+                log_warnings: true,
             };
             let result = run_experiment(task, task_json, &run, &output, &observer)?;
             resumed.fetch_add(result.resumed_trials, Ordering::Relaxed);
@@ -316,19 +335,13 @@ fn run_grid(task: GridTask, config: &ReproduceConfig, bar: &ProgressBar) -> Resu
     let cells = task.cells();
     let (resumed, failed) = match task {
         GridTask::Gaussian => {
-            let task_config = GaussianTaskConfig::default();
-            let t = GaussianTask::new(task_config.clone())?;
-            let json = serde_json::to_value(&task_config).unwrap_or_default();
+            let t = GaussianTask::new(GaussianTaskConfig::default())?;
+            let (_, json) = task_json(task, config)?;
             run_cells(&t, &json, &cells, config, bar)
         }
         GridTask::Reach => {
-            let mut task_config = ReachTaskConfig {
-                urdf: config.urdf.clone(),
-                ..ReachTaskConfig::default()
-            };
-            task_config.sim.backend = config.backend;
-            let t = ReachTask::new(task_config.clone())?;
-            let json = serde_json::to_value(&task_config).unwrap_or_default();
+            let t = ReachTask::new(reach_config(config))?;
+            let (_, json) = task_json(task, config)?;
             run_cells(&t, &json, &cells, config, bar)
         }
     };
@@ -356,6 +369,7 @@ pub fn reproduce(config: &ReproduceConfig) -> Result<ReproduceReport> {
     if config.trials == 0 {
         return Err(Error::invalid("trials", 0, "at least one trial"));
     }
+    check_cells(config)?;
     std::fs::create_dir_all(&config.out).map_err(|e| Error::io(&config.out, e))?;
     let total: usize = config
         .tasks

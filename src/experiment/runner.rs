@@ -10,12 +10,13 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::guard::check_results_dir;
 use super::records::{to_csv, to_json, write_atomic, MetricsRow, OptionRow};
 use super::RunConfig;
-use crate::learner::{Batch, Learner};
+use crate::learner::{Batch, Learner, Update, UpdateReport};
 use crate::math::mean_std;
 use crate::policy::MixedOptions;
-use crate::task::{Metric, Task};
+use crate::task::{Metric, MetricKind, Task};
 use crate::{Error, Result};
 
 /// Hooks into the loop; every method defaults to doing nothing.
@@ -28,6 +29,20 @@ pub trait Observer: Sync {
     fn iteration_options(&self, _rows: &[OptionRow]) {}
     /// After a trial finished (or was loaded on resume).
     fn trial_done(&self, _trial: &TrialResult) {}
+    /// When an update raised a warning (also recorded in the trial's results).
+    fn warning(&self, _warning: &RunWarning) {}
+}
+
+/// A warning an update raised (`warnings.csv`): a dual that needed κ raised, a gating kept, an
+/// update that failed and kept the old policy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunWarning {
+    /// Trial index.
+    pub trial: usize,
+    /// Iteration index.
+    pub iteration: usize,
+    /// What happened.
+    pub message: String,
 }
 
 /// The observer that observes nothing.
@@ -48,6 +63,8 @@ pub struct TrialResult {
     pub policy: MixedOptions,
     /// Metrics of the trained policy (task metrics, `active_options`, `best_option_reward`).
     pub final_metrics: Vec<Metric>,
+    /// Every warning the trial's updates raised, in order.
+    pub warnings: Vec<RunWarning>,
 }
 
 /// One iteration's new samples.
@@ -176,13 +193,34 @@ fn mean_of(values: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
+/// The step taken when an update fails on its batch: the old policy, and a warning that says why.
+fn kept_policy(policy: &MixedOptions, error: &Error) -> Update {
+    Update {
+        policy: policy.clone(),
+        report: UpdateReport {
+            kl_weights: 0.0,
+            kl_policy: 0.0,
+            kappa: f64::NAN,
+            warnings: vec![format!(
+                "update failed, policy kept for this iteration: {error}"
+            )],
+            ..UpdateReport::default()
+        },
+    }
+}
+
 /// Runs one trial: `config.iterations` updates from the task's initial policy.
+///
+/// # Errors
+/// An invalid `config` ([`RunConfig::validate`]), a task that fails, or (with
+/// [`RunConfig::strict`]) an update that fails.
 pub fn run_trial<T: Task>(
     task: &T,
     config: &RunConfig,
     trial: usize,
     observer: &dyn Observer,
 ) -> Result<TrialResult> {
+    config.validate()?;
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     rng.set_stream(trial as u64);
     let mut policy = task.initial_policy(config.options, &mut rng)?;
@@ -194,6 +232,7 @@ pub fn run_trial<T: Task>(
     let mut rows = Vec::with_capacity(config.iterations);
     let mut option_rows = Vec::with_capacity(config.iterations * k);
     let mut last_batch = Batch::default();
+    let mut warnings = Vec::new();
     for iteration in 0..config.iterations {
         let fresh = draw(task, &policy, config.samples, &mut rng, &pool)?;
         let batch = match (&previous, config.reuse_previous) {
@@ -202,8 +241,21 @@ pub fn run_trial<T: Task>(
         };
         let (probabilities, live) = live_options(&policy, &batch);
         let task_metrics = task.policy_metrics(&policy, &live);
-        let update = config.algorithm.update(&policy, &batch)?;
+        let update = match config.algorithm.update(&policy, &batch) {
+            Ok(update) => update,
+            Err(e) if e.is_update_failure() && !config.strict => kept_policy(&policy, &e),
+            Err(e) => return Err(e),
+        };
         let report = &update.report;
+        for message in &report.warnings {
+            let warning = RunWarning {
+                trial,
+                iteration,
+                message: message.clone(),
+            };
+            observer.warning(&warning);
+            warnings.push(warning);
+        }
         let live_reports: Vec<_> = report.options.iter().filter(|o| !o.dead).collect();
         let gating = report.gating.as_ref();
         for (o, &gating_probability) in probabilities.iter().enumerate().take(k) {
@@ -286,20 +338,21 @@ pub fn run_trial<T: Task>(
     let mut final_metrics = task.policy_metrics(&policy, &live);
     let mut worker = task.worker()?;
     final_metrics.extend(task.final_metrics(&mut worker, &policy, &live, &mut rng)?);
-    final_metrics.push(Metric {
-        name: "active_options".into(),
-        value: live.iter().filter(|l| **l).count() as f64,
-    });
-    final_metrics.push(Metric {
-        name: "best_option_reward".into(),
-        value: rows.last().map_or(f64::NAN, |r| r.best_option_reward),
-    });
+    final_metrics.push(Metric::new(
+        "active_options",
+        live.iter().filter(|l| **l).count() as f64,
+    ));
+    final_metrics.push(Metric::new(
+        "best_option_reward",
+        rows.last().map_or(f64::NAN, |r| r.best_option_reward),
+    ));
     let result = TrialResult {
         trial,
         rows,
         option_rows,
         policy,
         final_metrics,
+        warnings,
     };
     observer.trial_done(&result);
     Ok(result)
@@ -327,9 +380,13 @@ pub struct Summary {
     pub trials: usize,
     /// Iterations.
     pub iterations: usize,
-    /// Final-iteration metrics over trials.
+    /// Final-iteration metrics over trials (quantities only).
     #[serde(rename = "final")]
     pub final_metrics: BTreeMap<String, Stat>,
+    /// Final metrics that are indices (e.g. `best_option`): one value per trial, in trial order,
+    /// `null` where a trial has none. Never averaged.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub per_trial: BTreeMap<String, Vec<Option<usize>>>,
 }
 
 /// Everything a run produced.
@@ -347,13 +404,33 @@ pub struct ExperimentResult {
 #[must_use]
 pub fn summarize(task: &str, config: &RunConfig, trials: &[TrialResult]) -> Summary {
     let mut names: Vec<String> = Vec::new();
+    let mut index_names: Vec<String> = Vec::new();
     for t in trials {
         for m in &t.final_metrics {
-            if !names.iter().any(|n| *n == m.name) {
-                names.push(m.name.to_string());
+            let list = match m.kind {
+                MetricKind::Quantity => &mut names,
+                MetricKind::Index => &mut index_names,
+            };
+            if !list.iter().any(|n| *n == m.name) {
+                list.push(m.name.to_string());
             }
         }
     }
+    let per_trial = index_names
+        .into_iter()
+        .map(|name| {
+            let values = trials
+                .iter()
+                .map(|t| {
+                    let v = metric(&t.final_metrics, &name);
+                    // An index is stored as an exact small integer.
+                    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+                    (v.is_finite() && v >= 0.0).then_some(v as usize)
+                })
+                .collect();
+            (name, values)
+        })
+        .collect();
     let final_metrics = names
         .into_iter()
         .map(|name| {
@@ -373,6 +450,7 @@ pub fn summarize(task: &str, config: &RunConfig, trials: &[TrialResult]) -> Summ
         trials: config.trials,
         iterations: config.iterations,
         final_metrics,
+        per_trial,
     }
 }
 
@@ -385,6 +463,9 @@ pub struct Output {
     pub resume: bool,
     /// Show a progress bar on stderr.
     pub progress: bool,
+    /// Print every warning an update raises to stderr as it happens (they are recorded in the
+    /// results either way).
+    pub log_warnings: bool,
 }
 
 #[derive(Serialize)]
@@ -394,6 +475,38 @@ struct RunRecord<'a> {
     config: &'a RunConfig,
     seed: u64,
     crate_version: &'static str,
+}
+
+/// The `run.json` a run of `config` on a task writes.
+pub(crate) fn run_record(
+    task: &str,
+    task_config: &serde_json::Value,
+    config: &RunConfig,
+) -> Result<serde_json::Value> {
+    let record = RunRecord {
+        task,
+        task_config,
+        config,
+        seed: config.seed,
+        crate_version: env!("CARGO_PKG_VERSION"),
+    };
+    serde_json::to_value(&record).map_err(|e| Error::Serialization {
+        what: "run.json".into(),
+        reason: e.to_string(),
+    })
+}
+
+/// Refuses `dir` if it holds results of other settings than a run of `config` on the task.
+///
+/// # Errors
+/// [`Error::ResultsMismatch`] naming the first setting that differs; nothing is written.
+pub fn check_output_dir(
+    dir: &Path,
+    task: &str,
+    task_config: &serde_json::Value,
+    config: &RunConfig,
+) -> Result<()> {
+    check_results_dir(dir, &run_record(task, task_config, config)?)
 }
 
 fn trial_path(dir: &Path, trial: usize, suffix: &str) -> PathBuf {
@@ -407,6 +520,8 @@ struct TrialRecord {
     trial: usize,
     policy: MixedOptions,
     final_metrics: Vec<Metric>,
+    #[serde(default)]
+    warnings: Vec<RunWarning>,
 }
 
 /// Writes a finished trial: the two CSV files first, the JSON last, so that a JSON file marks a
@@ -422,6 +537,7 @@ fn save_trial(dir: &Path, result: &TrialResult) -> Result<()> {
         trial: t,
         policy: result.policy.clone(),
         final_metrics: result.final_metrics.clone(),
+        warnings: result.warnings.clone(),
     };
     write_atomic(&trial_path(dir, t, ".json"), &to_json(&record, "trial")?)
 }
@@ -444,7 +560,16 @@ fn load_trial(dir: &Path, trial: usize) -> Option<TrialResult> {
         option_rows,
         policy: record.policy,
         final_metrics: record.final_metrics,
+        warnings: record.warnings,
     })
+}
+
+/// `warnings.csv`: a header even when there is no warning, so that an empty file means "none".
+fn warnings_csv(warnings: &[&RunWarning]) -> Result<Vec<u8>> {
+    if warnings.is_empty() {
+        return Ok(b"trial,iteration,message\n".to_vec());
+    }
+    to_csv(warnings)
 }
 
 /// Runs every trial (in parallel, one task worker per thread), writing each trial's results as
@@ -458,14 +583,9 @@ pub fn run_experiment<T: Task>(
 ) -> Result<ExperimentResult> {
     config.validate()?;
     if let Some(dir) = &output.dir {
+        let record = run_record(task.name(), task_config, config)?;
+        check_results_dir(dir, &record)?;
         std::fs::create_dir_all(dir.join("trials")).map_err(|e| Error::io(dir, e))?;
-        let record = RunRecord {
-            task: task.name(),
-            task_config,
-            config,
-            seed: config.seed,
-            crate_version: env!("CARGO_PKG_VERSION"),
-        };
         write_atomic(&dir.join("run.json"), &to_json(&record, "run.json")?)?;
     }
     let bar = if output.progress {
@@ -489,6 +609,8 @@ pub fn run_experiment<T: Task>(
     struct Counting<'a> {
         bar: &'a ProgressBar,
         inner: &'a dyn Observer,
+        log_warnings: bool,
+        label: String,
     }
     impl Observer for Counting<'_> {
         fn iteration(&self, row: &MetricsRow) {
@@ -501,10 +623,28 @@ pub fn run_experiment<T: Task>(
         fn trial_done(&self, trial: &TrialResult) {
             self.inner.trial_done(trial);
         }
+        fn warning(&self, w: &RunWarning) {
+            if self.log_warnings {
+                self.bar.suspend(|| {
+                    eprintln!(
+                        "warning: {} trial {} iteration {}: {}",
+                        self.label, w.trial, w.iteration, w.message
+                    );
+                });
+            }
+            self.inner.warning(w);
+        }
     }
     let counting = Counting {
         bar: &bar,
         inner: observer,
+        log_warnings: output.log_warnings,
+        label: format!(
+            "{} {} K={}",
+            task.name(),
+            config.algorithm.label(),
+            config.options
+        ),
     };
     let resumed = std::sync::atomic::AtomicUsize::new(0);
     let trials: Vec<TrialResult> = (0..config.trials)
@@ -532,6 +672,8 @@ pub fn run_experiment<T: Task>(
         let option_rows: Vec<&OptionRow> = trials.iter().flat_map(|t| &t.option_rows).collect();
         write_atomic(&dir.join("metrics.csv"), &to_csv(&rows)?)?;
         write_atomic(&dir.join("options.csv"), &to_csv(&option_rows)?)?;
+        let warnings: Vec<&RunWarning> = trials.iter().flat_map(|t| &t.warnings).collect();
+        write_atomic(&dir.join("warnings.csv"), &warnings_csv(&warnings)?)?;
         let policies: Vec<&MixedOptions> = trials.iter().map(|t| &t.policy).collect();
         write_atomic(&dir.join("policies.json"), &to_json(&policies, "policies")?)?;
         write_atomic(&dir.join("summary.json"), &to_json(&summary, "summary")?)?;

@@ -113,6 +113,19 @@ impl Algorithm {
         }
     }
 
+    /// Every KL bound of the learner, by its configuration name.
+    #[must_use]
+    pub fn kl_bounds(&self) -> Vec<(&'static str, f64)> {
+        match self {
+            Self::Reps(c) => vec![("epsilon", c.epsilon)],
+            Self::Hireps(c) => vec![("epsilon", c.epsilon)],
+            Self::Lhireps(c) => vec![
+                ("option_epsilon", c.option_epsilon),
+                ("gating_epsilon", c.gating_epsilon),
+            ],
+        }
+    }
+
     /// The same learner with every KL bound set to `epsilon`.
     #[must_use]
     pub fn with_epsilon(self, epsilon: f64) -> Self {

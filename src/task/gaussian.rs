@@ -292,21 +292,18 @@ impl Task for GaussianTask {
 
     fn policy_metrics(&self, policy: &MixedOptions, live: &[bool]) -> Vec<Metric> {
         let order = self.modes_by_height();
-        let mut metrics = vec![Metric {
-            name: "diversity".into(),
-            value: self.diversity(policy, live),
-        }];
+        let mut metrics = vec![Metric::new("diversity", self.diversity(policy, live))];
         if let Ok(t) = self.without_modes(&order[..1]) {
-            metrics.push(Metric {
-                name: "best_option_reward_without_best_mode".into(),
-                value: t.best_option_reward(policy, live),
-            });
+            metrics.push(Metric::new(
+                "best_option_reward_without_best_mode",
+                t.best_option_reward(policy, live),
+            ));
         }
         if let Ok(t) = self.without_modes(&order[..2.min(order.len() - 1)]) {
-            metrics.push(Metric {
-                name: "best_option_reward_without_two_best_modes".into(),
-                value: t.best_option_reward(policy, live),
-            });
+            metrics.push(Metric::new(
+                "best_option_reward_without_two_best_modes",
+                t.best_option_reward(policy, live),
+            ));
         }
         metrics
     }

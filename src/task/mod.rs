@@ -14,7 +14,7 @@ pub use gaussian::{GaussianTask, GaussianTaskConfig};
 pub mod reach;
 pub use reach::{ReachTask, ReachTaskConfig, ReachWorker, Rollout, ViaPoint};
 
-/// One named part of a reward (e.g. `via_point_cost_50`), so that results can report them apart.
+/// One named part of a reward (e.g. `via_point_reward_50`), so that results can report them apart.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct RewardTerm {
     /// What the term measures.
@@ -98,6 +98,49 @@ pub struct Metric {
     /// Value (NaN is written as `null` in JSON and read back as NaN).
     #[serde(serialize_with = "nan_as_null", deserialize_with = "null_as_nan")]
     pub value: f64,
+    /// What kind of number it is: a quantity (averaged over trials in `summary.json`) or an
+    /// index (listed per trial, never averaged).
+    #[serde(default, skip_serializing_if = "MetricKind::is_quantity")]
+    pub kind: MetricKind,
+}
+
+/// Whether a [`Metric`] may be averaged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MetricKind {
+    /// A quantity: a mean and a standard deviation over trials mean something.
+    #[default]
+    Quantity,
+    /// An index such as an option number: the mean of option 1 and option 2 is no option.
+    Index,
+}
+
+impl MetricKind {
+    fn is_quantity(&self) -> bool {
+        *self == Self::Quantity
+    }
+}
+
+impl Metric {
+    /// A quantity.
+    #[must_use]
+    pub fn new(name: impl Into<std::borrow::Cow<'static, str>>, value: f64) -> Self {
+        Self {
+            name: name.into(),
+            value,
+            kind: MetricKind::Quantity,
+        }
+    }
+
+    /// An index (e.g. the best option's number).
+    #[must_use]
+    pub fn index(name: impl Into<std::borrow::Cow<'static, str>>, index: usize) -> Self {
+        Self {
+            name: name.into(),
+            value: index as f64,
+            kind: MetricKind::Index,
+        }
+    }
 }
 
 fn nan_as_null<S: serde::Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {

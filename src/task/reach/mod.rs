@@ -37,13 +37,13 @@ fn resolve_urdf(path: &Path) -> PathBuf {
     path.to_path_buf()
 }
 
-/// The name of the via-point term for `step` (`via_point_cost_50`, …).
+/// The name of the via-point term for `step` (`via_point_reward_50`, …): a reward, ≤ 0.
 fn term_name(step: usize) -> &'static str {
     match step {
-        50 => "via_point_cost_50",
-        100 => "via_point_cost_100",
+        50 => "via_point_reward_50",
+        100 => "via_point_reward_100",
         // Rare (non-default configs): one small leak per task construction.
-        other => Box::leak(format!("via_point_cost_{other}").into_boxed_str()),
+        other => Box::leak(format!("via_point_reward_{other}").into_boxed_str()),
     }
 }
 
@@ -457,34 +457,22 @@ impl Task for ReachTask {
         rng: &mut dyn rand::Rng,
     ) -> Result<Vec<Metric>> {
         let (total, per_point) = self.leave_one_out_diversity(worker, policy, live, rng)?;
-        let mut metrics = vec![Metric {
-            name: "leave_one_out_diversity".into(),
-            value: total,
-        }];
+        let mut metrics = vec![Metric::new("leave_one_out_diversity", total)];
         let set = self.config.diversity_via_point;
         let step = self.config.via_points[set].step;
         for (i, v) in per_point.iter().enumerate() {
-            metrics.push(Metric {
-                name: format!("leave_one_out_without_p{step}_{i}").into(),
-                value: *v,
-            });
+            metrics.push(Metric::new(
+                format!("leave_one_out_without_p{step}_{i}"),
+                *v,
+            ));
         }
-        // The best option on the unaltered task, and its via-point costs.
+        // The best option on the unaltered task, and its via-point rewards.
         let scores = self.option_scores(worker, policy, live, rng)?;
         if let Some((o, reward, terms)) = scores.into_iter().max_by(|a, b| a.1.total_cmp(&b.1)) {
-            metrics.push(Metric {
-                name: "best_option".into(),
-                value: o as f64,
-            });
-            metrics.push(Metric {
-                name: "best_option_via_point_reward".into(),
-                value: reward,
-            });
+            metrics.push(Metric::index("best_option", o));
+            metrics.push(Metric::new("best_option_via_point_reward", reward));
             for (name, t) in self.term_names.iter().zip(terms) {
-                metrics.push(Metric {
-                    name: format!("best_option_{name}").into(),
-                    value: t,
-                });
+                metrics.push(Metric::new(format!("best_option_{name}"), t));
             }
         }
         Ok(metrics)

@@ -30,8 +30,8 @@ fn zero_weights_give_a_finite_reward_that_sums_its_terms() {
     assert_eq!(
         names,
         [
-            "via_point_cost_50",
-            "via_point_cost_100",
+            "via_point_reward_50",
+            "via_point_reward_100",
             "acceleration_penalty"
         ]
     );
@@ -157,8 +157,8 @@ fn leave_one_out_diversity_sums_three_removals() {
         .sum();
     assert!(total.is_finite() && total < 0.0);
     assert!((total - parts).abs() < 1e-9 * total.abs());
-    assert!(get("best_option_via_point_cost_50") <= 0.0);
-    assert!(get("best_option_via_point_cost_100") <= 0.0);
+    assert!(get("best_option_via_point_reward_50") <= 0.0);
+    assert!(get("best_option_via_point_reward_100") <= 0.0);
 }
 
 #[test]
