@@ -383,3 +383,44 @@ fn help_shows_each_commands_own_defaults() {
         "{reach}"
     );
 }
+
+#[test]
+fn reproduce_refuses_invalid_settings_before_it_writes_anything() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("grid");
+    let out = out.to_str().unwrap();
+    for (flags, wrong) in [
+        (&["--iterations", "0"][..], "`iterations` = 0"),
+        (
+            &["--iterations", "2", "--samples", "1"][..],
+            "`samples` = 1",
+        ),
+        (
+            &["--iterations", "2", "--urdf", "no/such.urdf"][..],
+            "no/such.urdf",
+        ),
+    ] {
+        let args = [
+            &["reproduce", "all", "--trials", "1", "--quiet", "--out", out][..],
+            flags,
+        ]
+        .concat();
+        let r = versatile(&args);
+        assert!(!r.status.success());
+        assert!(stderr(&r).contains(wrong), "{flags:?}: {}", stderr(&r));
+        assert!(!Path::new(out).exists(), "{flags:?}: {out} was created");
+    }
+}
+
+#[test]
+fn an_output_path_that_is_a_file_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("results");
+    std::fs::write(&file, "mine").unwrap();
+    let err = run(&file, &small_config(), false).unwrap_err();
+    assert!(
+        err.to_string().contains("is a file, not a directory"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "mine");
+}

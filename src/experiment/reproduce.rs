@@ -277,14 +277,19 @@ fn task_json(
     Ok((task.name(), json))
 }
 
-/// Refuses the whole call, before anything runs or is written, when a configuration's directory
-/// holds results of other settings (another seed, backend, arm, sample count, crate version…).
+/// Refuses the whole call, before anything runs or is written, when a setting is invalid (the
+/// arm does not load, too few samples, no iterations) or a configuration's directory holds
+/// results of other settings (another seed, backend, arm, sample count, crate version…).
 fn check_cells(config: &ReproduceConfig) -> Result<()> {
     for &task in &config.tasks {
+        if task == GridTask::Reach {
+            ReachTask::new(reach_config(config))?;
+        }
         let (name, json) = task_json(task, config)?;
         for cell in task.cells() {
-            let dir = config.out.join(cell.dir());
-            check_output_dir(&dir, name, &json, &config.run_config(&cell)?)?;
+            let run = config.run_config(&cell)?;
+            run.validate()?;
+            check_output_dir(&config.out.join(cell.dir()), name, &json, &run)?;
         }
     }
     Ok(())

@@ -583,6 +583,13 @@ pub fn run_experiment<T: Task>(
 ) -> Result<ExperimentResult> {
     config.validate()?;
     if let Some(dir) = &output.dir {
+        if dir.exists() && !dir.is_dir() {
+            return Err(Error::invalid(
+                "output directory",
+                dir.display(),
+                "is a file, not a directory",
+            ));
+        }
         let record = run_record(task.name(), task_config, config)?;
         check_results_dir(dir, &record)?;
         std::fs::create_dir_all(dir.join("trials")).map_err(|e| Error::io(dir, e))?;
