@@ -365,6 +365,45 @@ fn non_finite_rewards_are_a_typed_error() {
     }
 }
 
+/// Every learner and the one batch check it goes through.
+fn every_learner_refuses(p: &MixedOptions, b: &Batch, what: &str, got: &str) {
+    for algo in ["reps", "hireps", "lhireps-em", "lhireps"] {
+        if algo == "reps" && p.len() != 1 {
+            continue;
+        }
+        let err = Algorithm::from_label(algo)
+            .unwrap()
+            .update(p, b)
+            .unwrap_err();
+        assert!(
+            matches!(&err, Error::ShapeMismatch { what: w, got: g, .. } if *w == what && g.contains(got)),
+            "{algo}: {err}"
+        );
+    }
+}
+
+#[test]
+fn a_batch_whose_contexts_do_not_fit_the_policy_is_a_typed_error() {
+    for k in [1, 3] {
+        let (p, b) = setup(k, 14);
+        let mut wide = b.clone();
+        wide.contexts = DMatrix::zeros(b.len(), 2);
+        every_learner_refuses(&p, &wide, "batch contexts", "2 columns");
+        let mut none = b.clone();
+        none.contexts = DMatrix::zeros(b.len(), 0);
+        every_learner_refuses(&p, &none, "batch contexts", "0 columns");
+    }
+}
+
+#[test]
+fn a_batch_option_beyond_k_is_a_typed_error() {
+    for k in [1, 3] {
+        let (p, mut b) = setup(k, 15);
+        b.options[9] = k;
+        every_learner_refuses(&p, &b, "batch options", &format!("option {k} at sample 9"));
+    }
+}
+
 #[test]
 fn an_infeasible_kl_bound_is_an_error() {
     let (p, b) = setup(1, 13);

@@ -72,6 +72,43 @@ impl Batch {
                 got: format!("{}", self.actions.ncols()),
             });
         }
+        let width = self.contexts.ncols();
+        let option_features = policy.option_features.dim(width);
+        if let Some(o) = policy
+            .options
+            .first()
+            .filter(|o| o.feature_dim() != option_features)
+        {
+            return Err(Error::ShapeMismatch {
+                what: "batch contexts",
+                expected: format!(
+                    "a context width for which the options' features ({:?}) have {} entries",
+                    policy.option_features,
+                    o.feature_dim()
+                ),
+                got: format!("{width} columns, which give {option_features}"),
+            });
+        }
+        let gating_features = policy.gating_features.dim(width);
+        if gating_features != policy.gating.parameters.ncols() {
+            return Err(Error::ShapeMismatch {
+                what: "batch contexts",
+                expected: format!(
+                    "a context width for which the gating's features ({:?}) have {} entries",
+                    policy.gating_features,
+                    policy.gating.parameters.ncols()
+                ),
+                got: format!("{width} columns, which give {gating_features}"),
+            });
+        }
+        let k = policy.len();
+        if let Some((index, &option)) = self.options.iter().enumerate().find(|(_, o)| **o >= k) {
+            return Err(Error::ShapeMismatch {
+                what: "batch options",
+                expected: format!("option indices below K = {k}"),
+                got: format!("option {option} at sample {index}"),
+            });
+        }
         if let Some((index, &value)) = self
             .rewards
             .iter()

@@ -45,11 +45,14 @@ fn fold_lanes(acc: [f64; LANES]) -> f64 {
 }
 
 /// `Σ aᵢ bᵢ` with sixteen partial sums.
+///
+/// # Panics
+/// When the slices differ in length (a silent truncation would hide the caller's bug).
 #[inline(always)]
 #[must_use]
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
+    assert_eq!(a.len(), b.len(), "simd::dot: slices of different lengths");
+    let n = a.len();
     let mut acc = [0.0; LANES];
     for (x, y) in a.chunks_exact(LANES).zip(b.chunks_exact(LANES)) {
         for l in 0..LANES {
@@ -65,11 +68,17 @@ pub fn dot(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// `Σ wᵢ aᵢ bᵢ` with sixteen partial sums.
+///
+/// # Panics
+/// When the slices differ in length.
 #[inline(always)]
 #[must_use]
 pub fn weighted_dot(w: &[f64], a: &[f64], b: &[f64]) -> f64 {
-    let n = w.len().min(a.len()).min(b.len());
-    let (w, a, b) = (&w[..n], &a[..n], &b[..n]);
+    assert!(
+        w.len() == a.len() && a.len() == b.len(),
+        "simd::weighted_dot: slices of different lengths"
+    );
+    let n = w.len();
     let mut acc = [0.0; LANES];
     for ((w, x), y) in w
         .chunks_exact(LANES)
@@ -119,11 +128,18 @@ pub fn max(a: &[f64]) -> f64 {
 }
 
 /// `maxᵢ |aᵢ − bᵢ|` (0 for empty slices), with sixteen lanes.
+///
+/// # Panics
+/// When the slices differ in length.
 #[inline(always)]
 #[must_use]
 pub fn max_abs_difference(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
+    assert_eq!(
+        a.len(),
+        b.len(),
+        "simd::max_abs_difference: slices of different lengths"
+    );
+    let n = a.len();
     let mut acc = [0.0_f64; LANES];
     for (x, y) in a.chunks_exact(LANES).zip(b.chunks_exact(LANES)) {
         for l in 0..LANES {
@@ -151,8 +167,12 @@ pub fn all_finite(a: &[f64]) -> bool {
 }
 
 /// `y ← y + α x`.
+///
+/// # Panics
+/// When the slices differ in length.
 #[inline(always)]
 pub fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+    assert_eq!(x.len(), y.len(), "simd::axpy: slices of different lengths");
     for (y, x) in y.iter_mut().zip(x) {
         *y += alpha * x;
     }
@@ -160,6 +180,24 @@ pub fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    #[should_panic(expected = "different lengths")]
+    fn dot_refuses_slices_of_different_lengths() {
+        let _ = super::dot(&[1.0, 2.0], &[1.0]);
+    }
+
+    #[test]
+    #[should_panic(expected = "different lengths")]
+    fn weighted_dot_refuses_slices_of_different_lengths() {
+        let _ = super::weighted_dot(&[1.0], &[1.0, 2.0], &[1.0, 2.0]);
+    }
+
+    #[test]
+    #[should_panic(expected = "different lengths")]
+    fn axpy_refuses_slices_of_different_lengths() {
+        super::axpy(1.0, &[1.0], &mut [1.0, 2.0]);
+    }
+
     use super::*;
 
     #[test]
