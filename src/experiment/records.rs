@@ -1,7 +1,9 @@
 //! What a run records: one row per trial × iteration, one per trial × iteration × option, and
-//! the summary; written atomically so an interrupted run leaves only whole files.
+//! the summary; written atomically and durably so an interrupted run (a kill, a crash, a full
+//! disk) leaves only whole files.
 
-use std::path::Path;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
@@ -91,15 +93,98 @@ pub struct OptionRow {
     pub dead: bool,
 }
 
-/// Writes `contents` to `path` through a temporary file and a rename, so that readers (and a
-/// resumed run) never see a half-written file.
+/// The temporary file [`write_atomic`] writes `path` through: `path` with `.tmp` appended to
+/// its name, in the same directory (a rename is only atomic within one file system).
+fn temp_path(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(TEMP_SUFFIX);
+    path.with_file_name(name)
+}
+
+/// What [`temp_path`] appends; [`remove_stale_temp_files`] removes files ending in it.
+pub const TEMP_SUFFIX: &str = ".tmp";
+
+/// Writes `contents` to `path` durably through a temporary file and a rename, so that readers
+/// (and a resumed run) never see a half-written file, and after a crash or power loss `path`
+/// holds either its previous contents or `contents`, whole.
+///
+/// The temporary file is flushed to the disk (`fsync`) before the rename, and the directory
+/// after it (on Unix), so the rename cannot reach the disk before the data it points at. A
+/// failed write (e.g. a full disk) removes its temporary file and leaves `path` as it was.
 pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<()> {
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
-    std::fs::write(&tmp, contents).map_err(|e| Error::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    let tmp = temp_path(path);
+    let written = (|| {
+        let mut file = std::fs::File::create(&tmp)?;
+        file.write_all(contents)?;
+        file.sync_all()
+    })();
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(Error::io(&tmp, e));
+    }
+    if let Err(e) = std::fs::rename(&tmp, path) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(Error::io(path, e));
+    }
+    sync_parent(path)
+}
+
+/// Flushes the directory entry of `path` (the rename) to the disk. Unix only: elsewhere a
+/// directory cannot be opened as a file, and NTFS journals renames itself.
+fn sync_parent(path: &Path) -> Result<()> {
+    #[cfg(unix)]
+    {
+        let dir = match path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d,
+            _ => Path::new("."),
+        };
+        let synced = std::fs::File::open(dir).and_then(|d| d.sync_all());
+        match synced {
+            // Some file systems (e.g. some FUSE ones) cannot sync a directory; the rename is
+            // still atomic there, only its durability is up to them.
+            Err(e)
+                if e.kind() == std::io::ErrorKind::InvalidInput
+                    || e.kind() == std::io::ErrorKind::Unsupported =>
+            {
+                Ok(())
+            }
+            Err(e) => Err(Error::io(dir, e)),
+            Ok(()) => Ok(()),
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = path;
+        Ok(())
+    }
+}
+
+/// Removes the temporary files ([`TEMP_SUFFIX`]) an interrupted run left in the results
+/// directory `dir` and in `dir/trials/`; returns how many it removed. Call it before a run
+/// writes into `dir` (no other process may be writing there at the same time). Directories and
+/// other files are left alone; a missing `dir` or `dir/trials/` has nothing to remove.
+pub fn remove_stale_temp_files(dir: &Path) -> Result<usize> {
+    let mut removed = 0;
+    for d in [dir.to_path_buf(), dir.join("trials")] {
+        let entries = match std::fs::read_dir(&d) {
+            Ok(entries) => entries,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) => return Err(Error::io(&d, e)),
+        };
+        for entry in entries {
+            let entry = entry.map_err(|e| Error::io(&d, e))?;
+            let stale = entry.file_name().to_string_lossy().ends_with(TEMP_SUFFIX)
+                && !entry
+                    .file_type()
+                    .map_err(|e| Error::io(entry.path(), e))?
+                    .is_dir();
+            if stale {
+                std::fs::remove_file(entry.path()).map_err(|e| Error::io(entry.path(), e))?;
+                removed += 1;
+            }
+        }
+    }
+    Ok(removed)
 }
 
 /// Rows as CSV text (with a header).
@@ -123,4 +208,104 @@ pub fn to_json<T: Serialize + ?Sized>(value: &T, what: &str) -> Result<Vec<u8>> 
         what: what.into(),
         reason: e.to_string(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names(dir: &Path) -> Vec<String> {
+        let mut names: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        names
+    }
+
+    #[test]
+    fn write_atomic_replaces_the_file_and_leaves_no_temp_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("summary.json");
+        write_atomic(&path, b"old").unwrap();
+        write_atomic(&path, b"new contents").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"new contents");
+        assert_eq!(names(dir.path()), ["summary.json"]);
+    }
+
+    /// A full disk: the temporary file is a symlink to `/dev/full`, whose writes fail with
+    /// ENOSPC. The previous file must survive and the temporary file must be gone.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_write_onto_a_full_disk_keeps_the_old_file_and_removes_its_temp_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("trial-003.json");
+        write_atomic(&path, b"the last complete trial").unwrap();
+        let tmp = dir.path().join("trial-003.json.tmp");
+        std::os::unix::fs::symlink("/dev/full", &tmp).unwrap();
+        let err = write_atomic(&path, b"a newer trial").unwrap_err();
+        match &err {
+            Error::Io { path: p, source } => {
+                assert_eq!(*p, tmp.display().to_string(), "{err}");
+                assert_eq!(source.raw_os_error(), Some(28), "ENOSPC expected: {err}");
+            }
+            other => panic!("expected an i/o error, got {other}"),
+        }
+        assert_eq!(std::fs::read(&path).unwrap(), b"the last complete trial");
+        assert_eq!(names(dir.path()), ["trial-003.json"]);
+    }
+
+    /// A rename that fails (the target is a non-empty directory) removes the temporary file too.
+    #[test]
+    fn a_failed_rename_removes_the_temp_file_and_names_the_target() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.csv");
+        std::fs::create_dir(&path).unwrap();
+        std::fs::write(path.join("inside"), b"x").unwrap();
+        let err = write_atomic(&path, b"rows").unwrap_err();
+        assert!(
+            matches!(&err, Error::Io { path: p, .. } if *p == path.display().to_string()),
+            "{err}"
+        );
+        assert_eq!(names(dir.path()), ["metrics.csv"]);
+        assert_eq!(names(&path), ["inside"]);
+    }
+
+    #[test]
+    fn stale_temp_files_are_removed_from_the_directory_and_trials() {
+        let dir = tempfile::tempdir().unwrap();
+        let trials = dir.path().join("trials");
+        std::fs::create_dir(&trials).unwrap();
+        for f in ["metrics.csv", "metrics.csv.tmp", "summary.json.tmp"] {
+            std::fs::write(dir.path().join(f), b"").unwrap();
+        }
+        for f in [
+            "trial-000.json",
+            "trial-001.options.csv.tmp",
+            "trial-001.json.tmp",
+        ] {
+            std::fs::write(trials.join(f), b"").unwrap();
+        }
+        // Not ours to remove: a directory with the suffix, and files one level further down.
+        std::fs::create_dir(dir.path().join("figures.tmp")).unwrap();
+        std::fs::create_dir(trials.join("deeper")).unwrap();
+        std::fs::write(trials.join("deeper").join("x.tmp"), b"").unwrap();
+        assert_eq!(remove_stale_temp_files(dir.path()).unwrap(), 4);
+        assert_eq!(names(dir.path()), ["figures.tmp", "metrics.csv", "trials"]);
+        assert_eq!(names(&trials), ["deeper", "trial-000.json"]);
+        assert_eq!(names(&trials.join("deeper")), ["x.tmp"]);
+        assert_eq!(remove_stale_temp_files(dir.path()).unwrap(), 0);
+    }
+
+    #[test]
+    fn a_missing_results_directory_has_no_stale_temp_files() {
+        let dir = tempfile::tempdir().unwrap();
+        assert_eq!(
+            remove_stale_temp_files(&dir.path().join("not-yet")).unwrap(),
+            0
+        );
+        // Without trials/ (e.g. the top of a `reproduce` directory).
+        std::fs::write(dir.path().join("REPRODUCTION.md.tmp"), b"").unwrap();
+        assert_eq!(remove_stale_temp_files(dir.path()).unwrap(), 1);
+    }
 }
