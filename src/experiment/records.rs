@@ -120,7 +120,8 @@ pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<()> {
     })();
     if let Err(e) = written {
         let _ = std::fs::remove_file(&tmp);
-        return Err(Error::io(&tmp, e));
+        // Name the file that was not written: the temporary one no longer exists.
+        return Err(Error::io(path, e));
     }
     if let Err(e) = std::fs::rename(&tmp, path) {
         let _ = std::fs::remove_file(&tmp);
@@ -246,7 +247,7 @@ mod tests {
         let err = write_atomic(&path, b"a newer trial").unwrap_err();
         match &err {
             Error::Io { path: p, source } => {
-                assert_eq!(*p, tmp.display().to_string(), "{err}");
+                assert_eq!(*p, path.display().to_string(), "{err}");
                 assert_eq!(source.raw_os_error(), Some(28), "ENOSPC expected: {err}");
             }
             other => panic!("expected an i/o error, got {other}"),
