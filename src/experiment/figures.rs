@@ -58,7 +58,8 @@ struct Writer<'a> {
 impl Writer<'_> {
     fn svg(&mut self, name: &str, svg: &str) -> Result<()> {
         let path = self.dir.join(format!("{name}.svg"));
-        std::fs::write(&path, svg).map_err(|e| Error::io(&path, e))?;
+        // Atomic like every results file: a full disk must not leave a truncated figure.
+        super::records::write_atomic(&path, svg.as_bytes())?;
         #[cfg(feature = "png")]
         super::plot::svg_to_png(svg, self.dir.join(format!("{name}.png")))?;
         self.written.push(path);
