@@ -110,6 +110,23 @@ pub enum Error {
         new: String,
     },
 
+    /// A `reproduce` grid ran but its record could not be written; the configurations that had
+    /// failed are listed so that their reasons are not lost with it.
+    #[error(
+        "the {task} grid's record could not be written ({cause}); configurations that failed: {}",
+        if failed.is_empty() { "none".to_string() } else {
+            failed.iter().map(|(c, e)| format!("{c}: {e}")).collect::<Vec<_>>().join("; ")
+        }
+    )]
+    GridIncomplete {
+        /// `gaussian` or `reach`.
+        task: &'static str,
+        /// Why the record was not written.
+        cause: String,
+        /// The configurations that failed (`<task>/<algo>-k<K>`, error).
+        failed: Vec<(String, String)>,
+    },
+
     // --- robot ---
     /// The URDF could not be read or is not well-formed XML.
     #[error("cannot read URDF `{path}`: {reason}")]

@@ -424,3 +424,62 @@ fn an_output_path_that_is_a_file_is_named() {
     );
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "mine");
 }
+
+#[test]
+fn resume_runs_again_a_trial_whose_files_were_cut_short_and_removes_stale_temp_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = RunConfig {
+        trials: 3,
+        ..small_config()
+    };
+    run(dir.path(), &config, false).unwrap();
+    let whole = snapshot(dir.path());
+    let trials = dir.path().join("trials");
+    let cut = |name: &str, keep: usize| {
+        let path = trials.join(name);
+        let text = std::fs::read_to_string(&path).unwrap();
+        let kept: Vec<&str> = text.lines().take(keep).collect();
+        std::fs::write(&path, kept.join("\n") + "\n").unwrap();
+    };
+    cut("trial-001.metrics.csv", 2); // header + 1 of 3 iterations
+    cut("trial-002.options.csv", 1); // header only
+    std::fs::remove_file(dir.path().join("metrics.csv")).unwrap();
+    std::fs::write(trials.join("trial-000.json.tmp"), "").unwrap();
+    std::fs::write(dir.path().join("summary.json.tmp"), "{").unwrap();
+    assert_eq!(
+        run(dir.path(), &config, true).unwrap(),
+        1,
+        "only trial 0 was whole"
+    );
+    assert_eq!(snapshot(dir.path()), whole);
+}
+
+#[test]
+fn a_grid_whose_record_cannot_be_written_still_names_the_failed_configurations() {
+    use versatile::experiment::reproduce::{reproduce, GridTask, ReproduceConfig};
+    let dir = tempfile::tempdir().unwrap();
+    // A configuration that cannot create its trials/ folder, and a record path that is a folder.
+    let cell = dir.path().join("gaussian/hireps-k5");
+    std::fs::create_dir_all(&cell).unwrap();
+    std::fs::write(cell.join("trials"), "not a folder").unwrap();
+    std::fs::create_dir_all(dir.path().join("reproduce-gaussian.json/x")).unwrap();
+    let config = ReproduceConfig {
+        tasks: vec![GridTask::Gaussian],
+        trials: 1,
+        iterations: Some(2),
+        samples: 40,
+        out: dir.path().to_path_buf(),
+        progress: false,
+        ..ReproduceConfig::default()
+    };
+    let err = reproduce(&config).unwrap_err();
+    match &err {
+        Error::GridIncomplete { task, failed, .. } => {
+            assert_eq!(*task, "gaussian");
+            assert_eq!(failed.len(), 1, "{err}");
+            assert!(failed[0].0.contains("hireps-k5"), "{err}");
+        }
+        other => panic!("{other}"),
+    }
+    assert!(err.to_string().contains("reproduce-gaussian.json"), "{err}");
+}

@@ -397,10 +397,21 @@ pub fn reproduce(config: &ReproduceConfig) -> Result<ReproduceReport> {
     for &task in &config.tasks {
         bar.set_message(task.name());
         let record = run_grid(task, config, &bar)?;
-        write_atomic(
-            &config.out.join(format!("reproduce-{}.json", task.name())),
-            &to_json(&record, "reproduce record")?,
-        )?;
+        let written = to_json(&record, "reproduce record").and_then(|bytes| {
+            write_atomic(
+                &config.out.join(format!("reproduce-{}.json", task.name())),
+                &bytes,
+            )
+        });
+        if let Err(cause) = written {
+            // The record could not be written (a full disk): say which configurations had
+            // already failed, and why, or that news is lost with it.
+            return Err(Error::GridIncomplete {
+                task: task.name(),
+                cause: cause.to_string(),
+                failed: record.failed,
+            });
+        }
         grids.push(record);
     }
     bar.finish_and_clear();

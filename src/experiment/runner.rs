@@ -11,7 +11,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::guard::check_results_dir;
-use super::records::{to_csv, to_json, write_atomic, MetricsRow, OptionRow};
+use super::records::{
+    remove_stale_temp_files, to_csv, to_json, write_atomic, MetricsRow, OptionRow,
+};
 use super::RunConfig;
 use crate::learner::{Batch, Learner, Update, UpdateReport};
 use crate::math::mean_std;
@@ -463,8 +465,8 @@ pub struct Output {
     pub resume: bool,
     /// Show a progress bar on stderr.
     pub progress: bool,
-    /// Print every warning an update raises to stderr as it happens (they are recorded in the
-    /// results either way).
+    /// Print the first warnings an update raises to stderr as they happen (every warning is
+    /// recorded in the results either way).
     pub log_warnings: bool,
 }
 
@@ -542,8 +544,18 @@ fn save_trial(dir: &Path, result: &TrialResult) -> Result<()> {
     write_atomic(&trial_path(dir, t, ".json"), &to_json(&record, "trial")?)
 }
 
-/// A trial written by [`save_trial`], if complete and readable.
-fn load_trial(dir: &Path, trial: usize) -> Option<TrialResult> {
+/// What a trial loaded on resume must hold to count as finished.
+struct TrialShape {
+    iterations: usize,
+    options: usize,
+    action_dim: usize,
+}
+
+/// A trial written by [`save_trial`], if its files are readable and complete: one metrics row
+/// per iteration and one option row per iteration and option, in order, and a policy of the
+/// run's shape. Anything else (a file cut short, edited or from another run) is `None`, and the
+/// trial runs again.
+fn load_trial(dir: &Path, trial: usize, shape: &TrialShape) -> Option<TrialResult> {
     let record: TrialRecord =
         serde_json::from_slice(&std::fs::read(trial_path(dir, trial, ".json")).ok()?).ok()?;
     fn read_csv<T: serde::de::DeserializeOwned>(path: PathBuf) -> Option<Vec<T>> {
@@ -554,7 +566,21 @@ fn load_trial(dir: &Path, trial: usize) -> Option<TrialResult> {
     }
     let rows: Vec<MetricsRow> = read_csv(trial_path(dir, trial, ".metrics.csv"))?;
     let option_rows: Vec<OptionRow> = read_csv(trial_path(dir, trial, ".options.csv"))?;
-    (record.trial == trial).then_some(TrialResult {
+    let k = shape.options;
+    let complete = record.trial == trial
+        && rows.len() == shape.iterations
+        && rows
+            .iter()
+            .enumerate()
+            .all(|(i, r)| r.trial == trial && r.iteration == i && r.options == k)
+        && option_rows.len() == shape.iterations * k
+        && option_rows
+            .iter()
+            .enumerate()
+            .all(|(i, r)| r.trial == trial && r.iteration == i / k && r.option == i % k)
+        && record.policy.len() == k
+        && record.policy.action_dim() == shape.action_dim;
+    complete.then_some(TrialResult {
         trial,
         rows,
         option_rows,
@@ -563,6 +589,10 @@ fn load_trial(dir: &Path, trial: usize) -> Option<TrialResult> {
         warnings: record.warnings,
     })
 }
+
+/// How many warnings a run prints to stderr before it points to `warnings.csv` instead
+/// (LHiREPS raises κ routinely, thesis §4.2: a grid would print thousands of lines).
+const MAX_LOGGED_WARNINGS: usize = 10;
 
 /// `warnings.csv`: a header even when there is no warning, so that an empty file means "none".
 fn warnings_csv(warnings: &[&RunWarning]) -> Result<Vec<u8>> {
@@ -593,6 +623,8 @@ pub fn run_experiment<T: Task>(
         let record = run_record(task.name(), task_config, config)?;
         check_results_dir(dir, &record)?;
         std::fs::create_dir_all(dir.join("trials")).map_err(|e| Error::io(dir, e))?;
+        // What an interrupted run left half-written; the files it stood for are rewritten.
+        remove_stale_temp_files(dir)?;
         write_atomic(&dir.join("run.json"), &to_json(&record, "run.json")?)?;
     }
     let bar = if output.progress {
@@ -618,6 +650,7 @@ pub fn run_experiment<T: Task>(
         inner: &'a dyn Observer,
         log_warnings: bool,
         label: String,
+        warnings_seen: std::sync::atomic::AtomicUsize,
     }
     impl Observer for Counting<'_> {
         fn iteration(&self, row: &MetricsRow) {
@@ -631,12 +664,22 @@ pub fn run_experiment<T: Task>(
             self.inner.trial_done(trial);
         }
         fn warning(&self, w: &RunWarning) {
-            if self.log_warnings {
+            let seen = self
+                .warnings_seen
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            if self.log_warnings && seen <= MAX_LOGGED_WARNINGS {
                 self.bar.suspend(|| {
-                    eprintln!(
-                        "warning: {} trial {} iteration {}: {}",
-                        self.label, w.trial, w.iteration, w.message
-                    );
+                    if seen < MAX_LOGGED_WARNINGS {
+                        eprintln!(
+                            "warning: {} trial {} iteration {}: {}",
+                            self.label, w.trial, w.iteration, w.message
+                        );
+                    } else {
+                        eprintln!(
+                            "warning: {}: more warnings follow; they are listed in warnings.csv",
+                            self.label
+                        );
+                    }
                 });
             }
             self.inner.warning(w);
@@ -652,17 +695,32 @@ pub fn run_experiment<T: Task>(
             config.algorithm.label(),
             config.options
         ),
+        warnings_seen: std::sync::atomic::AtomicUsize::new(0),
     };
     let resumed = std::sync::atomic::AtomicUsize::new(0);
+    let shape = TrialShape {
+        iterations: config.iterations,
+        options: config.options,
+        action_dim: task.action_dim(),
+    };
     let trials: Vec<TrialResult> = (0..config.trials)
         .into_par_iter()
         .map(|t| {
             if let (Some(dir), true) = (&output.dir, output.resume) {
-                if let Some(done) = load_trial(dir, t) {
+                if let Some(done) = load_trial(dir, t, &shape) {
                     resumed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                     bar.inc(config.iterations as u64);
                     observer.trial_done(&done);
                     return Ok(done);
+                }
+                if trial_path(dir, t, ".json").exists() && output.log_warnings {
+                    bar.suspend(|| {
+                        eprintln!(
+                            "warning: {}: trial {t}'s files are incomplete or unreadable; \
+                             running it again",
+                            dir.display()
+                        );
+                    });
                 }
             }
             let result = run_trial(task, config, t, &counting)?;
