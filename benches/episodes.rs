@@ -1,8 +1,9 @@
 //! 100-step PD + feedforward episodes of the 3-link arm per second, for both backends, and the
 //! share of a rapier episode spent inside `PhysicsPipeline::step`.
 //!
-//! Targets (FACTS.md, one core): rapier ≥ 2,500 episodes/s, analytic ≥ 50,000 episodes/s; the
-//! analytic dynamics alone against FACTS.md's hand-written analytic simulator, 85,000 episodes/s.
+//! Targets (one core, our choice from reference implementations measured on a machine like this
+//! one): rapier ≥ 2,500 episodes/s, analytic ≥ 50,000 episodes/s; the analytic dynamics alone
+//! against a hand-written analytic planar simulator's 85,000 episodes/s.
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -78,7 +79,7 @@ fn episodes(c: &mut Criterion) {
             b.iter(|| black_box(episode(sim.as_mut(), black_box(&reference))));
         });
     }
-    // The analytic dynamics alone, as FACTS.md's "hand-written analytic planar dynamics" figure
+    // The analytic dynamics alone, as the reference "hand-written analytic planar dynamics" figure
     // (85,000 episodes/s) measures it: the reference's inverse-dynamics torques replayed open
     // loop through semi-implicit Euler, without the tracking controller (no feedforward pass per
     // step, no implicit PD solve, no limits).

@@ -1,7 +1,7 @@
 //! One learner update on 1000 samples: REPS with 15-D actions and 3 baseline features (the
 //! reaching task's shapes), HiREPS and LHiREPS (EM, non-EM) with 10 options.
 //!
-//! `cargo bench --bench learners`. FACTS.md: numpy/scipy contextual REPS, 0.84 ms per update.
+//! `cargo bench --bench learners`. Reference: a numpy/scipy contextual REPS, 0.84 ms per update on a machine like this one.
 
 use std::hint::black_box;
 

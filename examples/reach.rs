@@ -1,4 +1,4 @@
-//! Trains a mixture of movement options on the reaching task of thesis §5.2 (SPEC.md §3) and
+//! Trains a mixture of movement options on the reaching task of thesis §5.2 (defaults: docs/defaults.md) and
 //! draws what it learned.
 //!
 //! ```text

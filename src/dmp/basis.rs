@@ -3,7 +3,7 @@
 use super::canonical::CanonicalSystem;
 use crate::{Error, Result};
 
-/// Width factor of SPEC.md §3: hᵢ = `WIDTH_FACTOR` / (cᵢ₊₁ − cᵢ)².
+/// Width factor (our choice, docs/defaults.md): hᵢ = `WIDTH_FACTOR` / (cᵢ₊₁ − cᵢ)².
 ///
 /// 1.5 makes neighbouring Gaussians cross at exp(−1.5/4) ≈ 0.69 of their peak, so the
 /// normalised mixture is smooth without the basis functions being indistinguishable.
@@ -18,7 +18,7 @@ const LONE_WIDTH: f64 = 1.0;
 ///
 /// Centres sit at the phase of equally spaced times, cᵢ = x(tᵢ) with tᵢ = linspace(t₀, τ, n),
 /// so they are equally spaced in time, not in phase. Widths are hᵢ = 1.5/(cᵢ₊₁ − cᵢ)², the
-/// last copying the one before it (SPEC.md §3).
+/// last copying the one before it (docs/defaults.md).
 #[derive(Debug, Clone, PartialEq)]
 pub struct BasisFunctions {
     centres: Vec<f64>,
@@ -28,7 +28,7 @@ pub struct BasisFunctions {
 impl BasisFunctions {
     /// `count` basis functions whose centres are the phases at times linspace(`first_time`, τ, `count`).
     ///
-    /// SPEC.md §3 uses `first_time` = dt. Fails with [`Error::InvalidParameter`] when `count` is 0,
+    /// The reaching task uses `first_time` = dt. Fails with [`Error::InvalidParameter`] when `count` is 0,
     /// when `first_time` is not in (0, τ], or when several centres would coincide
     /// (`first_time` = τ with `count` > 1), which would make the widths infinite.
     pub fn new(count: usize, first_time: f64, canonical: &CanonicalSystem) -> Result<Self> {
@@ -120,7 +120,7 @@ impl BasisFunctions {
         activations
     }
 
-    /// The forcing term f(x) = x · Σψᵢwᵢ / Σψᵢ of one joint (SPEC.md §3: no (g − y₀) factor).
+    /// The forcing term f(x) = x · Σψᵢwᵢ / Σψᵢ of one joint (no (g − y₀) factor: joints that start at their goal would freeze).
     ///
     /// Fails with [`Error::DmpWeightCount`] unless `weights` has one entry per basis function.
     pub fn forcing(&self, x: f64, weights: &[f64]) -> Result<f64> {
@@ -155,7 +155,7 @@ mod tests {
     use super::*;
 
     fn spec_basis() -> BasisFunctions {
-        // SPEC.md §3: 5 basis functions, dt = 0.01, τ = T = 1.
+        // The reaching task: 5 basis functions, dt = 0.01, τ = T = 1.
         BasisFunctions::new(5, 0.01, &CanonicalSystem::new(1.0)).unwrap()
     }
 

@@ -1,6 +1,6 @@
 //! The canonical system: the phase variable x(t) that drives every joint's forcing term.
 
-/// Decay rate of the phase in units of 1/τ: x(t) = exp(−`PHASE_DECAY`·t/τ) (SPEC.md §3).
+/// Decay rate of the phase in units of 1/τ: x(t) = exp(−`PHASE_DECAY`·t/τ) (docs/defaults.md).
 ///
 /// With 2, the phase falls from 1 at t = 0 to e⁻² ≈ 0.135 at t = τ, so the forcing term
 /// (which is scaled by x) is still active at the end of the movement.
@@ -9,14 +9,14 @@ pub const PHASE_DECAY: f64 = 2.0;
 /// The canonical system τẋ = −2x, x(0) = 1, solved in closed form.
 ///
 /// The closed form is used instead of integrating the ODE so that the phase at a step time is
-/// exact and does not depend on dt (SPEC.md §3 fixes x(t) = exp(−2t/τ)).
+/// exact and does not depend on dt (x(t) = exp(−2t/τ)).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CanonicalSystem {
     tau: f64,
 }
 
 impl CanonicalSystem {
-    /// A canonical system with time constant `tau` (the movement duration T in SPEC.md §3).
+    /// A canonical system with time constant `tau` (the movement duration T).
     ///
     /// `tau` is expected to be positive and finite; [`crate::dmp::DmpConfig::validate`] checks
     /// that before a DMP builds one.

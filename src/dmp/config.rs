@@ -12,7 +12,7 @@ use crate::{Error, Result};
 /// 2c + k < 4. Since τ = steps·dt, the condition does not depend on dt.
 const EULER_STABILITY_LIMIT: f64 = 4.0;
 
-/// Parameters of a DMP rollout. Default = SPEC.md §3 (the reaching task of thesis §5.2).
+/// Parameters of a DMP rollout. Default: the reaching task of thesis §5.2 (docs/defaults.md).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DmpConfig {

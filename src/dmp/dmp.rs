@@ -1,4 +1,4 @@
-//! The multi-joint Dynamic Movement Primitive of SPEC.md §3.
+//! The multi-joint Dynamic Movement Primitive of the reaching task (docs/defaults.md).
 
 use super::basis::BasisFunctions;
 use super::canonical::CanonicalSystem;
@@ -6,7 +6,7 @@ use super::config::DmpConfig;
 use super::trajectory::Trajectory;
 use crate::{Error, Result};
 
-/// A Dynamic Movement Primitive with one transformation system per joint (SPEC.md §3):
+/// A Dynamic Movement Primitive with one transformation system per joint:
 ///
 /// τ²ÿ = α_z(β_z(g − y) − τẏ) + f(x),  f(x) = x · Σψᵢ(x)wᵢ / Σψᵢ(x),  x(t) = exp(−2t/τ),  τ = T,
 ///

@@ -1,4 +1,4 @@
-//! Dynamic Movement Primitives (SPEC.md §3): the trajectory generator of the reaching task.
+//! Dynamic Movement Primitives (Ijspeert et al. 2013 form): the trajectory generator of the reaching task.
 //!
 //! A learner's action is a DMP weight vector; [`Dmp::rollout`] turns it into the joint-space
 //! reference [`Trajectory`] (q_ref, q̇_ref, q̈_ref per control step) that the tracking controller follows.

@@ -9,7 +9,8 @@ use nalgebra::DMatrix;
 /// `accelerations` is the ÿ(tₖ) the DMP computes from that state, the one the Euler step then
 /// applies. Row 0 is therefore the start state (y₀, ẏ₀ = 0). That is what a tracking controller
 /// needs at the start of step k: the target (q_ref, q̇_ref) and the feedforward q̈_ref of the same
-/// instant (FACTS.md: rapier's implicit motor wants the reference at the start of the step).
+/// instant (rapier's implicit motor wants the reference at the start of the step: measured, 5× less
+/// tracking error).
 /// The state after the last step, at t = steps·dt = T, is kept apart in `final_*`.
 ///
 /// Storage is flat and step-major (`index = k · joints + j`), so one step's joint values are one
@@ -181,7 +182,7 @@ impl Trajectory {
     }
 
     /// The reaching task's smoothness cost Σₖ ‖q̈_ref(tₖ)‖² · dt over rows k = 0..steps−1
-    /// (SPEC.md §3 reward, without its −1.0 factor). The final state's acceleration is not
+    /// (the reaching reward's acceleration term, without its −1.0 factor). The final state's acceleration is not
     /// included: no control step starts at T.
     #[must_use]
     pub fn acceleration_penalty(&self) -> f64 {

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use crate::learner::Algorithm;
 use crate::{Error, Result};
 
-/// How many trials of how many iterations, with how many samples. Defaults: SPEC.md §1 (the
+/// How many trials of how many iterations, with how many samples. Defaults: thesis §5.1 (the
 /// Gaussian Task's 70 iterations; the reaching task uses 100).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -20,7 +20,7 @@ pub struct RunConfig {
     pub iterations: usize,
     /// New samples per iteration. Default 500.
     pub samples: usize,
-    /// Whether the previous iteration's samples join the batch (SPEC: 500 new + 500 reused). Default true.
+    /// Whether the previous iteration's samples join the batch (thesis §5.1: 500 new + 500 reused). Default true.
     pub reuse_previous: bool,
     /// Master seed: trial t uses ChaCha8 stream t of this seed. Default 1.
     pub seed: u64,

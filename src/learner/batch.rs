@@ -7,7 +7,7 @@ use crate::policy::MixedOptions;
 use crate::{Error, Result};
 
 /// N samples (s, o, a, R) drawn from the policy before the update. Reused samples of the
-/// previous iteration enter unweighted (SPEC.md §1): the learner treats the batch as drawn from
+/// previous iteration enter unweighted (thesis §5.1): the learner treats the batch as drawn from
 /// the current policy q.
 #[derive(Debug, Clone, Default)]
 pub struct Batch {
@@ -137,7 +137,7 @@ pub struct PreparedBatch {
     pub k: usize,
     /// Rewards standardised to mean 0 and standard deviation 1 (all 0 when they are equal).
     /// REPS-family weights are invariant to this affine map, and it makes η's scale and its
-    /// bounds meaningful for rewards of any size (FACTS.md).
+    /// bounds meaningful for rewards of any size.
     pub rewards: Vec<f64>,
     /// The standard deviation the rewards were divided by (0 when they were all equal).
     pub reward_scale: f64,

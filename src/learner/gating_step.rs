@@ -7,7 +7,7 @@
 //! - **sampled** (the thesis's A.5 approximation): one (s, o) pair per sample,
 //!   `g = τ log mean_i q(oᵢ|sᵢ)^{−β/τ} exp(R_{sᵢoᵢ}/τ) + ηε − αβ`.
 //!
-//! Both are instances of [`DualProblem`] in (τ, β). Measured (tests/bounds.rs, and FACTS.md):
+//! Both are instances of [`DualProblem`] in (τ, β). Measured (tests/learners.rs, `sampled_gating_dual_misses_the_bounds_the_exact_one_meets`):
 //! the exact form meets KL = ε and H = α to solver precision; the sampled form misses both
 //! (it optimises a Monte-Carlo estimate of a sum it could compute exactly), so exact is the
 //! default.

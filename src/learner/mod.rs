@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 use crate::policy::MixedOptions;
 use crate::Result;
 
-/// How a refitted option's covariance is regularised (SPEC.md §1: symmetrised, floored,
+/// How a refitted option's covariance is regularised (our choice, docs/defaults.md: symmetrised, floored,
 /// regularised so that its Cholesky factor always exists).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -153,7 +153,7 @@ impl Algorithm {
         }
     }
 
-    /// The learner with SPEC defaults for a command-line name.
+    /// The learner with its default hyperparameters (docs/defaults.md) for a command-line name.
     pub fn from_label(label: &str) -> Result<Self> {
         Ok(match label {
             "reps" => Self::Reps(RepsConfig::default()),

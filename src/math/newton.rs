@@ -1,7 +1,7 @@
 //! A damped Newton method for the small, smooth, convex duals of this crate.
 //!
 //! Positive multipliers (η, ξ, β) are optimised as `u = log x`, so they stay positive without a
-//! bounded solver (argmin has no bounded L-BFGS; see FACTS.md). A log-coordinate that reaches
+//! bounded solver (argmin has no bounded L-BFGS). A log-coordinate that reaches
 //! its box is reported in [`NewtonOutcome::at_bound`], not hidden.
 
 use nalgebra::{DMatrix, DVector};

@@ -1,4 +1,4 @@
-//! The Gaussian Task (thesis §5.1, SPEC.md §2): a context-free 1-D reward with six modes.
+//! The Gaussian Task (thesis §5.1; defaults in docs/defaults.md): a context-free 1-D reward with six modes.
 
 use nalgebra::DVector;
 use rand::{Rng, RngExt};
@@ -8,7 +8,7 @@ use super::{Evaluation, Metric, RewardTerm, Task};
 use crate::policy::{Features, LinearGaussian, MixedOptions};
 use crate::{Error, Result};
 
-/// The task's parameters. Defaults: SPEC.md §2.
+/// The task's parameters. Defaults: docs/defaults.md.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GaussianTaskConfig {
@@ -194,7 +194,7 @@ impl GaussianTask {
             .fold(f64::NAN, f64::max)
     }
 
-    /// Diversity (SPEC.md §2): (1/M) Σₖ max over live options of E[exp(−(a − μₖ)²/2)], over all
+    /// Diversity (our score, docs/defaults.md): (1/M) Σₖ max over live options of E[exp(−(a − μₖ)²/2)], over all
     /// M modes of the unaltered task.
     #[must_use]
     pub fn diversity(&self, policy: &MixedOptions, live: &[bool]) -> f64 {

@@ -64,7 +64,7 @@ pub trait Task: Sync {
         action: &DVector<f64>,
     ) -> Result<Evaluation>;
 
-    /// The policy learning starts from (SPEC.md's initial options for this task).
+    /// The policy learning starts from (the task's initial options, docs/defaults.md).
     fn initial_policy<R: Rng + ?Sized>(&self, options: usize, rng: &mut R) -> Result<MixedOptions>;
 
     /// Divides rewards for reporting (the task's maximum reward), when the task knows it.
