@@ -101,7 +101,7 @@ fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(name)
 }
 
-/// What [`temp_path`] appends; [`remove_stale_temp_files`] removes files ending in it.
+/// What a temporary file's name ends in; [`remove_stale_temp_files`] removes files ending in it.
 pub const TEMP_SUFFIX: &str = ".tmp";
 
 /// Writes `contents` to `path` durably through a temporary file and a rename, so that readers
