@@ -23,6 +23,12 @@ fn stderr(out: &ProcessOutput) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
+/// The command failed and its error says `needle`.
+fn assert_refused(out: &ProcessOutput, needle: &str) {
+    assert!(!out.status.success(), "accepted: {}", stderr(out));
+    assert!(stderr(out).contains(needle), "{needle}: {}", stderr(out));
+}
+
 /// Every file below `dir` with its bytes.
 fn snapshot(dir: &Path) -> BTreeMap<String, Vec<u8>> {
     let mut files = BTreeMap::new();
@@ -165,12 +171,7 @@ fn the_cli_refuses_another_task_in_a_gaussian_directory() {
         ]
         .concat(),
     );
-    assert!(!reach.status.success());
-    assert!(
-        stderr(&reach).contains("`task` was \"gaussian\", now \"reach\""),
-        "{}",
-        stderr(&reach)
-    );
+    assert_refused(&reach, "`task` was \"gaussian\", now \"reach\"");
     let seed = versatile(
         &[
             &[
@@ -180,11 +181,7 @@ fn the_cli_refuses_another_task_in_a_gaussian_directory() {
         ]
         .concat(),
     );
-    assert!(
-        stderr(&seed).contains("`config.seed` was 1, now 2"),
-        "{}",
-        stderr(&seed)
-    );
+    assert_refused(&seed, "`config.seed` was 1, now 2");
     assert_eq!(snapshot(dir.path()), before);
 }
 
@@ -215,12 +212,7 @@ fn a_refused_reproduce_resume_changes_nothing() {
     let before = snapshot(dir.path());
     assert!(before.contains_key("REPRODUCTION.md"));
     let refused = versatile(&[&grid[..], &["--resume", "--seed", "3"][..]].concat());
-    assert!(!refused.status.success());
-    assert!(
-        stderr(&refused).contains("`config.seed` was 1, now 3"),
-        "{}",
-        stderr(&refused)
-    );
+    assert_refused(&refused, "`config.seed` was 1, now 3");
     assert_eq!(snapshot(dir.path()), before);
 }
 
@@ -275,64 +267,36 @@ fn the_cli_names_the_flag_and_bounds_the_work() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("x");
     let out = out.to_str().unwrap();
-    for value in ["0", "nan", "inf", "-1"] {
-        let r = versatile(&["gaussian", "--epsilon", value, "--out", out]);
-        assert!(!r.status.success());
-        assert!(
-            stderr(&r).contains("`--epsilon`"),
-            "{value}: {}",
-            stderr(&r)
-        );
+    // (arguments after `gaussian`, what the error must say)
+    let refused: [(&[&str], &[&str]); 8] = [
+        (&["--epsilon", "0"], &["`--epsilon`"]),
+        (&["--epsilon", "nan"], &["`--epsilon`"]),
+        (&["--epsilon", "inf"], &["`--epsilon`"]),
+        (&["--epsilon", "-1"], &["`--epsilon`"]),
+        (
+            &["--epsilon", "5", "--samples", "100"],
+            &["`--epsilon` = 5", "log N"],
+        ),
+        (
+            &["--algo", "hireps", "--option-epsilon", "0.2"],
+            &["`--option-epsilon`"],
+        ),
+        // Refused at once, with the limit in the message.
+        (
+            &["--options", "100000", "--samples", "10"],
+            &["`--options` = 100000", "at most 1000"],
+        ),
+        (
+            &["--options", "20", "--samples", "10"],
+            &["`--options` = 20"],
+        ),
+    ];
+    for (args, expected) in refused {
+        let r = versatile(&[&["gaussian", "--out", out][..], args].concat());
+        for e in expected {
+            assert_refused(&r, e);
+        }
     }
-    let r = versatile(&[
-        "gaussian",
-        "--epsilon",
-        "5",
-        "--samples",
-        "100",
-        "--out",
-        out,
-    ]);
-    assert!(
-        stderr(&r).contains("`--epsilon` = 5") && stderr(&r).contains("log N"),
-        "{}",
-        stderr(&r)
-    );
-    let r = versatile(&[
-        "gaussian",
-        "--algo",
-        "hireps",
-        "--option-epsilon",
-        "0.2",
-        "--out",
-        out,
-    ]);
-    assert!(stderr(&r).contains("`--option-epsilon`"), "{}", stderr(&r));
-    // Refused at once, with the limit in the message.
-    let r = versatile(&[
-        "gaussian",
-        "--options",
-        "100000",
-        "--samples",
-        "10",
-        "--out",
-        out,
-    ]);
-    assert!(
-        stderr(&r).contains("`--options` = 100000") && stderr(&r).contains("at most 1000"),
-        "{}",
-        stderr(&r)
-    );
-    let r = versatile(&[
-        "gaussian",
-        "--options",
-        "20",
-        "--samples",
-        "10",
-        "--out",
-        out,
-    ]);
-    assert!(stderr(&r).contains("`--options` = 20"), "{}", stderr(&r));
     assert!(
         !Path::new(out).exists(),
         "nothing is written for a refused run"
