@@ -356,7 +356,7 @@ fn train<T: versatile::task::Task>(
     let warnings: usize = result.trials.iter().map(|t| t.warnings.len()).sum();
     if warnings > 0 {
         eprintln!(
-            "{warnings} warnings (listed above and in {})",
+            "{warnings} warnings in all, every one in {}",
             out.join("warnings.csv").display()
         );
     }
