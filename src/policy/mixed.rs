@@ -9,7 +9,11 @@ use crate::math::log_sum_exp;
 use crate::{Error, Result};
 
 /// π(o, a | s) = π(o|s) π(a|s,o).
+///
+/// Deserialisation checks the same shapes as [`MixedOptions::new`] (see
+/// [`MixedOptions::check`]), so a hand-edited `policy.json` is a typed error, not a panic later.
 #[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(try_from = "MixedOptionsData")]
 pub struct MixedOptions {
     /// φ₁: the options' features (the bias b is separate).
     pub option_features: Features,
@@ -21,7 +25,121 @@ pub struct MixedOptions {
     pub options: Vec<LinearGaussian>,
 }
 
+/// The serialised form, checked by [`MixedOptions::check`] on the way in.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MixedOptionsData {
+    option_features: Features,
+    gating_features: Features,
+    gating: SoftmaxGating,
+    options: Vec<LinearGaussian>,
+}
+
+impl TryFrom<MixedOptionsData> for MixedOptions {
+    type Error = Error;
+
+    fn try_from(d: MixedOptionsData) -> Result<Self> {
+        let policy = Self {
+            option_features: d.option_features,
+            gating_features: d.gating_features,
+            gating: d.gating,
+            options: d.options,
+        };
+        policy.check()?;
+        Ok(policy)
+    }
+}
+
+/// The context dimension that makes `features` produce `dim` entries: `Some(c)`, or `None` when
+/// the features do not depend on the context (`None`, `Bias`).
+fn feature_context(features: Features, dim: usize, what: &'static str) -> Result<Option<usize>> {
+    let context = match features {
+        Features::None | Features::Bias => {
+            return if features.dim(0) == dim {
+                Ok(None)
+            } else {
+                Err(Error::ShapeMismatch {
+                    what,
+                    expected: format!("{} entries for {features:?}", features.dim(0)),
+                    got: format!("{dim}"),
+                })
+            };
+        }
+        Features::Linear => Some(dim),
+        Features::Affine => dim.checked_sub(1),
+        Features::Quadratic => dim.checked_sub(1).filter(|d| d % 2 == 0).map(|d| d / 2),
+    };
+    match context {
+        Some(c) if features.dim(c) == dim => Ok(Some(c)),
+        _ => Err(Error::ShapeMismatch {
+            what,
+            expected: format!("a number of entries that {features:?} features can have"),
+            got: format!("{dim}"),
+        }),
+    }
+}
+
 impl MixedOptions {
+    /// Checks what [`MixedOptions::new`] guarantees: at least one option; every option with the
+    /// same action and feature dimensions; feature dimensions that the feature maps can produce
+    /// from one context dimension; one finite gating row per option.
+    ///
+    /// # Errors
+    /// [`Error::ShapeMismatch`] or [`Error::NonFinite`] naming the part that is wrong.
+    pub fn check(&self) -> Result<()> {
+        let Some(first) = self.options.first() else {
+            return Err(Error::invalid(
+                "options",
+                0,
+                "at least one option is needed",
+            ));
+        };
+        let (da, df) = (first.action_dim(), first.feature_dim());
+        if let Some((o, bad)) = self
+            .options
+            .iter()
+            .enumerate()
+            .find(|(_, o)| o.action_dim() != da || o.feature_dim() != df)
+        {
+            return Err(Error::ShapeMismatch {
+                what: "mixed-options policy",
+                expected: format!("every option with {da} actions and {df} features"),
+                got: format!(
+                    "option {o} with {} actions and {} features",
+                    bad.action_dim(),
+                    bad.feature_dim()
+                ),
+            });
+        }
+        let (k, dg) = (self.options.len(), self.gating.parameters.ncols());
+        if self.gating.parameters.nrows() != k {
+            return Err(Error::ShapeMismatch {
+                what: "mixed-options gating",
+                expected: format!("one row per option ({k})"),
+                got: format!("{} rows", self.gating.parameters.nrows()),
+            });
+        }
+        let option_context = feature_context(self.option_features, df, "option features")?;
+        let gating_context = feature_context(self.gating_features, dg, "gating features")?;
+        if let (Some(a), Some(b)) = (option_context, gating_context) {
+            if a != b {
+                return Err(Error::ShapeMismatch {
+                    what: "mixed-options policy",
+                    expected: format!(
+                        "option and gating features of one context dimension (the options' imply {a})"
+                    ),
+                    got: format!("gating features that imply {b}"),
+                });
+            }
+        }
+        if !crate::math::simd::all_finite(self.gating.parameters.as_slice()) {
+            return Err(Error::NonFinite {
+                what: "gating parameters",
+            });
+        }
+        Ok(())
+    }
+
     /// A mixed-options policy with a uniform gating. Errors when the options disagree in shape.
     pub fn new(
         option_features: Features,
@@ -155,6 +273,50 @@ mod tests {
         // N(3|3,1)/ (N(3|3,1) + N(3|-3,1)) = 1/(1+e^{-18})
         assert!((r[1].exp() - 1.0 / (1.0 + (-18f64).exp())).abs() < 1e-12);
         assert!((r[0] - (-18.0 - (1.0 + (-18f64).exp()).ln())).abs() < 1e-9);
+    }
+
+    #[test]
+    fn deserialisation_checks_the_shapes() {
+        let good = serde_json::to_value(two_options()).unwrap();
+        let back: MixedOptions = serde_json::from_value(good.clone()).unwrap();
+        assert_eq!(back.len(), 2);
+        // One gating row too few.
+        let mut bad = good.clone();
+        bad["gating"] = serde_json::to_value(SoftmaxGating::uniform(1, 1)).unwrap();
+        let err = serde_json::from_value::<MixedOptions>(bad).unwrap_err();
+        assert!(err.to_string().contains("one row per option"), "{err}");
+        // Options of different sizes.
+        let mut bad = good.clone();
+        let wide = LinearGaussian::isotropic(DVector::from_vec(vec![0.0, 1.0]), 1.0, 0).unwrap();
+        bad["options"][1] = serde_json::to_value(wide).unwrap();
+        let err = serde_json::from_value::<MixedOptions>(bad).unwrap_err();
+        assert!(err.to_string().contains("option 1 with 2 actions"), "{err}");
+        // Gating features whose width no context gives.
+        let mut bad = good.clone();
+        bad["gating_features"] = serde_json::json!("quadratic");
+        bad["gating"] = serde_json::to_value(SoftmaxGating::uniform(2, 2)).unwrap();
+        let err = serde_json::from_value::<MixedOptions>(bad).unwrap_err();
+        assert!(err.to_string().contains("gating features"), "{err}");
+        // No option at all.
+        let mut bad = good;
+        bad["options"] = serde_json::json!([]);
+        assert!(serde_json::from_value::<MixedOptions>(bad).is_err());
+    }
+
+    #[test]
+    fn option_and_gating_features_must_agree_on_the_context() {
+        let o = LinearGaussian::new(
+            DVector::from_vec(vec![0.0]),
+            nalgebra::DMatrix::zeros(1, 2),
+            nalgebra::DMatrix::identity(1, 1),
+        )
+        .unwrap();
+        let policy = MixedOptions::new(Features::Linear, Features::Quadratic, vec![o], 2).unwrap();
+        policy.check().unwrap();
+        let mut json = serde_json::to_value(&policy).unwrap();
+        json["gating"] = serde_json::to_value(SoftmaxGating::uniform(1, 3)).unwrap();
+        let err = serde_json::from_value::<MixedOptions>(json).unwrap_err();
+        assert!(err.to_string().contains("context dimension"), "{err}");
     }
 
     #[test]
