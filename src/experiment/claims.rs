@@ -17,11 +17,27 @@ pub enum Verdict {
     Partly,
     /// Our numbers contradict the statement.
     NotReproduced,
+    /// Every difference the statement is about is within noise (a tie in particular): no support
+    /// either way.
+    WithinNoise,
+    /// The statement is about spreads or frequencies over trials and the run has fewer than
+    /// [`MIN_TRIALS_FOR_SPREAD`] trials.
+    TooFewTrials,
     /// The configurations it needs were not run (or are too short).
     NotRun,
 }
 
 impl Verdict {
+    /// Every verdict, in the order the report tallies them.
+    pub const ALL: [Self; 6] = [
+        Self::Reproduced,
+        Self::Partly,
+        Self::NotReproduced,
+        Self::WithinNoise,
+        Self::TooFewTrials,
+        Self::NotRun,
+    ];
+
     /// The table cell.
     #[must_use]
     pub fn text(self) -> &'static str {
@@ -29,18 +45,129 @@ impl Verdict {
             Self::Reproduced => "✅ reproduced",
             Self::Partly => "🟡 partly",
             Self::NotReproduced => "❌ not reproduced",
+            Self::WithinNoise => "⚪ within noise",
+            Self::TooFewTrials => "— not applicable (too few trials)",
             Self::NotRun => "— not run",
         }
     }
 
-    fn of(checks: &[bool]) -> Self {
-        match checks.iter().filter(|c| **c).count() {
-            _ if checks.is_empty() => Self::NotRun,
-            n if n == checks.len() => Self::Reproduced,
-            0 => Self::NotReproduced,
-            _ => Self::Partly,
+    /// All checks hold: reproduced; some hold: partly; none holds and one fails: not
+    /// reproduced; every one within noise: within noise. One check that needs more trials makes
+    /// the whole criterion inapplicable.
+    fn of(checks: &[Check]) -> Self {
+        let count = |c: Check| checks.iter().filter(|x| **x == c).count();
+        if checks.is_empty() {
+            Self::NotRun
+        } else if count(Check::TooFewTrials) > 0 {
+            Self::TooFewTrials
+        } else if count(Check::Holds) == checks.len() {
+            Self::Reproduced
+        } else if count(Check::Holds) > 0 {
+            Self::Partly
+        } else if count(Check::Fails) > 0 {
+            Self::NotReproduced
+        } else {
+            Self::WithinNoise
         }
     }
+}
+
+/// Fewest trials for a criterion on the spread of a metric over trials (its std) or on how often
+/// something happens across trials. Our choice, because the std of two values is half their
+/// difference and a frequency over two trials is 0, ½ or 1: comparing such numbers is a coin
+/// flip, and with one trial the std is 0 by construction.
+pub const MIN_TRIALS_FOR_SPREAD: usize = 3;
+
+/// The outcome of one part of a criterion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Check {
+    Holds,
+    Fails,
+    /// A difference no larger than its standard error (a tie in particular).
+    WithinNoise,
+    /// A criterion on spreads or frequencies with fewer than [`MIN_TRIALS_FOR_SPREAD`] trials.
+    TooFewTrials,
+}
+
+impl From<bool> for Check {
+    fn from(holds: bool) -> Self {
+        if holds {
+            Self::Holds
+        } else {
+            Self::Fails
+        }
+    }
+}
+
+impl Check {
+    /// Several parts that must all hold: one failure fails, else any noise is noise.
+    fn all(parts: &[Self]) -> Self {
+        for worst in [Self::TooFewTrials, Self::Fails, Self::WithinNoise] {
+            if parts.contains(&worst) {
+                return worst;
+            }
+        }
+        Self::Holds
+    }
+}
+
+/// Mean and population std of a metric over `n` trials.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Stat {
+    pub mean: f64,
+    pub std: f64,
+    pub n: usize,
+}
+
+impl Stat {
+    fn of(values: &[f64]) -> Self {
+        let (mean, std) = mean_std(values);
+        Self {
+            mean,
+            std,
+            n: values.len(),
+        }
+    }
+
+    /// Squared standard error of the mean: the sample variance (n − 1) over n. Zero with fewer
+    /// than two trials, where the noise cannot be estimated.
+    fn error2(self) -> f64 {
+        if self.n < 2 {
+            0.0
+        } else {
+            self.std * self.std / (self.n - 1) as f64
+        }
+    }
+}
+
+/// Whether `a`'s mean is above `b`'s by more than `margin` and by more than the standard error of
+/// the difference √(s_a²/(n_a − 1) + s_b²/(n_b − 1)). Below `b` by more than that error fails;
+/// anything in between (a tie in particular) is within noise. Our rule, because a difference
+/// smaller than its standard error is what two seeds of the same code produce; it is not a
+/// significance test (`versatile compare` runs those).
+fn above(a: Stat, b: Stat, margin: f64) -> Check {
+    let d = a.mean - b.mean;
+    if !d.is_finite() {
+        return Check::Fails;
+    }
+    let noise = (a.error2() + b.error2()).sqrt();
+    // Equal to the last bits is a tie even when no noise can be estimated (one trial).
+    let tie = 1e-12 * a.mean.abs().max(b.mean.abs());
+    if d > margin.max(noise).max(tie) {
+        Check::Holds
+    } else if d < -noise.max(tie) {
+        Check::Fails
+    } else {
+        Check::WithinNoise
+    }
+}
+
+/// [`Check::TooFewTrials`] unless every stat has [`MIN_TRIALS_FOR_SPREAD`] trials.
+fn enough_for_spread(stats: &[Stat]) -> Option<Check> {
+    stats
+        .iter()
+        .any(|s| s.n < MIN_TRIALS_FOR_SPREAD)
+        .then_some(Check::TooFewTrials)
 }
 
 /// One row of the claims table.
@@ -69,20 +196,29 @@ fn at(c: &CellData, it: Option<usize>, column: fn(&MetricsRow) -> f64) -> Vec<f6
         .collect()
 }
 
-fn ms(values: &[f64]) -> (f64, f64) {
-    mean_std(values)
+fn ms(values: &[f64]) -> Stat {
+    Stat::of(values)
 }
 
-pub(super) fn pm((m, s): (f64, f64)) -> String {
-    if m.abs() >= 100.0 {
+/// `mean ± std`, or `—` when there is no value.
+pub(super) fn pm(s: Stat) -> String {
+    let (m, s) = (s.mean, s.std);
+    if !m.is_finite() {
+        "—".into()
+    } else if m.abs() >= 100.0 {
         format!("{m:.0} ± {s:.0}")
     } else {
         format!("{m:.3} ± {s:.3}")
     }
 }
 
-pub(super) fn final_stat(c: &CellData, name: &str) -> Option<(f64, f64)> {
-    c.summary.final_metrics.get(name).map(|s| (s.mean, s.std))
+/// A final metric of `summary.json` (over the configuration's trials).
+pub(super) fn final_stat(c: &CellData, name: &str) -> Option<Stat> {
+    c.summary.final_metrics.get(name).map(|s| Stat {
+        mean: s.mean,
+        std: s.std,
+        n: c.summary.trials,
+    })
 }
 
 fn best(r: &MetricsRow) -> f64 {
@@ -135,7 +271,7 @@ pub fn gaussian_claims(cells: &[CellData]) -> Vec<Claim> {
     for cell in &k10 {
         let s = ms(&at(cell, None, best));
         let _ = write!(c.ours, "{}: {}; ", algo_name(&cell.algo), pm(s));
-        checks.push(s.0 >= 0.95);
+        checks.push(Check::from(s.mean >= 0.95));
     }
     c.verdict = Verdict::of(&checks);
     claims.push(c);
@@ -150,7 +286,7 @@ pub fn gaussian_claims(cells: &[CellData]) -> Vec<Claim> {
             (Some(_), None) => true,
             _ => false,
         };
-        c.verdict = Verdict::of(&[later(ih), later(ie)]);
+        c.verdict = Verdict::of(&[later(ih).into(), later(ie).into()]);
     }
     claims.push(c);
 
@@ -158,10 +294,10 @@ pub fn gaussian_claims(cells: &[CellData]) -> Vec<Claim> {
     if let Some(h) = g("hireps", 10) {
         let (a10, aend) = (ms(&at(h, Some(10), active)), ms(&at(h, None, active)));
         c.ours = format!("iteration 10: {}; final: {}", pm(a10), pm(aend));
-        c.verdict = if a10.0.is_nan() {
+        c.verdict = if a10.mean.is_nan() {
             Verdict::NotRun
         } else {
-            Verdict::of(&[a10.0 <= 5.0, aend.0 <= 1.5])
+            Verdict::of(&[(a10.mean <= 5.0).into(), (aend.mean <= 1.5).into()])
         };
     }
     claims.push(c);
@@ -180,24 +316,31 @@ pub fn gaussian_claims(cells: &[CellData]) -> Vec<Claim> {
             min(&vn)
         );
         c.verdict = Verdict::of(&[
-            se.0 >= 0.95 && all(&ve),
-            sn.0 >= 0.95 && all(&vn),
-            sh.0 < se.0.min(sn.0),
+            (se.mean >= 0.95 && all(&ve)).into(),
+            (sn.mean >= 0.95 && all(&vn)).into(),
+            Check::all(&[above(se, sh, 0.0), above(sn, sh, 0.0)]),
         ]);
     }
     claims.push(c);
 
     let mut c = claim("5.8", "Without the two highest modes “both LHiREPS variants find the third-best mode often but not always … HiREPS never finds the third-best mode”.", "K=10, final reward ≥ 0.9 counts as found: LHiREPS in ≥ 50% and < 100% of trials, HiREPS in none");
     if let (Some(h), Some(e), Some(n)) = (g("hireps", 10), g("lhireps-em", 10), g("lhireps", 10)) {
-        let [fh, fe, fnn] = [h, e, n].map(|x| found(&at(x, None, without2)));
+        let values = [h, e, n].map(|x| at(x, None, without2));
+        let [fh, fe, fnn] = values.each_ref().map(|v| found(v));
         c.ours = format!(
             "found in: HiREPS {:.0}%, EM {:.0}%, non-EM {:.0}% of trials",
             100.0 * fh,
             100.0 * fe,
             100.0 * fnn
         );
-        let often = |f: f64| (0.5..1.0).contains(&f);
-        c.verdict = Verdict::of(&[often(fe), often(fnn), fh == 0.0]);
+        let often = |f: f64| Check::from((0.5..1.0).contains(&f));
+        // "Often but not always" is a frequency over trials.
+        let spread = enough_for_spread(&values.each_ref().map(|v| ms(v)));
+        c.verdict = Verdict::of(&[
+            spread.unwrap_or_else(|| often(fe)),
+            spread.unwrap_or_else(|| often(fnn)),
+            (fh == 0.0).into(),
+        ]);
     }
     claims.push(c);
 
@@ -209,7 +352,7 @@ pub fn gaussian_claims(cells: &[CellData]) -> Vec<Claim> {
     if let (Some(e), Some(n)) = (g("lhireps-em", 10), g("lhireps", 10)) {
         let (se, sn) = (ms(&at(e, None, without2)), ms(&at(n, None, without2)));
         c.ours = format!("EM {}, non-EM {}", pm(se), pm(sn));
-        c.verdict = Verdict::of(&[sn.0 > se.0 + 0.005]);
+        c.verdict = Verdict::of(&[above(sn, se, 0.005)]);
     }
     claims.push(c);
 
@@ -224,7 +367,7 @@ pub fn gaussian_claims(cells: &[CellData]) -> Vec<Claim> {
                     c.ours,
                     "K={k}: peak {peak:.3} at {peak_it}, final {last:.3}; "
                 );
-                checks.push(peak_it < 20 && last < peak - 0.005);
+                checks.push((peak_it < 20 && last < peak - 0.005).into());
             }
         }
     }
@@ -244,7 +387,10 @@ pub fn gaussian_claims(cells: &[CellData]) -> Vec<Claim> {
                 pm(fnn),
                 pm(fe)
             );
-            checks.push(fnn.0 >= 0.95 * peak && fnn.0 > fe.0);
+            checks.push(Check::all(&[
+                (fnn.mean >= 0.95 * peak).into(),
+                above(fnn, fe, 0.0),
+            ]));
         }
     }
     c.verdict = Verdict::of(&checks);
@@ -255,16 +401,19 @@ pub fn gaussian_claims(cells: &[CellData]) -> Vec<Claim> {
         let pe = argmax(&curve(&e.rows, diversity).0).map_or(f64::NAN, |p| p.1);
         let pn = argmax(&curve(&n.rows, diversity).0).map_or(f64::NAN, |p| p.1);
         c.ours = format!("non-EM peak {pn:.3}, EM peak {pe:.3}");
-        c.verdict = Verdict::of(&[(pn - 0.85).abs() <= 0.05, (pe - 0.77).abs() <= 0.05]);
+        c.verdict = Verdict::of(&[
+            ((pn - 0.85).abs() <= 0.05).into(),
+            ((pe - 0.77).abs() <= 0.05).into(),
+        ]);
     }
     claims.push(c);
 
     let mut c = claim(
         "5.9",
         "HiREPS with 20 options were “the most diverse HiREPS trials”.",
-        "final HiREPS diversity: K=20 ≥ K=5 and K=10",
+        "final HiREPS diversity: K=20 above K=5 and above K=10 (a tie is no support)",
     );
-    let d: Vec<(usize, (f64, f64))> = [5, 10, 20]
+    let d: Vec<(usize, Stat)> = [5, 10, 20]
         .iter()
         .filter_map(|k| g("hireps", *k).map(|h| (*k, ms(&at(h, None, diversity)))))
         .collect();
@@ -274,7 +423,10 @@ pub fn gaussian_claims(cells: &[CellData]) -> Vec<Claim> {
             .map(|(k, s)| format!("K={k}: {}", pm(*s)))
             .collect::<Vec<_>>()
             .join("; ");
-        c.verdict = Verdict::of(&[d[2].1 .0 >= d[0].1 .0 && d[2].1 .0 >= d[1].1 .0]);
+        c.verdict = Verdict::of(&[Check::all(&[
+            above(d[2].1, d[0].1, 0.0),
+            above(d[2].1, d[1].1, 0.0),
+        ])]);
     }
     claims.push(c);
     claims
@@ -312,7 +464,11 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
         if let (Some(e), Some(n)) = (r("lhireps-em", k), r("lhireps", k)) {
             let (se, sn) = (fin(e), fin(n));
             let _ = write!(c.ours, "K={k}: EM {}, non-EM {}; ", pm(se), pm(sn));
-            checks.push(if k == 2 { se.0 > sn.0 } else { sn.0 > se.0 });
+            checks.push(if k == 2 {
+                above(se, sn, 0.0)
+            } else {
+                above(sn, se, 0.0)
+            });
         }
     }
     c.verdict = Verdict::of(&checks);
@@ -326,7 +482,7 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
     if let (Some(h), Some(e), Some(n)) = (r("hireps", 10), r("lhireps-em", 10), r("lhireps", 10)) {
         let (sh, se, sn) = (fin(h), fin(e), fin(n));
         c.ours = format!("HiREPS {}, EM {}, non-EM {}", pm(sh), pm(se), pm(sn));
-        c.verdict = Verdict::of(&[sh.0 > se.0, sh.0 > sn.0]);
+        c.verdict = Verdict::of(&[above(sh, se, 0.0), above(sh, sn, 0.0)]);
     }
     claims.push(c);
 
@@ -345,7 +501,16 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
             .map(|(k, v)| format!("K={k}: {v:.0}"))
             .collect::<Vec<_>>()
             .join("; ");
-        c.verdict = Verdict::of(&[speed[1].1 > speed[0].1, speed[2].1 > speed[1].1]);
+        // Averages of mean curves have no per-trial spread here: only a tie is within noise.
+        let stat = |v: f64| Stat {
+            mean: v,
+            std: 0.0,
+            n: 0,
+        };
+        c.verdict = Verdict::of(&[
+            above(stat(speed[1].1), stat(speed[0].1), 0.0),
+            above(stat(speed[2].1), stat(speed[1].1), 0.0),
+        ]);
     }
     claims.push(c);
 
@@ -353,7 +518,7 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
     let mut c = claim("5.14", "“HiREPS does not benefit from using more options … our EM and non-EM improve in diversity the more options are used. For 5 and 10 options our variants are better than HiREPS.”", "leave-one-out diversity: HiREPS K=10 ≤ K=2 + its std; EM and non-EM increase with K; both above HiREPS for K=5, 10");
     let mut checks = Vec::new();
     for a in ALGOS {
-        let v: Vec<Option<(f64, f64)>> = [2, 5, 10].iter().map(|k| loo(a, *k)).collect();
+        let v: Vec<Option<Stat>> = [2, 5, 10].iter().map(|k| loo(a, *k)).collect();
         if let [Some(v2), Some(v5), Some(v10)] = v[..] {
             let _ = write!(
                 c.ours,
@@ -364,9 +529,11 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
                 pm(v10)
             );
             checks.push(if a == "hireps" {
-                v10.0 <= v2.0 + v2.1
+                // "Does not benefit": within one std of K=2, a criterion on the spread.
+                enough_for_spread(&[v2, v10])
+                    .unwrap_or_else(|| (v10.mean <= v2.mean + v2.std).into())
             } else {
-                v2.0 < v5.0 && v5.0 < v10.0
+                Check::all(&[above(v5, v2, 0.0), above(v10, v5, 0.0)])
             });
         }
     }
@@ -374,7 +541,7 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
         if let (Some(h), Some(e), Some(n)) =
             (loo("hireps", k), loo("lhireps-em", k), loo("lhireps", k))
         {
-            checks.push(e.0 > h.0 && n.0 > h.0);
+            checks.push(Check::all(&[above(e, h, 0.0), above(n, h, 0.0)]));
         }
     }
     if !checks.is_empty() {
@@ -391,8 +558,15 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
     let mut checks = Vec::new();
     for k in [5, 10] {
         if let (Some(e), Some(n)) = (loo("lhireps-em", k), loo("lhireps", k)) {
-            let _ = write!(c.ours, "K={k}: std EM {:.0}, non-EM {:.0}; ", e.1, n.1);
-            checks.push(n.1 > e.1);
+            let _ = write!(c.ours, "K={k}: std EM {:.0}, non-EM {:.0}; ", e.std, n.std);
+            checks.push(enough_for_spread(&[e, n]).unwrap_or_else(|| {
+                let std = |s: Stat| Stat {
+                    mean: s.std,
+                    std: 0.0,
+                    n: 0,
+                };
+                above(std(n), std(e), 0.0)
+            }));
         }
     }
     c.verdict = Verdict::of(&checks);
@@ -409,7 +583,7 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
             let s = ms(&at(h, None, active));
             let _ = write!(c.ours, "K={k}: {}; ", pm(s));
             if k > 2 {
-                checks.push(s.0 < k as f64 / 2.0);
+                checks.push((s.mean < k as f64 / 2.0).into());
             }
         }
     }
@@ -423,10 +597,10 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
             ms(&at(n, Some(50), effective)),
         );
         c.ours = format!("sum at 0: {}; at 50: {}", pm(s0), pm(s50));
-        c.verdict = if s50.0.is_nan() {
+        c.verdict = if s50.mean.is_nan() {
             Verdict::NotRun
         } else {
-            Verdict::of(&[s0.0 >= 1999.0, s50.0 <= 1300.0])
+            Verdict::of(&[(s0.mean >= 1999.0).into(), (s50.mean <= 1300.0).into()])
         };
     }
     claims.push(c);
@@ -441,9 +615,9 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
         for k in [2, 5, 10] {
             if let Some(x) = r(a, k) {
                 let s = ms(&at(x, Some(40), effective));
-                if s.0.is_finite() {
+                if s.mean.is_finite() {
                     let _ = write!(c.ours, "{} K={k}: {}; ", algo_name(a), pm(s));
-                    checks.push(s.0 < 2000.0);
+                    checks.push((s.mean < 2000.0).into());
                 }
             }
         }
@@ -455,5 +629,5 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
 
 fn mean_of(v: &[f64]) -> f64 {
     let f: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-    ms(&f).0
+    ms(&f).mean
 }

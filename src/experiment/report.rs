@@ -3,14 +3,118 @@
 //! only, so it can be regenerated at any time (`versatile reproduce report`).
 
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Component, Path, PathBuf};
 
-use super::claims::{final_stat, gaussian_claims, pm, reach_claims, Claim, Verdict};
+use super::claims::{
+    final_stat, gaussian_claims, pm, reach_claims, Claim, Verdict, MIN_TRIALS_FOR_SPREAD,
+};
 use super::figures::{algo_name, CellData, CAPTIONS};
 use super::reproduce::GridRecord;
+use super::results::unfinished;
 use crate::Result;
 
-fn record_line(g: &GridRecord) -> String {
+/// `path` relative to `base` (both absolute), with `..` where needed; `.` for `base` itself.
+fn relative_to(path: &Path, base: &Path) -> PathBuf {
+    let (p, b): (Vec<Component<'_>>, Vec<Component<'_>>) =
+        (path.components().collect(), base.components().collect());
+    let common = p.iter().zip(&b).take_while(|(x, y)| x == y).count();
+    let mut out: PathBuf = std::iter::repeat_n(Component::ParentDir, b.len() - common).collect();
+    out.extend(&p[common..]);
+    if out.as_os_str().is_empty() {
+        out.push(".");
+    }
+    out
+}
+
+/// The absolute spellings of `path`: as given (if absolute), made absolute, and canonical.
+fn absolute_forms(path: &Path) -> Vec<String> {
+    let mut forms: Vec<String> = [
+        path.is_absolute().then(|| path.to_path_buf()),
+        std::path::absolute(path).ok(),
+        path.canonicalize().ok(),
+    ]
+    .into_iter()
+    .flatten()
+    .map(|p| p.display().to_string())
+    .filter(|p| p.len() > 1)
+    .collect();
+    forms.sort_by_key(|f| std::cmp::Reverse(f.len()));
+    forms.dedup();
+    forms
+}
+
+/// Replaces `from` by `to` where it is a whole path or a path's leading directories (not inside
+/// another name: `/a/b` is not replaced in `/a/bc` or `/x/a/b`).
+fn replace_path(text: &str, from: &str, to: &str) -> String {
+    let name_char = |c: char| c.is_alphanumeric() || "-_.~".contains(c);
+    let mut out = String::with_capacity(text.len());
+    let mut last = 0;
+    for (i, _) in text.match_indices(from) {
+        let before = text[..i].chars().last();
+        let after = text[i + from.len()..].chars().next();
+        let starts = before.is_none_or(|c| c != '/' && !name_char(c));
+        let ends = from.ends_with('/') || after.is_none_or(|c| !name_char(c));
+        if starts && ends {
+            out.push_str(&text[last..i]);
+            out.push_str(to);
+            last = i + from.len();
+        }
+    }
+    out.push_str(&text[last..]);
+    out
+}
+
+/// Where a report is written and what it is about.
+#[derive(Debug, Clone, Copy)]
+pub struct ReportPaths<'a> {
+    /// The results directory.
+    pub out: &'a Path,
+    /// The `--publish` root, if any.
+    pub publish: Option<&'a Path>,
+    /// The directory the report is written into (`out` or the publish root).
+    pub report_dir: &'a Path,
+}
+
+impl ReportPaths<'_> {
+    /// `text` (a command line, an error message) with the absolute paths of the results
+    /// directory, of the publish root and of everything under them made relative to the
+    /// report, so that a published report neither leaks nor depends on where it was made.
+    /// Other absolute paths (inputs elsewhere on the machine) are left as they are.
+    fn relative(&self, text: &str) -> String {
+        let absolute = |p: &Path| p.canonicalize().or_else(|_| std::path::absolute(p));
+        let Ok(report_abs) = absolute(self.report_dir) else {
+            return text.to_string();
+        };
+        let mut anchors: Vec<(String, String)> = [Some(self.out), self.publish]
+            .into_iter()
+            .flatten()
+            .filter_map(|dir| {
+                let rel = relative_to(&absolute(dir).ok()?, &report_abs);
+                Some(
+                    absolute_forms(dir)
+                        .into_iter()
+                        .map(move |f| (f, rel.display().to_string())),
+                )
+            })
+            .flatten()
+            .collect();
+        // Deeper directories first (the results inside the publish root).
+        anchors.sort_by_key(|(form, _)| std::cmp::Reverse(form.len()));
+        let mut text = text.to_string();
+        for (form, rel) in anchors {
+            let below = if rel == "." {
+                String::new()
+            } else {
+                format!("{rel}/")
+            };
+            text = replace_path(&text, &format!("{form}/"), &below);
+            text = replace_path(&text, &form, &rel);
+        }
+        text
+    }
+}
+
+fn record_line(g: &GridRecord, paths: &ReportPaths<'_>) -> String {
     let rss = g
         .peak_rss_kb
         .map_or("?".into(), |k| format!("{:.0} MB", k as f64 / 1024.0));
@@ -21,7 +125,7 @@ fn record_line(g: &GridRecord) -> String {
         "- **{}**: `{}` — {} trials × {} iterations × {} new samples (+{} reused), seed {}{backend}, \
          versatile {}, {} threads, wall time {:.1} s{}, peak RSS at the end of the grid (VmHWM) {rss}\n",
         g.task,
-        g.command,
+        paths.relative(&g.command),
         g.trials,
         g.iterations,
         g.samples,
@@ -72,31 +176,58 @@ fn embed(out: &mut String, figures: &[PathBuf], prefix: &str, task: &str) {
     }
 }
 
-/// The markdown text; figures are linked as `PREFIX/<file>`.
+/// The markdown text of `REPRODUCTION.md`; figures are linked as `PREFIX/<file>`, and paths in
+/// commands and errors are relative to `paths.report_dir`.
 pub fn markdown(
     cells: &[CellData],
     grids: &[GridRecord],
     figures: &[PathBuf],
     prefix: &str,
+    paths: &ReportPaths<'_>,
 ) -> Result<String> {
-    let mut out = String::from("# Reproducing the thesis (§5)\n\n");
-    out.push_str(
+    let mut text = String::from("# Reproducing the thesis (§5)\n\n");
+    text.push_str(
         "Generated by `versatile reproduce` from its results directory (`versatile reproduce report \
          --out DIR` regenerates it). Every number is the mean ± population std over trials. \
          Verdicts apply the stated criterion to our numbers; the thesis gives few numbers, so most \
-         criteria turn a qualitative sentence into a check.\n\n## How these results were made\n\n",
+         criteria turn a qualitative sentence into a check.\n\n",
+    );
+    let _ = writeln!(
+        text,
+        "A claim that one mean is above another holds only when the difference exceeds its \
+         standard error √(s₁²/(n₁−1) + s₂²/(n₂−1)) (s the population std over n trials); a \
+         smaller difference, a tie in particular, is “{}” and supports neither side. Criteria on \
+         the spread over trials (a std) or on how often something happens across trials need at \
+         least {MIN_TRIALS_FOR_SPREAD} trials, and are “{}” with fewer.\n\n## How these \
+         results were made\n",
+        Verdict::WithinNoise.text(),
+        Verdict::TooFewTrials.text()
     );
     for g in grids {
-        out.push_str(&record_line(g));
+        text.push_str(&record_line(g, paths));
     }
     for g in grids {
         for (cell, error) in &g.failed {
             let _ = writeln!(
-                out,
-                "\n**Failed configuration** `{cell}`: {error}. It has no summary; claims that need it \
-                 are marked “not run”."
+                text,
+                "\n**Failed configuration** `{cell}`: {}. It has no summary; claims that need it \
+                 are marked “not run”.",
+                paths.relative(error)
             );
         }
+    }
+    let unfinished = unfinished(paths.out);
+    if !unfinished.is_empty() {
+        let list: Vec<String> = unfinished
+            .iter()
+            .map(|(name, trials)| format!("`{name}` ({trials} trials finished)"))
+            .collect();
+        let _ = writeln!(
+            text,
+            "\n**Unfinished configurations** (no summary.json; not in the tables and figures \
+             below, `--resume` finishes them): {}.",
+            list.join(", ")
+        );
     }
     let reduced: Vec<String> = grids
         .iter()
@@ -114,7 +245,7 @@ pub fn markdown(
         .collect();
     if !reduced.is_empty() {
         let _ = writeln!(
-            out,
+            text,
             "\n**Reduced runs** (the thesis uses 20 trials, 70 / 100 iterations, 500 + 500 samples): {}. \
              Their verdicts rest on few trials and are indicative only.",
             reduced.join(", ")
@@ -124,10 +255,10 @@ pub fn markdown(
         .iter()
         .any(|g| g.task == "reach" && g.backend == Some(crate::robot::Backend::Analytic))
     {
-        out.push_str("\nThe reaching grid ran on the analytic simulator (same chain and control law as the Rapier reference backend, not bit-identical to it).\n");
+        text.push_str("\nThe reaching grid ran on the analytic simulator (same chain and control law as the Rapier reference backend, not bit-identical to it).\n");
     }
     if let Ok(notes) = std::fs::read_to_string(notes_path(cells)) {
-        let _ = writeln!(out, "\n### Notes\n\n{}", notes.trim_end());
+        let _ = writeln!(text, "\n### Notes\n\n{}", notes.trim_end());
     }
     for (task, title, claims) in [
         (
@@ -137,30 +268,23 @@ pub fn markdown(
         ),
         ("reach", "The reaching task (§5.2)", reach_claims(cells)),
     ] {
-        let _ = writeln!(out, "\n## {title}\n");
+        let _ = writeln!(text, "\n## {title}\n");
         if !cells.iter().any(|c| c.task == task) {
-            out.push_str("Not run.\n");
+            text.push_str("Not run.\n");
             continue;
         }
-        let tallies = [
-            Verdict::Reproduced,
-            Verdict::Partly,
-            Verdict::NotReproduced,
-            Verdict::NotRun,
-        ]
-        .map(|v| {
-            format!(
-                "{} {}",
-                claims.iter().filter(|c| c.verdict == v).count(),
-                v.text()
-            )
-        });
-        let _ = writeln!(out, "{}\n", tallies.join(", "));
-        table(&mut out, &claims);
-        summary_table(&mut out, cells, task);
-        embed(&mut out, figures, prefix, task);
+        let tallies: Vec<String> = Verdict::ALL
+            .iter()
+            .map(|v| (claims.iter().filter(|c| c.verdict == *v).count(), v))
+            .filter(|(n, _)| *n > 0)
+            .map(|(n, v)| format!("{n} {}", v.text()))
+            .collect();
+        let _ = writeln!(text, "{}\n", tallies.join(", "));
+        table(&mut text, &claims);
+        summary_table(&mut text, cells, task);
+        embed(&mut text, figures, prefix, task);
     }
-    Ok(out)
+    Ok(text)
 }
 
 fn summary_table(out: &mut String, cells: &[CellData], task: &str) {

@@ -17,7 +17,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::records::{to_json, write_atomic, MetricsRow};
-use super::{figures, report, run_experiment, Observer, Output, RunConfig, Summary, TrialResult};
+use super::{
+    figures, report, results, run_experiment, Observer, Output, RunConfig, Summary, TrialResult,
+};
 use crate::learner::Algorithm;
 use crate::robot::Backend;
 use crate::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig, Task};
@@ -396,14 +398,50 @@ pub fn reproduce(config: &ReproduceConfig) -> Result<ReproduceReport> {
 /// Rebuilds `OUT/summary.json`, `OUT/figures/` and `OUT/REPRODUCTION.md` from the results files
 /// (`versatile reproduce report`); with `publish`, also `PUBLISH/docs/figures/` and
 /// `PUBLISH/REPRODUCTION.md`.
+///
+/// Everything is read before anything is written, and a directory without a finished
+/// configuration (missing, a single run's directory, every configuration failed or unfinished)
+/// is an error that leaves `OUT` and `PUBLISH` untouched: a report of nothing must never replace
+/// a report of something.
 pub fn rebuild(out: &Path, publish: Option<&Path>) -> Result<(Vec<Summary>, Vec<PathBuf>)> {
-    let cells = figures::load_cells(out)?;
+    let cells = match results::load_results(out, "out") {
+        Ok(cells) => cells,
+        Err(Error::InvalidParameter {
+            name,
+            value,
+            reason,
+        }) => {
+            let failed: Vec<String> = load_grid_records(out)
+                .iter()
+                .flat_map(|g| g.failed.iter().map(|(cell, e)| format!("{cell}: {e}")))
+                .collect();
+            let reason = if failed.is_empty() {
+                reason
+            } else {
+                format!(
+                    "{reason}; the configurations that failed: {}",
+                    failed.join("; ")
+                )
+            };
+            return Err(Error::InvalidParameter {
+                name,
+                value,
+                reason: format!("nothing to report, nothing written: {reason}"),
+            });
+        }
+        Err(e) => return Err(e),
+    };
     let summaries: Vec<Summary> = cells.iter().map(|c| c.summary.clone()).collect();
     write_atomic(&out.join("summary.json"), &to_json(&summaries, "summary")?)?;
     let figure_dir = out.join("figures");
     let written = figures::write_figures(&cells, &figure_dir)?;
     let grids = load_grid_records(out);
-    let markdown = report::markdown(&cells, &grids, &written, "figures")?;
+    let paths = report::ReportPaths {
+        out,
+        publish,
+        report_dir: out,
+    };
+    let markdown = report::markdown(&cells, &grids, &written, "figures", &paths)?;
     write_atomic(&out.join("REPRODUCTION.md"), markdown.as_bytes())?;
     if let Some(root) = publish {
         let docs = root.join("docs").join("figures");
@@ -413,7 +451,11 @@ pub fn rebuild(out: &Path, publish: Option<&Path>) -> Result<(Vec<Summary>, Vec<
                 std::fs::copy(f, docs.join(name)).map_err(|e| Error::io(f, e))?;
             }
         }
-        let markdown = report::markdown(&cells, &grids, &written, "docs/figures")?;
+        let paths = report::ReportPaths {
+            report_dir: root,
+            ..paths
+        };
+        let markdown = report::markdown(&cells, &grids, &written, "docs/figures", &paths)?;
         write_atomic(&root.join("REPRODUCTION.md"), markdown.as_bytes())?;
     }
     Ok((summaries, written))

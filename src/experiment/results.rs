@@ -56,39 +56,37 @@ fn read_csv<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>> {
 }
 
 /// Every finished configuration under `out/gaussian/` and `out/reach/` (those with a
-/// `summary.json`), sorted by task, learner and K.
+/// `summary.json`), sorted by task, learner and K. An empty list when there is none; see
+/// [`load_results`] for a loader that says why.
 pub fn load_cells(out: &Path) -> Result<Vec<CellData>> {
     let mut cells = Vec::new();
-    for task in ["gaussian", "reach"] {
-        let Ok(entries) = std::fs::read_dir(out.join(task)) else {
+    for dir in configuration_dirs(out) {
+        let task = dir
+            .parent()
+            .and_then(Path::file_name)
+            .map_or_else(String::new, |t| t.to_string_lossy().into_owned());
+        if !dir.join("summary.json").is_file() {
             continue;
-        };
-        for entry in entries.flatten() {
-            let dir = entry.path();
-            if !dir.join("summary.json").is_file() {
-                continue;
-            }
-            let run: serde_json::Value = read(&dir.join("run.json"))?;
-            let config: RunConfig = serde_json::from_value(run["config"].clone()).map_err(|e| {
-                Error::Serialization {
-                    what: dir.join("run.json").display().to_string(),
-                    reason: e.to_string(),
-                }
-            })?;
-            let summary: Summary = read(&dir.join("summary.json"))?;
-            cells.push(CellData {
-                task: task.to_string(),
-                algo: summary.algo.clone(),
-                options: summary.options,
-                config,
-                task_config: run["task_config"].clone(),
-                rows: read_csv(&dir.join("metrics.csv"))?,
-                option_rows: read_csv(&dir.join("options.csv"))?,
-                policies: read(&dir.join("policies.json"))?,
-                summary,
-                dir,
-            });
         }
+        let run: serde_json::Value = read(&dir.join("run.json"))?;
+        let config: RunConfig =
+            serde_json::from_value(run["config"].clone()).map_err(|e| Error::Serialization {
+                what: dir.join("run.json").display().to_string(),
+                reason: e.to_string(),
+            })?;
+        let summary: Summary = read(&dir.join("summary.json"))?;
+        cells.push(CellData {
+            task,
+            algo: summary.algo.clone(),
+            options: summary.options,
+            config,
+            task_config: run["task_config"].clone(),
+            rows: read_csv(&dir.join("metrics.csv"))?,
+            option_rows: read_csv(&dir.join("options.csv"))?,
+            policies: read(&dir.join("policies.json"))?,
+            summary,
+            dir,
+        });
     }
     let order = |a: &str| super::reproduce::ALGOS.iter().position(|x| *x == a);
     cells.sort_by(|a, b| {
@@ -99,6 +97,97 @@ pub fn load_cells(out: &Path) -> Result<Vec<CellData>> {
         ))
     });
     Ok(cells)
+}
+
+/// The configuration directories `out/<task>/<name>/` (finished or not), sorted.
+fn configuration_dirs(out: &Path) -> Vec<PathBuf> {
+    let mut dirs: Vec<PathBuf> = ["gaussian", "reach"]
+        .iter()
+        .filter_map(|task| std::fs::read_dir(out.join(task)).ok())
+        .flat_map(|entries| entries.flatten().map(|e| e.path()))
+        .filter(|d| d.is_dir())
+        .collect();
+    dirs.sort();
+    dirs
+}
+
+/// Configuration directories under `out` without a `summary.json` (not run to the end, or
+/// interrupted), as `<task>/<name>`, with the number of finished trials in their `trials/`.
+#[must_use]
+pub fn unfinished(out: &Path) -> Vec<(String, usize)> {
+    configuration_dirs(out)
+        .into_iter()
+        .filter(|d| !d.join("summary.json").is_file())
+        .map(|d| {
+            let trials = std::fs::read_dir(d.join("trials")).map_or(0, |entries| {
+                entries
+                    .flatten()
+                    .filter(|e| {
+                        let name = e.file_name();
+                        let name = name.to_string_lossy();
+                        name.starts_with("trial-") && name.ends_with(".json")
+                    })
+                    .count()
+            });
+            (relative_name(out, &d), trials)
+        })
+        .collect()
+}
+
+fn relative_name(out: &Path, dir: &Path) -> String {
+    dir.strip_prefix(out)
+        .unwrap_or(dir)
+        .to_string_lossy()
+        .into_owned()
+}
+
+/// Like [`load_cells`], but a directory with no finished configuration is an error that says
+/// why (it does not exist, it is one run's directory, its configurations are unfinished or
+/// empty), reported as the parameter `param` (`out`, `first`, …).
+pub fn load_results(dir: &Path, param: &'static str) -> Result<Vec<CellData>> {
+    if !dir.exists() {
+        return Err(Error::invalid(
+            param,
+            dir.display(),
+            "the directory does not exist",
+        ));
+    }
+    if !dir.is_dir() {
+        return Err(Error::invalid(param, dir.display(), "not a directory"));
+    }
+    let cells = load_cells(dir)?;
+    if cells.is_empty() {
+        return Err(Error::invalid(param, dir.display(), why_empty(dir)));
+    }
+    Ok(cells)
+}
+
+/// Why `dir` holds no finished `reproduce` configuration.
+fn why_empty(dir: &Path) -> String {
+    let expected = format!(
+        "`versatile reproduce` writes one directory per configuration, {0}/gaussian/<algo>-k<K>/ \
+         and {0}/reach/<algo>-k<K>/, each with a summary.json",
+        dir.display()
+    );
+    if dir.join("run.json").is_file() {
+        return format!(
+            "it looks like a single run's directory (it has run.json, as written by \
+             `versatile gaussian` or `versatile reach`), not a reproduce results directory; {expected}"
+        );
+    }
+    let unfinished = unfinished(dir);
+    if unfinished.is_empty() {
+        return format!("it holds no reproduce configurations; {expected}");
+    }
+    let list: Vec<String> = unfinished
+        .iter()
+        .map(|(name, trials)| format!("{name} ({trials} finished trials)"))
+        .collect();
+    format!(
+        "none of its configurations finished (no summary.json in {}); run the same \
+         `versatile reproduce` command with --resume to finish them",
+        list.join(", ")
+    )
 }
 
 /// The cell of `task`, `algo`, `K`, if it was run.
