@@ -56,6 +56,11 @@ struct CompareArgs {
     /// Also write the comparison as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Fewest trials per side for a metric to be tested; rows with fewer are shown as "too few
+    /// trials" and left out of the verdict (default 5: below it only Welch's test, on variances
+    /// from 2–4 values, could call two runs different).
+    #[arg(long, default_value_t = versatile::experiment::compare::DEFAULT_MIN_TRIALS)]
+    min_trials: usize,
 }
 
 /// Which grid `versatile reproduce` runs.
@@ -384,19 +389,32 @@ fn compare(args: &CompareArgs) -> Result<()> {
             return Err(Error::invalid("task", task, "gaussian or reach"));
         }
     }
-    let comparison =
-        versatile::experiment::compare::compare(&args.first, &args.second, args.task.as_deref())?;
+    let options = versatile::experiment::compare::CompareOptions {
+        task: args.task.clone(),
+        min_trials: args.min_trials,
+    };
+    let comparison = versatile::experiment::compare::compare(&args.first, &args.second, &options)?;
     print!("{}", comparison.markdown());
     let verdict = if comparison.indistinguishable(0.05) {
         "no Holm-adjusted p below 0.05: indistinguishable at this sample size"
     } else {
         "some Holm-adjusted p below 0.05: the runs differ"
     };
+    let untested = comparison.untested();
     println!(
         "\n{} comparisons; smallest Holm-adjusted p = {:.3} ({verdict})",
-        comparison.rows.len(),
+        comparison.rows.len() - untested,
         comparison.smallest_adjusted_p
     );
+    if untested > 0 {
+        println!(
+            "{untested} rows have fewer than {} trials on a side: shown as \"too few trials\", not tested, not part of the verdict",
+            comparison.min_trials
+        );
+    }
+    for why in &comparison.different_settings {
+        println!("not compared, different run settings: {why}");
+    }
     if let Some(path) = &args.json {
         let bytes = versatile::experiment::records::to_json(&comparison, "comparison")?;
         versatile::experiment::records::write_atomic(path, &bytes)?;

@@ -244,18 +244,19 @@ fn the_cli_runs_a_grid_and_rebuilds_the_report() {
 
 #[test]
 fn compare_finds_a_run_identical_to_itself_and_rejects_unrelated_directories() {
-    use versatile::experiment::compare::compare;
+    use versatile::experiment::compare::{compare, CompareOptions};
     let tmp = tempfile::tempdir().expect("tempdir");
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
     let mut config = tiny(&a, vec![GridTask::Gaussian]);
-    config.trials = 4;
+    config.trials = 5;
     reproduce(&config).expect("first run");
     let mut other = tiny(&b, vec![GridTask::Gaussian]);
-    other.trials = 4;
+    other.trials = 5;
     other.seed = 99;
     reproduce(&other).expect("second run");
 
-    let same = compare(&a, &a, None).expect("self comparison");
+    let all = CompareOptions::default();
+    let same = compare(&a, &a, &all).expect("self comparison");
     assert!(!same.rows.is_empty());
     assert!(same
         .rows
@@ -263,16 +264,24 @@ fn compare_finds_a_run_identical_to_itself_and_rejects_unrelated_directories() {
         .all(|r| r.welch_p == 1.0 && r.adjusted_p == 1.0));
     assert!(same.indistinguishable(0.05));
 
-    let different_seeds = compare(&a, &b, Some("gaussian")).expect("comparison");
+    let gaussian = CompareOptions {
+        task: Some("gaussian".into()),
+        ..CompareOptions::default()
+    };
+    let different_seeds = compare(&a, &b, &gaussian).expect("comparison");
     assert_eq!(different_seeds.rows.len(), same.rows.len());
     assert!(different_seeds
         .rows
         .iter()
-        .all(|r| (0.0..=1.0).contains(&r.mann_whitney_p) && r.trials == (4, 4)));
+        .all(|r| (0.0..=1.0).contains(&r.mann_whitney_p) && r.trials == (5, 5)));
     assert!(different_seeds.markdown().lines().count() == same.rows.len() + 2);
 
     let empty = tmp.path().join("empty");
     std::fs::create_dir_all(&empty).expect("mkdir");
-    assert!(compare(&a, &empty, None).is_err());
-    assert!(compare(&a, &b, Some("reach")).is_err());
+    assert!(compare(&a, &empty, &all).is_err());
+    let reach = CompareOptions {
+        task: Some("reach".into()),
+        ..CompareOptions::default()
+    };
+    assert!(compare(&a, &b, &reach).is_err());
 }

@@ -5,12 +5,15 @@
 //! of the two runs are compared by Welch's t-test and the Mann–Whitney U test (two-sided). With
 //! many comparisons some small p-values occur by chance, so the Holm–Bonferroni adjusted p-value
 //! over the whole table is reported too: "indistinguishable" means no adjusted p below 0.05.
+//! Metrics with fewer than [`DEFAULT_MIN_TRIALS`] trials on a side (or `--min-trials`) are shown
+//! as "too few trials" and not tested; configurations that ran with different iterations or
+//! samples are not compared at all.
 
 use std::path::Path;
 
 use serde::Serialize;
 
-use super::results::{load_cells, CellData};
+use super::results::{load_results, CellData};
 use crate::math::mean_std;
 use crate::math::stats::{holm_adjusted, mann_whitney_u, welch_t_test};
 use crate::task::Metric;
@@ -38,13 +41,27 @@ pub struct MetricComparison {
     pub second: (f64, f64),
     /// Trials with a finite value in each run.
     pub trials: (usize, usize),
+    /// Whether the metric was tested.
+    pub status: RowStatus,
     /// Welch's t-test p.
     pub welch_p: f64,
     /// Mann–Whitney U p.
     pub mann_whitney_p: f64,
-    /// Holm–Bonferroni adjusted min(Welch, Mann–Whitney) p over the whole table (the minimum of
-    /// two tests counts as two tests: it is doubled before adjusting).
+    /// Holm–Bonferroni adjusted min(Welch, Mann–Whitney) p over the tested rows of the table
+    /// (the minimum of two tests counts as two tests: it is doubled before adjusting).
     pub adjusted_p: f64,
+}
+
+/// Whether a row was tested.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum RowStatus {
+    /// Both tests ran; the row counts towards the verdict.
+    #[serde(rename = "compared")]
+    Compared,
+    /// Fewer than [`CompareOptions::min_trials`] values on a side: shown, not tested (p-values
+    /// NaN, `null` in JSON), not part of the verdict.
+    #[serde(rename = "too few trials")]
+    TooFewTrials,
 }
 
 /// Every comparison, and the verdict.
@@ -52,8 +69,12 @@ pub struct MetricComparison {
 pub struct Comparison {
     /// One row per configuration and metric.
     pub rows: Vec<MetricComparison>,
-    /// The smallest adjusted p-value (NaN when nothing could be compared).
+    /// The smallest adjusted p-value over the tested rows.
     pub smallest_adjusted_p: f64,
+    /// The fewest trials per side a row needed to be tested.
+    pub min_trials: usize,
+    /// Shared configurations not compared because they ran with different settings, and how.
+    pub different_settings: Vec<String>,
 }
 
 impl Comparison {
@@ -63,6 +84,15 @@ impl Comparison {
         self.smallest_adjusted_p >= level
     }
 
+    /// Rows shown but not tested (too few trials).
+    #[must_use]
+    pub fn untested(&self) -> usize {
+        self.rows
+            .iter()
+            .filter(|r| r.status != RowStatus::Compared)
+            .count()
+    }
+
     /// The table as Markdown.
     #[must_use]
     pub fn markdown(&self) -> String {
@@ -70,19 +100,19 @@ impl Comparison {
             "| task | learner | K | metric | first (mean ± std) | second (mean ± std) | Welch p | Mann–Whitney p | Holm-adjusted p |\n|---|---|---|---|---|---|---|---|---|\n",
         );
         for r in &self.rows {
+            let tests = match r.status {
+                RowStatus::Compared => format!(
+                    "{:.3} | {:.3} | {:.3}",
+                    r.welch_p, r.mann_whitney_p, r.adjusted_p
+                ),
+                RowStatus::TooFewTrials => format!(
+                    "too few trials ({} / {} < {}) | — | —",
+                    r.trials.0, r.trials.1, self.min_trials
+                ),
+            };
             out.push_str(&format!(
-                "| {} | {} | {} | {} | {:.4} ± {:.4} | {:.4} ± {:.4} | {:.3} | {:.3} | {:.3} |\n",
-                r.task,
-                r.algo,
-                r.options,
-                r.metric,
-                r.first.0,
-                r.first.1,
-                r.second.0,
-                r.second.1,
-                r.welch_p,
-                r.mann_whitney_p,
-                r.adjusted_p
+                "| {} | {} | {} | {} | {:.4} ± {:.4} | {:.4} ± {:.4} | {tests} |\n",
+                r.task, r.algo, r.options, r.metric, r.first.0, r.first.1, r.second.0, r.second.1,
             ));
         }
         out
@@ -133,19 +163,128 @@ fn trial_values(cell: &CellData, metric: &str) -> Result<Vec<f64>> {
     Ok(values)
 }
 
-/// Compares every configuration the two results directories share (only those of `task`, when
-/// given: `gaussian` or `reach`).
-pub fn compare(first: &Path, second: &Path, task: Option<&str>) -> Result<Comparison> {
-    let a = load_cells(first)?;
-    let b = load_cells(second)?;
+/// What [`compare`] compares.
+#[derive(Debug, Clone)]
+pub struct CompareOptions {
+    /// Only this task's configurations (`gaussian` or `reach`), when given.
+    pub task: Option<String>,
+    /// Fewest trials with a value on each side for a metric to be tested.
+    pub min_trials: usize,
+}
+
+/// The default of [`CompareOptions::min_trials`]. Our choice, because 5 per side is the fewest
+/// at which the rank test alone can reach p < 0.05 after the doubling for taking the smaller of
+/// two p-values (n = 4: min p = 2 × 0.030; n = 5: 2 × 0.012), so below it a "differs" could
+/// only come from Welch's test, whose variance estimates from 2–4 values are too rough to trust
+/// (with 2 trials, two seeds of the same code are routinely called different).
+pub const DEFAULT_MIN_TRIALS: usize = 5;
+
+impl Default for CompareOptions {
+    fn default() -> Self {
+        Self {
+            task: None,
+            min_trials: DEFAULT_MIN_TRIALS,
+        }
+    }
+}
+
+/// `gaussian/hireps-k5 (20 trials), …` per task: what a results directory holds.
+fn inventory(cells: &[CellData]) -> String {
+    cells
+        .iter()
+        .map(|c| {
+            format!(
+                "{}/{}-k{} ({} trials)",
+                c.task, c.algo, c.options, c.summary.trials
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Why two configurations of the same name cannot be compared (different run lengths or
+/// sample sizes measure different things), if they cannot.
+fn incomparable(a: &CellData, b: &CellData) -> Option<String> {
+    let (x, y) = (&a.config, &b.config);
+    let mut differences = Vec::new();
+    if x.iterations != y.iterations {
+        differences.push(format!("iterations {} vs {}", x.iterations, y.iterations));
+    }
+    if x.samples != y.samples {
+        differences.push(format!("samples {} vs {}", x.samples, y.samples));
+    }
+    if x.reuse_previous != y.reuse_previous {
+        differences.push(format!(
+            "reuse of the previous samples {} vs {}",
+            x.reuse_previous, y.reuse_previous
+        ));
+    }
+    (!differences.is_empty()).then(|| {
+        format!(
+            "{}/{}-k{}: {}",
+            a.task,
+            a.algo,
+            a.options,
+            differences.join(", ")
+        )
+    })
+}
+
+/// Compares every configuration the two results directories share.
+///
+/// A metric with fewer than `options.min_trials` values on a side is listed as
+/// [`RowStatus::TooFewTrials`] and left out of the Holm adjustment and the verdict. When nothing
+/// can be tested the error says why: a directory is missing or holds no finished configuration,
+/// the task filter leaves nothing, the two share no configuration (listing what each has),
+/// the shared ones ran with different settings, or every one has too few trials.
+pub fn compare(first: &Path, second: &Path, options: &CompareOptions) -> Result<Comparison> {
+    if options.min_trials < 2 {
+        return Err(Error::invalid(
+            "min-trials",
+            options.min_trials,
+            "at least 2: Welch's test needs two values per side",
+        ));
+    }
+    let in_task = |c: &&CellData| options.task.as_deref().is_none_or(|t| c.task == t);
+    let all_a = load_results(first, "first")?;
+    let all_b = load_results(second, "second")?;
+    let a: Vec<&CellData> = all_a.iter().filter(in_task).collect();
+    let b: Vec<&CellData> = all_b.iter().filter(in_task).collect();
+    let nothing = |reason: String| {
+        Error::invalid(
+            "results directories",
+            format!("{} and {}", first.display(), second.display()),
+            format!("nothing to compare: {reason}"),
+        )
+    };
+    if let Some(task) = options.task.as_deref() {
+        for (side, dir, cells, all) in
+            [("first", first, &a, &all_a), ("second", second, &b, &all_b)]
+        {
+            if cells.is_empty() {
+                return Err(nothing(format!(
+                    "the {side} directory {} has no {task} configuration (it has {})",
+                    dir.display(),
+                    inventory(all)
+                )));
+            }
+        }
+    }
     let mut rows = Vec::new();
-    for cell in a.iter().filter(|c| task.is_none_or(|t| c.task == t)) {
+    let mut different_settings = Vec::new();
+    let mut shared = 0;
+    for cell in &a {
         let Some(other) = b
             .iter()
             .find(|c| c.task == cell.task && c.algo == cell.algo && c.options == cell.options)
         else {
             continue;
         };
+        shared += 1;
+        if let Some(why) = incomparable(cell, other) {
+            different_settings.push(why);
+            continue;
+        }
         let mut pairs = Vec::new();
         for metric in ROW_METRICS {
             pairs.push((
@@ -162,13 +301,14 @@ pub fn compare(first: &Path, second: &Path, task: Option<&str>) -> Result<Compar
             ));
         }
         for (metric, x, y) in pairs {
-            if x.len() < 2 || y.len() < 2 {
+            if x.is_empty() || y.is_empty() {
                 continue;
             }
             // A metric that is constant and equal in both (e.g. every option alive) says nothing.
             if x.iter().chain(&y).all(|v| *v == x[0]) {
                 continue;
             }
+            let testable = x.len().min(y.len()) >= options.min_trials;
             rows.push(MetricComparison {
                 task: cell.task.clone(),
                 algo: cell.algo.clone(),
@@ -177,22 +317,60 @@ pub fn compare(first: &Path, second: &Path, task: Option<&str>) -> Result<Compar
                 first: mean_std(&x),
                 second: mean_std(&y),
                 trials: (x.len(), y.len()),
-                welch_p: welch_t_test(&x, &y).p,
-                mann_whitney_p: mann_whitney_u(&x, &y).p,
+                status: if testable {
+                    RowStatus::Compared
+                } else {
+                    RowStatus::TooFewTrials
+                },
+                welch_p: if testable {
+                    welch_t_test(&x, &y).p
+                } else {
+                    f64::NAN
+                },
+                mann_whitney_p: if testable {
+                    mann_whitney_u(&x, &y).p
+                } else {
+                    f64::NAN
+                },
                 adjusted_p: f64::NAN,
             });
         }
     }
-    if rows.is_empty() {
-        return Err(Error::invalid(
-            "results directories",
-            format!("{} and {}", first.display(), second.display()),
-            "they share no finished configuration with comparable metrics",
-        ));
+    if !rows.iter().any(|r| r.status == RowStatus::Compared) {
+        let reason = if shared == 0 {
+            format!(
+                "the two share no configuration; the first has {}; the second has {}",
+                inventory(&all_a),
+                inventory(&all_b)
+            )
+        } else if !rows.is_empty() {
+            let fewest =
+                |side: fn(&MetricComparison) -> usize| rows.iter().map(side).min().unwrap_or(0);
+            format!(
+                "every shared metric has fewer than {} trials on a side (fewest: {} in the first, \
+                 {} in the second); tests on so few trials are unreliable (two seeds of the same \
+                 code look different); run more trials, or lower --min-trials knowingly",
+                options.min_trials,
+                fewest(|r| r.trials.0),
+                fewest(|r| r.trials.1)
+            )
+        } else if !different_settings.is_empty() {
+            format!(
+                "the shared configurations ran with different settings ({})",
+                different_settings.join("; ")
+            )
+        } else {
+            "every shared metric is constant and equal in both runs".to_string()
+        };
+        return Err(nothing(reason));
     }
+    // Untested rows stay NaN, so that Holm neither adjusts them nor counts them.
     let raw: Vec<f64> = rows
         .iter()
-        .map(|r| (2.0 * r.welch_p.min(r.mann_whitney_p)).min(1.0))
+        .map(|r| match r.status {
+            RowStatus::Compared => (2.0 * r.welch_p.min(r.mann_whitney_p)).min(1.0),
+            RowStatus::TooFewTrials => f64::NAN,
+        })
         .collect();
     let adjusted = holm_adjusted(&raw);
     for (r, p) in rows.iter_mut().zip(&adjusted) {
@@ -206,5 +384,7 @@ pub fn compare(first: &Path, second: &Path, task: Option<&str>) -> Result<Compar
     Ok(Comparison {
         rows,
         smallest_adjusted_p,
+        min_trials: options.min_trials,
+        different_settings,
     })
 }
