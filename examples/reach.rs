@@ -185,7 +185,7 @@ fn arm_figure(task: &ReachTask, policy: &MixedOptions, path: &Path) -> Result<()
         .x_label("x [m]")
         .y_label("y [m]")
         .equal_aspect(true)
-        .legend(Legend::BottomLeft);
+        .legend(Legend::Auto);
     let chain = task.chain();
     for (i, &s) in contexts.iter().enumerate() {
         let q0 = task.start_pose(s);

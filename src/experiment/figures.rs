@@ -11,7 +11,7 @@ use nalgebra::DVector;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::plot::{BarPlot, BarSeries, Color, Legend, LinePlot, LineSeries};
+use super::plot::{BarPlot, BarSeries, Color, Legend, LinePlot, LineSeries, Scale};
 use super::plot::{MarkerShape, Markers, Polyline, TrajectoryPlot};
 use super::records::{MetricsRow, OptionRow};
 pub use super::results::{algo_name, curve, find, load_cells, CellData};
@@ -67,6 +67,7 @@ impl Writer<'_> {
 }
 
 /// A line figure of one column for the given (algo, K) cells; nothing if none of them ran.
+#[allow(clippy::too_many_arguments)]
 fn lines(
     w: &mut Writer<'_>,
     name: &str,
@@ -75,6 +76,7 @@ fn lines(
     cells: &[&CellData],
     column: fn(&MetricsRow) -> f64,
     label: fn(&CellData) -> String,
+    scale: Scale,
 ) -> Result<()> {
     if cells.is_empty() {
         return Ok(());
@@ -83,12 +85,26 @@ fn lines(
         .title(title)
         .x_label("iteration")
         .y_label(y)
-        .legend(Legend::BottomRight);
+        .y_scale(scale)
+        .legend(Legend::Auto);
+    let mut last = 0;
     for (i, c) in cells.iter().enumerate() {
-        plot = plot.series(series(label(c), curve(&c.rows, column), Color::palette(i)));
+        let (mean, std) = curve(&c.rows, column);
+        last = last.max(mean.len().saturating_sub(1));
+        plot = plot.series(series(label(c), (mean, std), Color::palette(i)));
+    }
+    // The x axis ends at the last iteration, not at the next round number after it.
+    if last > 0 {
+        plot = plot.x_range(0.0, last as f64);
     }
     w.svg(name, &plot.to_svg())
 }
+
+/// The reaching task's rewards climb from about −100,000 to a few hundred below 0: on a linear
+/// axis the end of training, where the learners differ, is a flat line. Symmetric log with a
+/// linear part of ±100 (our choice: below the final rewards, so every decade they pass through
+/// gets the same room).
+const REWARD_SCALE: Scale = Scale::SymLog { threshold: 100.0 };
 
 fn by_algo(c: &CellData) -> String {
     algo_name(&c.algo).to_string()
@@ -161,6 +177,7 @@ fn gaussian_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         &hireps,
         |r| r.active_options as f64,
         by_k,
+        Scale::Linear,
     )?;
     let k10 = pick(
         cells,
@@ -175,6 +192,7 @@ fn gaussian_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         &k10,
         |r| r.best_option_reward,
         by_algo,
+        Scale::Linear,
     )?;
     lines(
         w,
@@ -184,6 +202,7 @@ fn gaussian_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         &k10,
         |r| r.best_option_reward_without_best_mode,
         by_algo,
+        Scale::Linear,
     )?;
     lines(
         w,
@@ -193,6 +212,7 @@ fn gaussian_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         &k10,
         |r| r.best_option_reward_without_two_best_modes,
         by_algo,
+        Scale::Linear,
     )?;
     let non_em = pick(
         cells,
@@ -212,6 +232,7 @@ fn gaussian_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         &non_em,
         |r| r.diversity,
         by_k,
+        Scale::Linear,
     )?;
     let em = pick(
         cells,
@@ -226,6 +247,7 @@ fn gaussian_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         &em,
         |r| r.diversity,
         by_k,
+        Scale::Linear,
     )
 }
 
@@ -270,7 +292,7 @@ fn initial_options(
         ))
         .x_label("a")
         .y_label("R(a), π(a|o)")
-        .legend(Legend::TopLeft)
+        .legend(Legend::Auto)
         .series(
             LineSeries::new("reward", x.clone(), y)
                 .color(Color::palette(0))
@@ -286,10 +308,15 @@ fn initial_options(
                     / (2.0 * std::f64::consts::PI * var).sqrt()
             })
             .collect();
-        let label = if o == 0 { "initial options" } else { "" };
+        // One colour for all of them, so that the one legend entry describes every curve.
+        let label = if o == 0 {
+            format!("initial options π(a|o), {k} of them")
+        } else {
+            String::new()
+        };
         plot = plot.series(
             LineSeries::new(label, x.clone(), density)
-                .color(Color::palette(1 + o % 9))
+                .color(Color::palette(1))
                 .width(1.0),
         );
     }
@@ -316,6 +343,7 @@ fn reach_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
             &c,
             best,
             by_algo,
+            REWARD_SCALE,
         )?;
     }
     let non_em = pick(cells, r, &[("lhireps", 2), ("lhireps", 5), ("lhireps", 10)]);
@@ -327,6 +355,7 @@ fn reach_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         &non_em,
         best,
         by_k,
+        REWARD_SCALE,
     )?;
     loo_bars(w, cells)?;
     let hireps = pick(cells, r, &[("hireps", 2), ("hireps", 5), ("hireps", 10)]);
@@ -338,6 +367,7 @@ fn reach_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         &hireps,
         |r| r.active_options as f64,
         by_k,
+        Scale::Linear,
     )?;
     if let Some(c) = find(cells, r, "lhireps", 2).or_else(|| find(cells, r, "lhireps-em", 2)) {
         effective_per_option(w, c)?;
@@ -351,6 +381,7 @@ fn reach_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         &all,
         |r| r.effective_samples as f64,
         by_k,
+        Scale::Linear,
     )?;
     trajectories(w, cells)
 }
@@ -365,7 +396,7 @@ fn loo_bars(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
     let mut plot = BarPlot::new(super::reproduce::ALGOS.iter().map(|a| algo_name(a)))
         .title("Reaching: leave-one-out diversity (final)")
         .y_label("summed reward")
-        .legend(Legend::BottomRight);
+        .legend(Legend::Auto);
     let mut any = false;
     for (i, k) in super::reproduce::REACH_OPTIONS.iter().enumerate() {
         let stat = |a: &str| {
@@ -419,7 +450,7 @@ fn effective_per_option(w: &mut Writer<'_>, c: &CellData) -> Result<()> {
         ))
         .x_label("iteration")
         .y_label("effective samples")
-        .legend(Legend::BottomLeft);
+        .legend(Legend::Auto);
     for (rank, values) in ranked.iter().enumerate() {
         let stats: (Vec<f64>, Vec<f64>) = values.iter().map(|v| mean_std(v)).unzip();
         plot = plot.series(series(

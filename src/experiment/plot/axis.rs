@@ -55,6 +55,32 @@ impl Bounds {
     }
 }
 
+/// How data values are spaced along an axis.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Scale {
+    /// Equal steps for equal differences (the default).
+    #[default]
+    Linear,
+    /// Symmetric logarithmic: linear within ±`threshold`, logarithmic beyond it, so that values
+    /// spanning several decades (a reward that climbs from −100,000 to −100) stay readable at
+    /// both ends. Ticks at 0 and ±threshold × 10ᵏ. A non-positive or non-finite threshold
+    /// falls back to linear.
+    SymLog {
+        /// Where the linear part ends (> 0).
+        threshold: f64,
+    },
+}
+
+impl Scale {
+    /// The position of `value` on the scale, up to an affine map.
+    fn transform(self, value: f64) -> f64 {
+        match self {
+            Self::Linear => value,
+            Self::SymLog { threshold } => value.signum() * (value.abs() / threshold).ln_1p(),
+        }
+    }
+}
+
 /// One axis: the drawn range and its tick positions.
 #[derive(Debug, Clone, PartialEq)]
 pub(super) struct Axis {
@@ -62,6 +88,7 @@ pub(super) struct Axis {
     pub max: f64,
     pub ticks: Vec<f64>,
     step: f64,
+    scale: Scale,
 }
 
 impl Axis {
@@ -92,18 +119,78 @@ impl Axis {
             max,
             ticks,
             step,
+            scale: Scale::Linear,
+        }
+    }
+
+    /// An axis of `scale` over `bounds` (or exactly `range`): linear as [`Axis::auto`] /
+    /// [`Axis::exact`]; symlog widened outwards to 0 or the next ±threshold × 10ᵏ.
+    pub fn with_scale(bounds: Bounds, range: Option<(f64, f64)>, scale: Scale) -> Self {
+        let threshold = match scale {
+            Scale::SymLog { threshold } if threshold.is_finite() && threshold > 0.0 => threshold,
+            _ => return range.map_or_else(|| Self::auto(bounds), |(a, b)| Self::exact(a, b)),
+        };
+        let (min, max) = match range {
+            Some((a, b)) => {
+                let mut exact = Bounds::default();
+                exact.include(a);
+                exact.include(b);
+                exact.widened()
+            }
+            None => {
+                let (min, max) = bounds.widened();
+                (
+                    symlog_outwards(min, threshold, false),
+                    symlog_outwards(max, threshold, true),
+                )
+            }
+        };
+        let mut ticks: Vec<f64> = (0..MAX_TICKS as i32 / 2)
+            .map(|k| threshold * 10f64.powi(k))
+            .take_while(|t| t.is_finite() && *t <= min.abs().max(max.abs()) * (1.0 + 1e-9))
+            .flat_map(|t| [-t, t])
+            .chain([0.0])
+            .filter(|t| (min - 1e-9 * min.abs()..=max + 1e-9 * max.abs()).contains(t))
+            .collect();
+        ticks.sort_by(f64::total_cmp);
+        Self {
+            min,
+            max,
+            ticks,
+            step: f64::NAN,
+            scale: Scale::SymLog { threshold },
         }
     }
 
     /// Fraction of the way from `min` to `max` (0 at `min`, 1 at `max`).
     pub fn fraction(&self, value: f64) -> f64 {
-        (value - self.min) / (self.max - self.min)
+        let t = |v: f64| self.scale.transform(v);
+        (t(value) - t(self.min)) / (t(self.max) - t(self.min))
     }
 
     /// Label text for a tick of this axis.
     pub fn label(&self, value: f64) -> String {
         format_tick(value, self.step)
     }
+}
+
+/// `value` moved away from the middle of the axis (down for the lower end, up for the upper)
+/// to 0 or the next ±threshold × 10ᵏ.
+fn symlog_outwards(value: f64, threshold: f64, upper: bool) -> f64 {
+    let magnitude = value.abs();
+    // Moving away from zero (the lower end of a negative value, the upper of a positive one)
+    // rounds the magnitude up to a decade; moving towards zero rounds it down.
+    let away = (value < 0.0) != upper;
+    if magnitude <= threshold {
+        return if away { threshold.copysign(value) } else { 0.0 };
+    }
+    let decades = (magnitude / threshold).log10();
+    let k = if away {
+        (decades - 1e-9).ceil()
+    } else {
+        (decades + 1e-9).floor()
+    };
+    (threshold * 10f64.powf(k)).copysign(value)
 }
 
 /// The 1, 2 or 5 × 10ᵏ step at or above `raw`.
@@ -202,6 +289,40 @@ mod tests {
         assert_eq!((axis.min, axis.max), (1.0, 3.0));
         let huge = Axis::exact(-f64::MAX, f64::MAX);
         assert!(!huge.ticks.is_empty() && huge.ticks.len() <= MAX_TICKS + 1);
+    }
+
+    #[test]
+    fn symlog_spreads_decades_evenly_and_ticks_them() {
+        let mut b = Bounds::default();
+        for v in [-95_000.0, -420.0, -150.0] {
+            b.include(v);
+        }
+        let axis = Axis::with_scale(b, None, Scale::SymLog { threshold: 100.0 });
+        assert_eq!((axis.min, axis.max), (-100_000.0, -100.0));
+        assert_eq!(axis.ticks, [-100_000.0, -10_000.0, -1000.0, -100.0]);
+        // Each decade takes the same share of the axis (up to the ln(1 + x) near the threshold).
+        let share = |a: f64, b: f64| axis.fraction(b) - axis.fraction(a);
+        let (upper, lower) = (share(-1000.0, -100.0), share(-100_000.0, -10_000.0));
+        assert!((upper / lower - 1.0).abs() < 0.3, "{upper} vs {lower}");
+        assert!(
+            axis.fraction(-420.0) > 0.7,
+            "the end of a learning curve is readable"
+        );
+        assert_eq!(axis.label(-10_000.0), "-10000");
+        // Across zero, with the linear part in the middle.
+        let mut b = Bounds::default();
+        b.include(-5000.0);
+        b.include(30.0);
+        let axis = Axis::with_scale(b, None, Scale::SymLog { threshold: 100.0 });
+        assert_eq!((axis.min, axis.max), (-10_000.0, 100.0));
+        assert!(axis.ticks.contains(&0.0) && axis.ticks.contains(&-1000.0));
+        assert!(
+            (axis.fraction(axis.min)).abs() < 1e-12
+                && (axis.fraction(axis.max) - 1.0).abs() < 1e-12
+        );
+        // Unusable thresholds are linear.
+        let linear = Axis::with_scale(b, None, Scale::SymLog { threshold: 0.0 });
+        assert_eq!(linear, Axis::auto(b));
     }
 
     #[test]

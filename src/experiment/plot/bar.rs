@@ -5,6 +5,7 @@ use std::path::Path;
 use super::axis::{Axis, Bounds};
 use super::color::Color;
 use super::frame::{Frame, Labels, Legend, LegendEntry, LegendKey, XTicks};
+use super::legend::{self, Ink, Rect};
 use super::svg::{Stroke, Svg};
 use super::write_file;
 use crate::Result;
@@ -63,6 +64,16 @@ impl BarSeries {
             .map_or(f64::NAN, |s| s.abs());
         Some((mean, std))
     }
+}
+
+/// One bar as drawn.
+struct Bar {
+    rect: Rect,
+    color: Color,
+    /// The error bar's lower and upper end.
+    error: Option<((f64, f64), (f64, f64))>,
+    /// Half the width of the error bar's caps.
+    cap: f64,
 }
 
 /// A grouped bar chart: categories along x, one bar per series inside each category.
@@ -134,7 +145,7 @@ impl BarPlot {
         self
     }
 
-    /// Legend placement.
+    /// Legend placement (default [`Legend::Auto`]: where it hides no bar).
     pub fn legend(mut self, legend: Legend) -> Self {
         self.legend = legend;
         self
@@ -171,54 +182,6 @@ impl BarPlot {
             x: &self.x_label,
             y: &self.y_label,
         };
-        let frame = Frame::new(self.size.0, self.size.1, &labels, x_axis, y_axis);
-        let mut svg = Svg::new(self.size.0, self.size.1);
-        let ticks: Vec<(f64, String)> = self
-            .categories
-            .iter()
-            .enumerate()
-            .map(|(i, name)| (frame.px(i as f64 + 0.5), name.clone()))
-            .collect();
-        frame.draw_axes(&mut svg, &labels, XTicks::Categories(&ticks));
-
-        frame.begin_plot_area(&mut svg);
-        let bar_width = GROUP_WIDTH / self.series.len().max(1) as f64;
-        let baseline = frame.py(0.0);
-        for (s, series) in self.series.iter().enumerate() {
-            let color = series.color.unwrap_or_else(|| Color::palette(s));
-            for c in 0..categories {
-                let Some((mean, std)) = series.bar(c) else {
-                    continue;
-                };
-                let left = c as f64 + 0.5 * (1.0 - GROUP_WIDTH) + s as f64 * bar_width;
-                let (x0, x1) = (frame.px(left), frame.px(left + bar_width));
-                let top = frame.py(mean);
-                svg.rect(
-                    x0,
-                    top.min(baseline),
-                    x1 - x0,
-                    (top - baseline).abs(),
-                    color,
-                    0.9,
-                );
-                if std.is_finite() && std > 0.0 {
-                    let centre = 0.5 * (x0 + x1);
-                    let cap = 0.5 * CAP_FRACTION * (x1 - x0);
-                    let (low, high) = (frame.py(mean - std), frame.py(mean + std));
-                    let stroke = Stroke::solid(Color::BLACK, 1.2);
-                    svg.line((centre, low), (centre, high), stroke);
-                    svg.line((centre - cap, low), (centre + cap, low), stroke);
-                    svg.line((centre - cap, high), (centre + cap, high), stroke);
-                }
-            }
-        }
-        svg.end_group();
-        svg.line(
-            (frame.left, baseline),
-            (frame.left + frame.plot_width, baseline),
-            Stroke::solid(Color::GREY, 1.0),
-        );
-
         let entries: Vec<LegendEntry> = self
             .series
             .iter()
@@ -230,8 +193,97 @@ impl BarPlot {
                 key: LegendKey::Swatch,
             })
             .collect();
-        frame.draw_legend(&mut svg, &entries, self.legend);
+        let layout = |extra: f64| {
+            Frame::new(
+                self.size.0 + extra,
+                self.size.1,
+                &labels,
+                x_axis.clone(),
+                y_axis.clone(),
+            )
+            .reserve_right(extra)
+        };
+        let legend::Layout {
+            frame,
+            legend: legend_box,
+            width,
+        } = legend::lay_out(&entries, self.legend, self.size.0, layout, |frame| {
+            let mut ink = Ink::default();
+            for bar in self.bars(frame) {
+                ink.rect(bar.rect);
+                if let Some((low, high)) = bar.error {
+                    ink.polyline(&[low, high], 2.0 * bar.cap);
+                }
+            }
+            ink
+        });
+        let mut svg = Svg::new(width, self.size.1);
+        let ticks: Vec<(f64, String)> = self
+            .categories
+            .iter()
+            .enumerate()
+            .map(|(i, name)| (frame.px(i as f64 + 0.5), name.clone()))
+            .collect();
+        frame.draw_axes(&mut svg, &labels, XTicks::Categories(&ticks));
+
+        frame.begin_plot_area(&mut svg);
+        for bar in self.bars(&frame) {
+            let r = bar.rect;
+            svg.rect(r.x, r.y, r.width, r.height, bar.color, 0.9);
+            if let Some(((centre, low), (_, high))) = bar.error {
+                let stroke = Stroke::solid(Color::BLACK, 1.2);
+                svg.line((centre, low), (centre, high), stroke);
+                svg.line((centre - bar.cap, low), (centre + bar.cap, low), stroke);
+                svg.line((centre - bar.cap, high), (centre + bar.cap, high), stroke);
+            }
+        }
+        svg.end_group();
+        let baseline = frame.py(0.0);
+        svg.line(
+            (frame.left, baseline),
+            (frame.left + frame.plot_width, baseline),
+            Stroke::solid(Color::GREY, 1.0),
+        );
+        if let Some(rect) = legend_box {
+            legend::draw(&mut svg, &entries, rect);
+        }
         svg.finish()
+    }
+
+    /// Every bar in `frame`'s pixels, with its error bar (bottom and top end) if any.
+    fn bars(&self, frame: &Frame) -> Vec<Bar> {
+        let bar_width = GROUP_WIDTH / self.series.len().max(1) as f64;
+        let baseline = frame.py(0.0);
+        let mut bars = Vec::new();
+        for (s, series) in self.series.iter().enumerate() {
+            let color = series.color.unwrap_or_else(|| Color::palette(s));
+            for c in 0..self.categories.len() {
+                let Some((mean, std)) = series.bar(c) else {
+                    continue;
+                };
+                let left = c as f64 + 0.5 * (1.0 - GROUP_WIDTH) + s as f64 * bar_width;
+                let (x0, x1) = (frame.px(left), frame.px(left + bar_width));
+                let top = frame.py(mean);
+                let centre = 0.5 * (x0 + x1);
+                bars.push(Bar {
+                    rect: Rect {
+                        x: x0,
+                        y: top.min(baseline),
+                        width: x1 - x0,
+                        height: (top - baseline).abs(),
+                    },
+                    color,
+                    error: (std.is_finite() && std > 0.0).then(|| {
+                        (
+                            (centre, frame.py(mean - std)),
+                            (centre, frame.py(mean + std)),
+                        )
+                    }),
+                    cap: 0.5 * CAP_FRACTION * (x1 - x0),
+                });
+            }
+        }
+        bars
     }
 
     /// Writes [`BarPlot::to_svg`] to `path`.

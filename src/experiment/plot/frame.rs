@@ -6,7 +6,7 @@ use super::color::Color;
 use super::svg::{Anchor, Stroke, Svg};
 
 /// Font size of tick labels and legend entries, in px.
-const SMALL_FONT: f64 = 11.0;
+pub(super) const SMALL_FONT: f64 = 11.0;
 /// Font size of the axis labels.
 const LABEL_FONT: f64 = 13.0;
 /// Font size of the title.
@@ -21,8 +21,13 @@ const AXIS_COLOR: Color = Color::rgb(60, 60, 60);
 /// Where a plot draws its legend (inside the plot area), or [`Legend::Hidden`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Legend {
-    /// Upper right corner (the default).
+    /// The first corner of the plot area (top right, top left, bottom right, bottom left) where
+    /// the box hides no line, marker or bar, preferring the one that covers the least of the
+    /// ±std bands; a column right of the plot area when every corner would hide data (the
+    /// default).
     #[default]
+    Auto,
+    /// Upper right corner.
     TopRight,
     /// Upper left corner.
     TopLeft,
@@ -103,6 +108,12 @@ impl Frame {
             x,
             y,
         }
+    }
+
+    /// Keeps `width` px free right of the plot area (for a legend column).
+    pub fn reserve_right(mut self, width: f64) -> Self {
+        self.plot_width = (self.plot_width - width).max(10.0);
+        self
     }
 
     /// Pixel x of data x.
@@ -223,77 +234,5 @@ impl Frame {
             self.plot_width,
             self.plot_height,
         );
-    }
-
-    /// A boxed legend in one corner of the plot area; nothing if hidden or without entries.
-    pub fn draw_legend(&self, svg: &mut Svg, entries: &[LegendEntry], position: Legend) {
-        if entries.is_empty() || position == Legend::Hidden {
-            return;
-        }
-        let row = SMALL_FONT + 6.0;
-        let key_width = 22.0;
-        let text = entries
-            .iter()
-            .map(|e| text_width(&e.name, SMALL_FONT))
-            .fold(0.0, f64::max);
-        let (box_width, box_height) = (key_width + text + 18.0, row * entries.len() as f64 + 8.0);
-        let margin = 8.0;
-        let x = match position {
-            Legend::TopLeft | Legend::BottomLeft => self.left + margin,
-            _ => self.left + self.plot_width - margin - box_width,
-        };
-        let y = match position {
-            Legend::BottomLeft | Legend::BottomRight => {
-                self.top + self.plot_height - margin - box_height
-            }
-            _ => self.top + margin,
-        };
-        svg.rect(x, y, box_width, box_height, Color::rgb(255, 255, 255), 0.85);
-        svg.outlined_rect(
-            x,
-            y,
-            box_width,
-            box_height,
-            Stroke::solid(Color::rgb(190, 190, 190), 1.0),
-        );
-        for (i, entry) in entries.iter().enumerate() {
-            let centre_y = y + 4.0 + row * (i as f64 + 0.5);
-            let key_x = x + 6.0;
-            match entry.key {
-                LegendKey::Line { dashed } => {
-                    let stroke = Stroke {
-                        dashed,
-                        ..Stroke::solid(entry.color, 2.0)
-                    };
-                    svg.line(
-                        (key_x, centre_y),
-                        (key_x + key_width - 4.0, centre_y),
-                        stroke,
-                    );
-                }
-                LegendKey::Marker => svg.circle(
-                    (key_x + key_width / 2.0 - 2.0, centre_y),
-                    4.0,
-                    entry.color,
-                    None,
-                ),
-                LegendKey::Cross => {
-                    let (cx, r) = (key_x + key_width / 2.0 - 2.0, 4.0);
-                    let stroke = Stroke::solid(entry.color, 2.5);
-                    svg.line((cx - r, centre_y - r), (cx + r, centre_y + r), stroke);
-                    svg.line((cx - r, centre_y + r), (cx + r, centre_y - r), stroke);
-                }
-                LegendKey::Swatch => svg.rect(
-                    key_x,
-                    centre_y - 5.0,
-                    key_width - 4.0,
-                    10.0,
-                    entry.color,
-                    1.0,
-                ),
-            }
-            let text_at = (key_x + key_width + 2.0, centre_y + 4.0);
-            svg.text(text_at, &entry.name, SMALL_FONT, Anchor::Start, 0.0);
-        }
     }
 }

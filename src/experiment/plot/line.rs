@@ -2,12 +2,16 @@
 
 use std::path::Path;
 
-use super::axis::{Axis, Bounds};
+use super::axis::{Axis, Bounds, Scale};
 use super::color::Color;
 use super::frame::{Frame, Labels, Legend, LegendEntry, LegendKey, XTicks};
+use super::legend::{self, Ink};
 use super::svg::{Stroke, Svg};
 use super::write_file;
 use crate::Result;
+
+/// An unbroken part of a series: (x, mean, std) per point.
+type Piece = Vec<(f64, f64, f64)>;
 
 /// Opacity of a ±std band: light enough that overlapping bands and their lines stay readable.
 const BAND_OPACITY: f64 = 0.2;
@@ -125,6 +129,7 @@ pub struct LinePlot {
     y_label: String,
     x_range: Option<(f64, f64)>,
     y_range: Option<(f64, f64)>,
+    y_scale: Scale,
     size: (f64, f64),
     legend: Legend,
     series: Vec<LineSeries>,
@@ -145,6 +150,7 @@ impl LinePlot {
             y_label: String::new(),
             x_range: None,
             y_range: None,
+            y_scale: Scale::Linear,
             size: (640.0, 400.0),
             legend: Legend::default(),
             series: Vec::new(),
@@ -181,13 +187,20 @@ impl LinePlot {
         self
     }
 
+    /// The vertical axis's scale (default linear), e.g. [`Scale::SymLog`] for rewards that
+    /// span several decades.
+    pub fn y_scale(mut self, scale: Scale) -> Self {
+        self.y_scale = scale;
+        self
+    }
+
     /// Figure size in px (default 640 × 400).
     pub fn size(mut self, width: f64, height: f64) -> Self {
         self.size = (width, height);
         self
     }
 
-    /// Legend placement (default top right).
+    /// Legend placement (default [`Legend::Auto`]: where it hides no curve).
     pub fn legend(mut self, legend: Legend) -> Self {
         self.legend = legend;
         self
@@ -215,30 +228,49 @@ impl LinePlot {
         let x_axis = self
             .x_range
             .map_or_else(|| Axis::auto(xb), |(a, b)| Axis::exact(a, b));
-        let y_axis = self
-            .y_range
-            .map_or_else(|| Axis::auto(yb), |(a, b)| Axis::exact(a, b));
+        let y_axis = Axis::with_scale(yb, self.y_range, self.y_scale);
         let labels = Labels {
             title: &self.title,
             x: &self.x_label,
             y: &self.y_label,
         };
-        let frame = Frame::new(self.size.0, self.size.1, &labels, x_axis, y_axis);
-        let mut svg = Svg::new(self.size.0, self.size.1);
+        let colors: Vec<Color> = (0..self.series.len()).map(|i| self.color_of(i)).collect();
+        let entries: Vec<LegendEntry> = self
+            .series
+            .iter()
+            .zip(&colors)
+            .filter(|(s, _)| !s.name.is_empty())
+            .map(|(s, &color)| LegendEntry {
+                name: s.name.clone(),
+                color,
+                key: LegendKey::Line { dashed: s.dashed },
+            })
+            .collect();
+        let layout = |extra: f64| {
+            Frame::new(
+                self.size.0 + extra,
+                self.size.1,
+                &labels,
+                x_axis.clone(),
+                y_axis.clone(),
+            )
+            .reserve_right(extra)
+        };
+        let legend::Layout {
+            frame,
+            legend: legend_box,
+            width,
+        } = legend::lay_out(&entries, self.legend, self.size.0, layout, |f| {
+            self.ink(f, &segments)
+        });
+        let mut svg = Svg::new(width, self.size.1);
         frame.draw_axes(&mut svg, &labels, XTicks::Numeric);
 
         frame.begin_plot_area(&mut svg);
-        let colors: Vec<Color> = (0..self.series.len()).map(|i| self.color_of(i)).collect();
         // Bands first, so that no band covers another series' line.
         for (pieces, &color) in segments.iter().zip(&colors) {
-            for piece in pieces {
-                // A band needs two points to have an area.
-                for band in piece.split(|p| !p.2.is_finite()).filter(|b| b.len() >= 2) {
-                    let upper = band.iter().map(|&(x, m, s)| frame.point(x, m + s));
-                    let lower = band.iter().rev().map(|&(x, m, s)| frame.point(x, m - s));
-                    let outline: Vec<(f64, f64)> = upper.chain(lower).collect();
-                    svg.polygon(&outline, color, BAND_OPACITY);
-                }
+            for outline in bands(&frame, pieces) {
+                svg.polygon(&outline, color, BAND_OPACITY);
             }
         }
         for ((series, pieces), &color) in self.series.iter().zip(&segments).zip(&colors) {
@@ -258,20 +290,26 @@ impl LinePlot {
             }
         }
         svg.end_group();
-
-        let entries: Vec<LegendEntry> = self
-            .series
-            .iter()
-            .zip(&colors)
-            .filter(|(s, _)| !s.name.is_empty())
-            .map(|(s, &color)| LegendEntry {
-                name: s.name.clone(),
-                color,
-                key: LegendKey::Line { dashed: s.dashed },
-            })
-            .collect();
-        frame.draw_legend(&mut svg, &entries, self.legend);
+        if let Some(rect) = legend_box {
+            legend::draw(&mut svg, &entries, rect);
+        }
         svg.finish()
+    }
+
+    /// The curves and bands in `frame`'s pixels.
+    fn ink(&self, frame: &Frame, segments: &[Vec<Piece>]) -> Ink {
+        let mut ink = Ink::default();
+        for (series, pieces) in self.series.iter().zip(segments) {
+            for piece in pieces {
+                let points: Vec<(f64, f64)> =
+                    piece.iter().map(|&(x, m, _)| frame.point(x, m)).collect();
+                ink.polyline(&points, series.width.max(1.5));
+            }
+            for outline in bands(frame, pieces) {
+                ink.area(&outline);
+            }
+        }
+        ink
     }
 
     /// Writes [`LinePlot::to_svg`] to `path`.
@@ -286,9 +324,23 @@ impl LinePlot {
     }
 }
 
+/// The outlines of the ±std bands of a series' pieces, in `frame`'s pixels.
+fn bands(frame: &Frame, pieces: &[Piece]) -> Vec<Vec<(f64, f64)>> {
+    pieces
+        .iter()
+        // A band needs two points to have an area.
+        .flat_map(|piece| piece.split(|p| !p.2.is_finite()).filter(|b| b.len() >= 2))
+        .map(|band| {
+            let upper = band.iter().map(|&(x, m, s)| frame.point(x, m + s));
+            let lower = band.iter().rev().map(|&(x, m, s)| frame.point(x, m - s));
+            upper.chain(lower).collect()
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
-    use super::super::tests::assert_well_formed;
+    use super::super::tests::{assert_legend_clear, assert_well_formed};
     use super::*;
 
     #[test]
@@ -359,6 +411,101 @@ mod tests {
             .to_svg();
         assert!(svg.contains(">0.2<") && svg.contains(">1.0<"));
         assert!(svg.contains("clip-path"));
+    }
+
+    /// Like fig. 5.9: three curves level off high, a fourth drops to the bottom right, where
+    /// a fixed bottom-right legend used to hide it.
+    fn diversity_like() -> LinePlot {
+        let rise = |peak: f64| -> Vec<f64> {
+            (0..70)
+                .map(|i| peak * (1.0 - (-f64::from(i) / 3.0).exp()) + 0.4)
+                .collect()
+        };
+        let drop: Vec<f64> = (0..70).map(|i| if i < 6 { 0.6 } else { 0.17 }).collect();
+        LinePlot::new()
+            .series(LineSeries::indexed("LHiREPS non-EM K=5", rise(0.05)).std(vec![0.05; 70]))
+            .series(LineSeries::indexed("LHiREPS non-EM K=10", rise(0.2)).std(vec![0.05; 70]))
+            .series(LineSeries::indexed("LHiREPS non-EM K=20", rise(0.2)))
+            .series(LineSeries::indexed("HiREPS K=20", drop))
+    }
+
+    #[test]
+    fn the_automatic_legend_hides_no_curve() {
+        let svg = diversity_like().to_svg();
+        assert_well_formed(&svg);
+        assert_legend_clear(&svg);
+        // Asked for explicitly, the bottom right corner is still honoured (and hides the drop).
+        let fixed = diversity_like().legend(Legend::BottomRight).to_svg();
+        assert!(std::panic::catch_unwind(|| assert_legend_clear(&fixed)).is_err());
+    }
+
+    #[test]
+    fn a_legend_with_no_free_corner_goes_beside_the_plot() {
+        // A curve through every corner of the plot area.
+        let zigzag: Vec<f64> = (0..41)
+            .map(|i| if i % 40 == 0 { 1.0 } else { 0.0 })
+            .collect();
+        let corners: Vec<f64> = (0..41).map(|i| f64::from(i % 2)).collect();
+        let svg = LinePlot::new()
+            .series(LineSeries::indexed("zigzag", zigzag))
+            .series(LineSeries::indexed("every corner", corners))
+            .to_svg();
+        assert_legend_clear(&svg);
+        let (x, ..) = super::super::tests::legend_box(&svg).expect("legend");
+        let right_of_data = super::super::tests::plotted_points(&svg)
+            .iter()
+            .all(|(px, _)| *px < x);
+        assert!(right_of_data, "the legend column is right of the data");
+        assert!(
+            svg.starts_with(r#"<svg xmlns="http://www.w3.org/2000/svg" width="7"#),
+            "the document widens for the column instead of squeezing the plot"
+        );
+    }
+
+    #[test]
+    fn symlog_keeps_the_end_of_a_reward_curve_readable() {
+        let reward: Vec<f64> = (0..100)
+            .map(|i| -100_000.0 * (-f64::from(i) / 3.0).exp() - 400.0)
+            .collect();
+        // Pixel height of the second curve (the end of training: −400 … −697).
+        let height_of_end = |plot: LinePlot| {
+            let svg = plot.to_svg();
+            let line = svg
+                .lines()
+                .filter(|l| l.starts_with("<polyline"))
+                .nth(1)
+                .expect("two curves")
+                .to_string();
+            let ys: Vec<f64> = line
+                .split('"')
+                .nth(1)
+                .expect("points")
+                .split(' ')
+                .filter_map(|p| p.split_once(',')?.1.parse().ok())
+                .collect();
+            let top = ys.iter().copied().fold(f64::INFINITY, f64::min);
+            let bottom = ys.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            (svg, bottom - top)
+        };
+        let spread: Vec<f64> = (0..100).map(|i| -400.0 - 3.0 * f64::from(i)).collect();
+        let curves = |scale: Scale| {
+            LinePlot::new()
+                .y_scale(scale)
+                .series(LineSeries::indexed("reward", reward.clone()))
+                .series(LineSeries::indexed("", spread.clone()))
+                .legend(Legend::Hidden)
+        };
+        let (_, linear) = height_of_end(curves(Scale::Linear));
+        let (svg, symlog) = height_of_end(curves(Scale::SymLog { threshold: 100.0 }));
+        assert_well_formed(&svg);
+        assert!(
+            svg.contains(">-1e5<") && svg.contains(">-1000<"),
+            "decade ticks"
+        );
+        assert!(
+            symlog > 10.0 * linear,
+            "the last 300 reward units take {symlog:.1} px on symlog, {linear:.1} px linear"
+        );
     }
 
     #[test]

@@ -9,6 +9,7 @@ mod axis;
 mod bar;
 mod color;
 mod frame;
+mod legend;
 mod line;
 #[cfg(feature = "png")]
 mod png;
@@ -17,6 +18,7 @@ mod trajectory;
 
 use std::path::Path;
 
+pub use axis::Scale;
 pub use bar::{BarPlot, BarSeries};
 pub use color::{Color, TAB10};
 pub use frame::Legend;
@@ -69,6 +71,74 @@ pub(super) mod tests {
         assert!(
             !svg.contains("NaN") && !svg.contains("inf\""),
             "non-finite number in SVG"
+        );
+    }
+
+    fn attribute(tag: &str, name: &str) -> Option<f64> {
+        let start = tag.find(&format!(" {name}=\""))? + name.len() + 3;
+        let end = start + tag[start..].find('"')?;
+        tag[start..end].parse().ok()
+    }
+
+    /// The legend box of a plot's SVG (its white, 85 % opaque background), as x, y, w, h.
+    pub fn legend_box(svg: &str) -> Option<(f64, f64, f64, f64)> {
+        let tag = svg
+            .lines()
+            .find(|l| l.starts_with("<rect") && l.contains(r#"fill-opacity="0.85""#))?;
+        Some((
+            attribute(tag, "x")?,
+            attribute(tag, "y")?,
+            attribute(tag, "width")?,
+            attribute(tag, "height")?,
+        ))
+    }
+
+    /// Every polyline vertex, every point 0.5 px apart along its segments, and every circle
+    /// centre drawn before the legend: the plotted data, in pixels.
+    pub fn plotted_points(svg: &str) -> Vec<(f64, f64)> {
+        let mut points = Vec::new();
+        for line in svg
+            .lines()
+            .take_while(|l| !l.contains(r#"fill-opacity="0.85""#))
+        {
+            if let Some(rest) = line.strip_prefix(r#"<polyline points=""#) {
+                let list = &rest[..rest.find('"').unwrap_or(0)];
+                let vertices: Vec<(f64, f64)> = list
+                    .split(' ')
+                    .filter_map(|p| {
+                        let (x, y) = p.split_once(',')?;
+                        Some((x.parse().ok()?, y.parse().ok()?))
+                    })
+                    .collect();
+                for pair in vertices.windows(2) {
+                    let ((x0, y0), (x1, y1)) = (pair[0], pair[1]);
+                    let steps = (2.0 * (x1 - x0).hypot(y1 - y0)).ceil().max(1.0) as usize;
+                    for i in 0..=steps {
+                        let t = i as f64 / steps as f64;
+                        points.push((x0 + t * (x1 - x0), y0 + t * (y1 - y0)));
+                    }
+                }
+            } else if line.starts_with("<circle") {
+                if let (Some(x), Some(y)) = (attribute(line, "cx"), attribute(line, "cy")) {
+                    points.push((x, y));
+                }
+            }
+        }
+        points
+    }
+
+    /// Asserts that the SVG has a legend and that it covers no plotted point.
+    pub fn assert_legend_clear(svg: &str) {
+        let (x, y, w, h) = legend_box(svg).expect("a legend");
+        let covered: Vec<_> = plotted_points(svg)
+            .into_iter()
+            .filter(|(px, py)| (x..=x + w).contains(px) && (y..=y + h).contains(py))
+            .collect();
+        assert!(
+            covered.is_empty(),
+            "the legend ({x}, {y}, {w} × {h}) covers {} plotted points, e.g. {:?}",
+            covered.len(),
+            &covered[..covered.len().min(3)]
         );
     }
 

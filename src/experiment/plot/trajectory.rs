@@ -7,6 +7,7 @@ use std::path::Path;
 use super::axis::{Axis, Bounds};
 use super::color::Color;
 use super::frame::{Frame, Labels, Legend, LegendEntry, LegendKey, XTicks};
+use super::legend::{self, Ink};
 use super::svg::{Stroke, Svg};
 use super::write_file;
 use crate::Result;
@@ -252,7 +253,7 @@ impl TrajectoryPlot {
         self
     }
 
-    /// Legend placement.
+    /// Legend placement (default [`Legend::Auto`]: where it hides nothing drawn).
     pub fn legend(mut self, legend: Legend) -> Self {
         self.legend = legend;
         self
@@ -278,45 +279,95 @@ impl TrajectoryPlot {
             x: &self.x_label,
             y: &self.y_label,
         };
-        let frame = self.layout(&labels);
-        let mut svg = Svg::new(self.size.0, self.size.1);
+        let colors: Vec<Color> = self
+            .elements
+            .iter()
+            .enumerate()
+            .map(|(i, element)| {
+                match element {
+                    Element::Line(line) => line.color,
+                    Element::Markers(markers) => markers.color,
+                }
+                .unwrap_or_else(|| Color::palette(i))
+            })
+            .collect();
+        let entries: Vec<LegendEntry> = self
+            .elements
+            .iter()
+            .zip(&colors)
+            .filter_map(|(element, &color)| match element {
+                Element::Line(line) => (!line.name.is_empty()).then(|| LegendEntry {
+                    name: line.name.clone(),
+                    color,
+                    key: LegendKey::Line {
+                        dashed: line.dashed,
+                    },
+                }),
+                Element::Markers(markers) => (!markers.name.is_empty()).then(|| LegendEntry {
+                    name: markers.name.clone(),
+                    color,
+                    key: match markers.shape {
+                        MarkerShape::Circle => LegendKey::Marker,
+                        MarkerShape::Cross => LegendKey::Cross,
+                    },
+                }),
+            })
+            .collect();
+        let legend::Layout {
+            frame,
+            legend: legend_box,
+            width,
+        } = legend::lay_out(
+            &entries,
+            self.legend,
+            self.size.0,
+            |extra| self.layout(&labels, extra),
+            |frame| self.ink(frame),
+        );
+        let mut svg = Svg::new(width, self.size.1);
         frame.draw_axes(&mut svg, &labels, XTicks::Numeric);
         frame.begin_plot_area(&mut svg);
-        let mut entries = Vec::new();
-        for (i, element) in self.elements.iter().enumerate() {
+        for (element, &color) in self.elements.iter().zip(&colors) {
+            match element {
+                Element::Line(line) => draw_polyline(&mut svg, &frame, line, color),
+                Element::Markers(markers) => draw_markers(&mut svg, &frame, markers, color),
+            }
+        }
+        svg.end_group();
+        if let Some(rect) = legend_box {
+            legend::draw(&mut svg, &entries, rect);
+        }
+        svg.finish()
+    }
+
+    /// Lines, vertex markers, markers and filled areas in `frame`'s pixels.
+    fn ink(&self, frame: &Frame) -> Ink {
+        let mut ink = Ink::default();
+        for element in &self.elements {
             match element {
                 Element::Line(line) => {
-                    let color = line.color.unwrap_or_else(|| Color::palette(i));
-                    draw_polyline(&mut svg, &frame, line, color);
-                    if !line.name.is_empty() {
-                        entries.push(LegendEntry {
-                            name: line.name.clone(),
-                            color,
-                            key: LegendKey::Line {
-                                dashed: line.dashed,
-                            },
-                        });
+                    for segment in line.segments() {
+                        let points: Vec<(f64, f64)> =
+                            segment.iter().map(|&(x, y)| frame.point(x, y)).collect();
+                        ink.polyline(&points, line.width.max(line.vertex_radius * 2.0));
+                        if let (Some((baseline, _)), Some(first), Some(last)) =
+                            (line.fill, segment.first(), segment.last())
+                        {
+                            let mut area = points.clone();
+                            area.push(frame.point(last.0, baseline));
+                            area.push(frame.point(first.0, baseline));
+                            ink.area(&area);
+                        }
                     }
                 }
                 Element::Markers(markers) => {
-                    let color = markers.color.unwrap_or_else(|| Color::palette(i));
-                    draw_markers(&mut svg, &frame, markers, color);
-                    if !markers.name.is_empty() {
-                        entries.push(LegendEntry {
-                            name: markers.name.clone(),
-                            color,
-                            key: match markers.shape {
-                                MarkerShape::Circle => LegendKey::Marker,
-                                MarkerShape::Cross => LegendKey::Cross,
-                            },
-                        });
+                    for (x, y) in markers.finite_points() {
+                        ink.dot(frame.point(x, y), markers.radius);
                     }
                 }
             }
         }
-        svg.end_group();
-        frame.draw_legend(&mut svg, &entries, self.legend);
-        svg.finish()
+        ink
     }
 
     /// Writes [`TrajectoryPlot::to_svg`] to `path`.
@@ -324,7 +375,9 @@ impl TrajectoryPlot {
         write_file(path.as_ref(), &self.to_svg())
     }
 
-    fn layout(&self, labels: &Labels<'_>) -> Frame {
+    /// The frame of a document `extra` px wider than the plot's size, the extra px free right
+    /// of the plot area.
+    fn layout(&self, labels: &Labels<'_>, extra: f64) -> Frame {
         let (mut xb, mut yb) = (Bounds::default(), Bounds::default());
         for element in &self.elements {
             let points: Vec<(f64, f64)> = match element {
@@ -349,8 +402,8 @@ impl TrajectoryPlot {
         let y_axis = self
             .y_range
             .map_or_else(|| Axis::auto(yb), |(a, b)| Axis::exact(a, b));
-        let (width, height) = self.size;
-        let frame = Frame::new(width, height, labels, x_axis, y_axis);
+        let (width, height) = (self.size.0 + extra, self.size.1);
+        let frame = Frame::new(width, height, labels, x_axis, y_axis).reserve_right(extra);
         if !self.equal_aspect {
             return frame;
         }
@@ -365,7 +418,7 @@ impl TrajectoryPlot {
         };
         let x_axis = widen(&frame.x, frame.plot_width);
         let y_axis = widen(&frame.y, frame.plot_height);
-        let mut frame = Frame::new(width, height, labels, x_axis, y_axis);
+        let mut frame = Frame::new(width, height, labels, x_axis, y_axis).reserve_right(extra);
         frame.equalise_scales();
         frame
     }
@@ -423,7 +476,7 @@ fn draw_markers(svg: &mut Svg, frame: &Frame, markers: &Markers, color: Color) {
 
 #[cfg(test)]
 mod tests {
-    use super::super::tests::assert_well_formed;
+    use super::super::tests::{assert_legend_clear, assert_well_formed};
     use super::*;
 
     #[test]
@@ -443,6 +496,54 @@ mod tests {
         assert_eq!(svg.matches("<circle").count(), 2);
     }
 
+    /// Like the reach example's arm figure: start poses folded at the lower left, tip paths
+    /// sweeping right, reaching points on the right.
+    fn arm_like(legend: Legend) -> TrajectoryPlot {
+        let mut plot = TrajectoryPlot::new()
+            .equal_aspect(true)
+            .legend(legend)
+            .x_label("x [m]")
+            .y_label("y [m]");
+        for (i, angle) in [-2.6_f64, -2.9, -3.1].iter().enumerate() {
+            let joints: Vec<(f64, f64)> = (0..4)
+                .map(|j| {
+                    let r = f64::from(j);
+                    (r * angle.cos(), r * angle.sin() * 0.5)
+                })
+                .collect();
+            let name = if i == 0 { "start poses" } else { "" };
+            plot = plot.line(Polyline::new(name, joints).vertex_markers(3.0));
+        }
+        for o in 0..3 {
+            let path: Vec<(f64, f64)> = (0..=50)
+                .map(|t| {
+                    let s = f64::from(t) / 50.0;
+                    (
+                        -2.8 + 5.3 * s,
+                        -1.0 + (2.5 + f64::from(o) * 0.5) * (s * 3.0).sin(),
+                    )
+                })
+                .collect();
+            plot = plot.line(Polyline::new(format!("option {o}"), path));
+        }
+        plot.markers(
+            Markers::new("P50", [(0.0, 2.5), (0.0, 2.0), (1.0, 2.5)]).shape(MarkerShape::Cross),
+        )
+        .markers(Markers::new("P100", [(2.5, 1.0), (2.5, -1.0)]).shape(MarkerShape::Cross))
+    }
+
+    #[test]
+    fn the_automatic_legend_hides_no_pose_path_or_point() {
+        let svg = arm_like(Legend::Auto).to_svg();
+        assert_well_formed(&svg);
+        assert_legend_clear(&svg);
+        let fixed = arm_like(Legend::BottomLeft).to_svg();
+        assert!(
+            std::panic::catch_unwind(|| assert_legend_clear(&fixed)).is_err(),
+            "the bottom left corner covers the start poses"
+        );
+    }
+
     #[test]
     fn equal_aspect_gives_equal_scales() {
         let plot = TrajectoryPlot::new()
@@ -457,7 +558,7 @@ mod tests {
             x: "",
             y: "",
         };
-        let frame = plot.layout(&labels);
+        let frame = plot.layout(&labels, 0.0);
         let (sx, sy) = frame.scales();
         assert!((sx - sy).abs() < 1e-9 * sx, "{sx} vs {sy}");
         assert!(
