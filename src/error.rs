@@ -93,6 +93,16 @@ pub enum Error {
         reason: String,
     },
 
+    /// A results file that exists but cannot be read back (truncated, edited by hand, of
+    /// another format).
+    #[error("results file `{path}` cannot be read: {reason}")]
+    ResultsFile {
+        /// The file.
+        path: String,
+        /// What is wrong with it, and how to recover.
+        reason: String,
+    },
+
     // --- robot ---
     /// The URDF could not be read or is not well-formed XML.
     #[error("cannot read URDF `{path}`: {reason}")]

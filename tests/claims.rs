@@ -93,3 +93,28 @@ fn a_tie_or_a_difference_within_noise_is_no_support() {
     set_final_diversity(&mut cells, 20, &[-0.9, -0.92]);
     assert_eq!(most_diverse(&cells), Verdict::NotReproduced);
 }
+
+#[test]
+fn effective_sample_criteria_scale_with_the_samples_of_the_run() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let mut cells = grid(tmp.path(), vec![GridTask::Reach], 1);
+    // 50 new + 50 reused samples per update: the thesis's "below 2000" (for 1000) is 200 here.
+    for cell in &mut cells {
+        let mut row = cell.rows[0].clone();
+        row.iteration = 40;
+        row.effective_samples = 250;
+        cell.rows.push(row);
+    }
+    let claims = reach_claims(&cells);
+    let c = claim(&claims, "5.17", "summed effective samples");
+    assert_eq!(c.verdict, Verdict::NotReproduced, "{c:?}");
+    assert!(c.ours.contains("2N = 200"), "{}", c.ours);
+    for cell in &mut cells {
+        if let Some(row) = cell.rows.last_mut() {
+            row.effective_samples = 150;
+        }
+    }
+    let claims = reach_claims(&cells);
+    let c = claim(&claims, "5.17", "summed effective samples");
+    assert_eq!(c.verdict, Verdict::Reproduced, "{c:?}");
+}

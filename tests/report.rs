@@ -207,3 +207,42 @@ fn the_report_shows_paths_relative_to_itself() {
         "{local}"
     );
 }
+
+#[test]
+fn the_report_flags_configurations_left_from_another_run() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (short, out) = (tmp.path().join("short"), tmp.path().join("results"));
+    reproduce(&tiny(&short)).expect("3 iterations");
+    let mut config = tiny(&out);
+    config.iterations = Some(4);
+    reproduce(&config).expect("4 iterations");
+    // One configuration of the 4-iteration directory is a leftover of the 3-iteration run.
+    let cell = Path::new("gaussian").join("hireps-k5");
+    std::fs::remove_dir_all(out.join(&cell)).expect("remove");
+    std::fs::rename(short.join(&cell), out.join(&cell)).expect("move");
+    rebuild(&out, None).expect("rebuild");
+    let md = std::fs::read_to_string(out.join("REPRODUCTION.md")).expect("report");
+    assert!(
+        md.contains("**Configurations from another run**: `gaussian/hireps-k5` (3 iterations)."),
+        "{md}"
+    );
+}
+
+#[test]
+fn a_damaged_results_file_is_named_and_nothing_is_written() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("results");
+    reproduce(&tiny(&out)).expect("tiny grid");
+    let metrics = out.join("gaussian").join("hireps-k5").join("metrics.csv");
+    let text = std::fs::read_to_string(&metrics).expect("metrics");
+    std::fs::write(&metrics, &text[..text.len() / 2]).expect("truncate");
+    let before = snapshot(&out);
+    match rebuild(&out, None).expect_err("damaged metrics.csv") {
+        Error::ResultsFile { path, reason } => {
+            assert!(path.ends_with("hireps-k5/metrics.csv"), "{path}");
+            assert!(reason.contains("--resume"), "{reason}");
+        }
+        other => panic!("expected a damaged results file, got {other}"),
+    }
+    assert!(snapshot(&out) == before);
+}

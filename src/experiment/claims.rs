@@ -6,169 +6,8 @@ use std::fmt::Write as _;
 use super::figures::{algo_name, curve, find, CellData};
 use super::records::MetricsRow;
 use super::reproduce::ALGOS;
-use crate::math::mean_std;
-
-/// A claim's outcome.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Verdict {
-    /// Our numbers agree with the statement by its stated criterion.
-    Reproduced,
-    /// Part of the statement holds.
-    Partly,
-    /// Our numbers contradict the statement.
-    NotReproduced,
-    /// Every difference the statement is about is within noise (a tie in particular): no support
-    /// either way.
-    WithinNoise,
-    /// The statement is about spreads or frequencies over trials and the run has fewer than
-    /// [`MIN_TRIALS_FOR_SPREAD`] trials.
-    TooFewTrials,
-    /// The configurations it needs were not run (or are too short).
-    NotRun,
-}
-
-impl Verdict {
-    /// Every verdict, in the order the report tallies them.
-    pub const ALL: [Self; 6] = [
-        Self::Reproduced,
-        Self::Partly,
-        Self::NotReproduced,
-        Self::WithinNoise,
-        Self::TooFewTrials,
-        Self::NotRun,
-    ];
-
-    /// The table cell.
-    #[must_use]
-    pub fn text(self) -> &'static str {
-        match self {
-            Self::Reproduced => "✅ reproduced",
-            Self::Partly => "🟡 partly",
-            Self::NotReproduced => "❌ not reproduced",
-            Self::WithinNoise => "⚪ within noise",
-            Self::TooFewTrials => "— not applicable (too few trials)",
-            Self::NotRun => "— not run",
-        }
-    }
-
-    /// All checks hold: reproduced; some hold: partly; none holds and one fails: not
-    /// reproduced; every one within noise: within noise. One check that needs more trials makes
-    /// the whole criterion inapplicable.
-    fn of(checks: &[Check]) -> Self {
-        let count = |c: Check| checks.iter().filter(|x| **x == c).count();
-        if checks.is_empty() {
-            Self::NotRun
-        } else if count(Check::TooFewTrials) > 0 {
-            Self::TooFewTrials
-        } else if count(Check::Holds) == checks.len() {
-            Self::Reproduced
-        } else if count(Check::Holds) > 0 {
-            Self::Partly
-        } else if count(Check::Fails) > 0 {
-            Self::NotReproduced
-        } else {
-            Self::WithinNoise
-        }
-    }
-}
-
-/// Fewest trials for a criterion on the spread of a metric over trials (its std) or on how often
-/// something happens across trials. Our choice, because the std of two values is half their
-/// difference and a frequency over two trials is 0, ½ or 1: comparing such numbers is a coin
-/// flip, and with one trial the std is 0 by construction.
-pub const MIN_TRIALS_FOR_SPREAD: usize = 3;
-
-/// The outcome of one part of a criterion.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Check {
-    Holds,
-    Fails,
-    /// A difference no larger than its standard error (a tie in particular).
-    WithinNoise,
-    /// A criterion on spreads or frequencies with fewer than [`MIN_TRIALS_FOR_SPREAD`] trials.
-    TooFewTrials,
-}
-
-impl From<bool> for Check {
-    fn from(holds: bool) -> Self {
-        if holds {
-            Self::Holds
-        } else {
-            Self::Fails
-        }
-    }
-}
-
-impl Check {
-    /// Several parts that must all hold: one failure fails, else any noise is noise.
-    fn all(parts: &[Self]) -> Self {
-        for worst in [Self::TooFewTrials, Self::Fails, Self::WithinNoise] {
-            if parts.contains(&worst) {
-                return worst;
-            }
-        }
-        Self::Holds
-    }
-}
-
-/// Mean and population std of a metric over `n` trials.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) struct Stat {
-    pub mean: f64,
-    pub std: f64,
-    pub n: usize,
-}
-
-impl Stat {
-    fn of(values: &[f64]) -> Self {
-        let (mean, std) = mean_std(values);
-        Self {
-            mean,
-            std,
-            n: values.len(),
-        }
-    }
-
-    /// Squared standard error of the mean: the sample variance (n − 1) over n. Zero with fewer
-    /// than two trials, where the noise cannot be estimated.
-    fn error2(self) -> f64 {
-        if self.n < 2 {
-            0.0
-        } else {
-            self.std * self.std / (self.n - 1) as f64
-        }
-    }
-}
-
-/// Whether `a`'s mean is above `b`'s by more than `margin` and by more than the standard error of
-/// the difference √(s_a²/(n_a − 1) + s_b²/(n_b − 1)). Below `b` by more than that error fails;
-/// anything in between (a tie in particular) is within noise. Our rule, because a difference
-/// smaller than its standard error is what two seeds of the same code produce; it is not a
-/// significance test (`versatile compare` runs those).
-fn above(a: Stat, b: Stat, margin: f64) -> Check {
-    let d = a.mean - b.mean;
-    if !d.is_finite() {
-        return Check::Fails;
-    }
-    let noise = (a.error2() + b.error2()).sqrt();
-    // Equal to the last bits is a tie even when no noise can be estimated (one trial).
-    let tie = 1e-12 * a.mean.abs().max(b.mean.abs());
-    if d > margin.max(noise).max(tie) {
-        Check::Holds
-    } else if d < -noise.max(tie) {
-        Check::Fails
-    } else {
-        Check::WithinNoise
-    }
-}
-
-/// [`Check::TooFewTrials`] unless every stat has [`MIN_TRIALS_FOR_SPREAD`] trials.
-fn enough_for_spread(stats: &[Stat]) -> Option<Check> {
-    stats
-        .iter()
-        .any(|s| s.n < MIN_TRIALS_FOR_SPREAD)
-        .then_some(Check::TooFewTrials)
-}
+use super::verdict::{above, enough_for_spread, Check, Stat};
+pub use super::verdict::{Verdict, MIN_TRIALS_FOR_SPREAD};
 
 /// One row of the claims table.
 #[derive(Debug, Clone)]
@@ -590,17 +429,25 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
     c.verdict = Verdict::of(&checks);
     claims.push(c);
 
-    let mut c = claim("5.16", "K=2: “In the beginning both options can use effectively 1000 samples, but after 50 iterations option 1 has only about 700 effective samples and option 2 has only about 300.”", "non-EM K=2: summed effective samples = 2000 at iteration 0 and ≤ 1300 at iteration 50");
+    let mut c = claim("5.16", "K=2: “In the beginning both options can use effectively 1000 samples, but after 50 iterations option 1 has only about 700 effective samples and option 2 has only about 300.”", "non-EM K=2, N samples per update (new + reused; thesis 1000): summed effective samples = 2N at iteration 0 and ≤ 1.3 N at iteration 50");
     if let Some(n) = r("lhireps", 2) {
         let (s0, s50) = (
             ms(&at(n, Some(0), effective)),
             ms(&at(n, Some(50), effective)),
         );
-        c.ours = format!("sum at 0: {}; at 50: {}", pm(s0), pm(s50));
+        let n_samples = samples_per_update(n);
+        c.ours = format!(
+            "N = {n_samples:.0}; sum at 0: {}; at 50: {}",
+            pm(s0),
+            pm(s50)
+        );
         c.verdict = if s50.mean.is_nan() {
             Verdict::NotRun
         } else {
-            Verdict::of(&[(s0.mean >= 1999.0).into(), (s50.mean <= 1300.0).into()])
+            Verdict::of(&[
+                (s0.mean >= 2.0 * n_samples - 1.0).into(),
+                (s50.mean <= 1.3 * n_samples).into(),
+            ])
         };
     }
     claims.push(c);
@@ -608,7 +455,7 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
     let mut c = claim(
         "5.17",
         "“For all algorithms the sum is below 2000 at the 40th iteration.”",
-        "summed effective samples at iteration 40 < 2000 for every learner and K",
+        "summed effective samples at iteration 40 < 2N for every learner and K (N samples per update, new + reused; thesis 1000)",
     );
     let mut checks = Vec::new();
     for a in ALGOS {
@@ -616,8 +463,15 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
             if let Some(x) = r(a, k) {
                 let s = ms(&at(x, Some(40), effective));
                 if s.mean.is_finite() {
-                    let _ = write!(c.ours, "{} K={k}: {}; ", algo_name(a), pm(s));
-                    checks.push((s.mean < 2000.0).into());
+                    let n_samples = samples_per_update(x);
+                    let _ = write!(
+                        c.ours,
+                        "{} K={k}: {} (2N = {:.0}); ",
+                        algo_name(a),
+                        pm(s),
+                        2.0 * n_samples
+                    );
+                    checks.push((s.mean < 2.0 * n_samples).into());
                 }
             }
         }
@@ -625,6 +479,12 @@ pub fn reach_claims(cells: &[CellData]) -> Vec<Claim> {
     c.verdict = Verdict::of(&checks);
     claims.push(c);
     claims
+}
+
+/// Samples an update weighs: the new ones plus the reused previous ones (thesis 500 + 500). The
+/// thesis's effective-sample counts are for 1000; a reduced run's criteria scale with it.
+fn samples_per_update(c: &CellData) -> f64 {
+    (c.config.samples * if c.config.reuse_previous { 2 } else { 1 }) as f64
 }
 
 fn mean_of(v: &[f64]) -> f64 {

@@ -148,10 +148,7 @@ fn trial_values(cell: &CellData, metric: &str) -> Result<Vec<f64>> {
             continue;
         };
         let parsed: TrialFinal =
-            serde_json::from_slice(&bytes).map_err(|e| Error::Serialization {
-                what: path.display().to_string(),
-                reason: e.to_string(),
-            })?;
+            serde_json::from_slice(&bytes).map_err(|e| super::results::damaged(&path, e))?;
         values.extend(
             parsed
                 .final_metrics

@@ -10,6 +10,7 @@ pub mod report;
 pub mod reproduce;
 pub mod results;
 mod runner;
+mod verdict;
 
 pub use config::RunConfig;
 pub use records::{MetricsRow, OptionRow};

@@ -216,6 +216,16 @@ pub fn markdown(
             );
         }
     }
+    let foreign = foreign_configurations(cells, grids);
+    if !foreign.is_empty() {
+        let _ = writeln!(
+            text,
+            "\n**Configurations from another run**: {}. Their settings differ from their grid's \
+             record above (left from an earlier run, or copied in); the tables and figures show \
+             them as they are, so comparisons with them are between different settings.",
+            foreign.join(", ")
+        );
+    }
     let unfinished = unfinished(paths.out);
     if !unfinished.is_empty() {
         let list: Vec<String> = unfinished
@@ -285,6 +295,36 @@ pub fn markdown(
         embed(&mut text, figures, prefix, task);
     }
     Ok(text)
+}
+
+/// The configurations whose trials, iterations, samples or seed are not those of their task's
+/// grid record, with what they have.
+fn foreign_configurations(cells: &[CellData], grids: &[GridRecord]) -> Vec<String> {
+    cells
+        .iter()
+        .filter_map(|c| {
+            let g = grids.iter().find(|g| g.task == c.task)?;
+            let x = &c.config;
+            let differences: Vec<String> = [
+                (x.trials != g.trials).then(|| format!("{} trials", x.trials)),
+                (x.iterations != g.iterations).then(|| format!("{} iterations", x.iterations)),
+                (x.samples != g.samples).then(|| format!("{} samples", x.samples)),
+                (x.seed != g.seed).then(|| format!("seed {}", x.seed)),
+            ]
+            .into_iter()
+            .flatten()
+            .collect();
+            (!differences.is_empty()).then(|| {
+                format!(
+                    "`{}/{}-k{}` ({})",
+                    c.task,
+                    c.algo,
+                    c.options,
+                    differences.join(", ")
+                )
+            })
+        })
+        .collect()
 }
 
 fn summary_table(out: &mut String, cells: &[CellData], task: &str) {

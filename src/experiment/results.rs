@@ -34,25 +34,37 @@ pub struct CellData {
     pub summary: Summary,
 }
 
+/// A damaged results file, with the way back: the final files of a configuration are rebuilt
+/// from its `trials/` by the run loop.
+pub(super) fn damaged(path: &Path, reason: impl std::fmt::Display) -> Error {
+    Error::ResultsFile {
+        path: path.display().to_string(),
+        reason: format!(
+            "{reason}; if the configuration's trials/ are intact, the same `versatile reproduce` \
+             command with --resume rewrites it, otherwise delete the configuration's directory \
+             and run it again"
+        ),
+    }
+}
+
 fn read<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    serde_json::from_slice(&bytes).map_err(|e| Error::Serialization {
-        what: path.display().to_string(),
-        reason: e.to_string(),
-    })
+    serde_json::from_slice(&bytes).map_err(|e| damaged(path, e))
 }
 
 fn read_csv<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>> {
-    let mut r = csv::Reader::from_path(path).map_err(|e| Error::Serialization {
-        what: path.display().to_string(),
-        reason: e.to_string(),
+    let mut r = csv::Reader::from_path(path).map_err(|e| {
+        if !matches!(e.kind(), csv::ErrorKind::Io(_)) {
+            return damaged(path, e);
+        }
+        match e.into_kind() {
+            csv::ErrorKind::Io(io) => Error::io(path, io),
+            other => damaged(path, format!("{other:?}")),
+        }
     })?;
     r.deserialize()
         .collect::<std::result::Result<Vec<T>, _>>()
-        .map_err(|e| Error::Serialization {
-            what: path.display().to_string(),
-            reason: e.to_string(),
-        })
+        .map_err(|e| damaged(path, e))
 }
 
 /// Every finished configuration under `out/gaussian/` and `out/reach/` (those with a
@@ -69,11 +81,8 @@ pub fn load_cells(out: &Path) -> Result<Vec<CellData>> {
             continue;
         }
         let run: serde_json::Value = read(&dir.join("run.json"))?;
-        let config: RunConfig =
-            serde_json::from_value(run["config"].clone()).map_err(|e| Error::Serialization {
-                what: dir.join("run.json").display().to_string(),
-                reason: e.to_string(),
-            })?;
+        let config: RunConfig = serde_json::from_value(run["config"].clone())
+            .map_err(|e| damaged(&dir.join("run.json"), e))?;
         let summary: Summary = read(&dir.join("summary.json"))?;
         cells.push(CellData {
             task,
