@@ -246,3 +246,40 @@ fn a_damaged_results_file_is_named_and_nothing_is_written() {
     }
     assert!(snapshot(&out) == before);
 }
+
+#[test]
+fn a_configuration_under_another_name_is_refused() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("results");
+    let mut config = tiny(&out);
+    config.trials = 1;
+    reproduce(&config).expect("tiny grid");
+    // A backup copy would be a second, unlabelled hireps K=5 that the report silently ignored.
+    let gaussian = out.join("gaussian");
+    std::fs::create_dir_all(gaussian.join("hireps-k5-old")).expect("mkdir");
+    for f in [
+        "run.json",
+        "summary.json",
+        "metrics.csv",
+        "options.csv",
+        "policies.json",
+    ] {
+        std::fs::copy(
+            gaussian.join("hireps-k5").join(f),
+            gaussian.join("hireps-k5-old").join(f),
+        )
+        .expect("copy");
+    }
+    let before = snapshot(&out);
+    match rebuild(&out, None).expect_err("misnamed configuration") {
+        Error::ResultsFile { path, reason } => {
+            assert!(path.contains("hireps-k5-old"), "{path}");
+            assert!(
+                reason.contains("gaussian/hireps-k5-old holds hireps with K = 5"),
+                "{reason}"
+            );
+        }
+        other => panic!("expected a misplaced results file, got {other}"),
+    }
+    assert!(snapshot(&out) == before);
+}

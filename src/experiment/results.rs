@@ -84,6 +84,7 @@ pub fn load_cells(out: &Path) -> Result<Vec<CellData>> {
         let config: RunConfig = serde_json::from_value(run["config"].clone())
             .map_err(|e| damaged(&dir.join("run.json"), e))?;
         let summary: Summary = read(&dir.join("summary.json"))?;
+        check_name(out, &dir, &task, &summary)?;
         cells.push(CellData {
             task,
             algo: summary.algo.clone(),
@@ -106,6 +107,30 @@ pub fn load_cells(out: &Path) -> Result<Vec<CellData>> {
         ))
     });
     Ok(cells)
+}
+
+/// A configuration directory must be named after what it holds, `<task>/<algo>-k<K>`: the
+/// report and `compare` find configurations by that name, so a copy under another name (a
+/// backup, a single run moved in) would be a second, unlabelled version of one configuration.
+fn check_name(out: &Path, dir: &Path, task: &str, summary: &Summary) -> Result<()> {
+    let expected = format!("{}-k{}", summary.algo, summary.options);
+    let name = dir.file_name().map(|n| n.to_string_lossy().into_owned());
+    if summary.task == task && name.as_deref() == Some(expected.as_str()) {
+        return Ok(());
+    }
+    Err(Error::ResultsFile {
+        path: dir.join("summary.json").display().to_string(),
+        reason: format!(
+            "{} holds {} with K = {} on the {} task (its summary.json), which its place does not \
+             say; it must be {}/{task}/{expected}: rename it or move it out of {}",
+            relative_name(out, dir),
+            summary.algo,
+            summary.options,
+            summary.task,
+            out.display(),
+            out.join(task).display()
+        ),
+    })
 }
 
 /// The configuration directories `out/<task>/<name>/` (finished or not), sorted.
