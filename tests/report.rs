@@ -206,6 +206,7 @@ fn the_report_shows_paths_relative_to_itself() {
         local.contains("--out . --publish .. --urdf ../robots/arm.urdf"),
         "{local}"
     );
+    assert!(local.contains("1 trial × 3 iterations") && local.contains("(1 trial, 3 iterations"));
 }
 
 #[test]

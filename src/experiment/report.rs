@@ -114,6 +114,11 @@ impl ReportPaths<'_> {
     }
 }
 
+/// `1 trial`, `20 trials`.
+fn trials(n: usize) -> String {
+    format!("{n} trial{}", if n == 1 { "" } else { "s" })
+}
+
 fn record_line(g: &GridRecord, paths: &ReportPaths<'_>) -> String {
     let rss = g
         .peak_rss_kb
@@ -122,11 +127,11 @@ fn record_line(g: &GridRecord, paths: &ReportPaths<'_>) -> String {
         .backend
         .map_or(String::new(), |b| format!(", backend {b:?}"));
     format!(
-        "- **{}**: `{}` — {} trials × {} iterations × {} new samples (+{} reused), seed {}{backend}, \
+        "- **{}**: `{}` — {} × {} iterations × {} new samples (+{} reused), seed {}{backend}, \
          versatile {}, {} threads, wall time {:.1} s{}, peak RSS at the end of the grid (VmHWM) {rss}\n",
         g.task,
         paths.relative(&g.command),
-        g.trials,
+        trials(g.trials),
         g.iterations,
         g.samples,
         g.samples,
@@ -248,8 +253,11 @@ pub fn markdown(
         })
         .map(|g| {
             format!(
-                "{} ({} trials, {} iterations, {} samples)",
-                g.task, g.trials, g.iterations, g.samples
+                "{} ({}, {} iterations, {} samples)",
+                g.task,
+                trials(g.trials),
+                g.iterations,
+                g.samples
             )
         })
         .collect();
@@ -306,7 +314,7 @@ fn foreign_configurations(cells: &[CellData], grids: &[GridRecord]) -> Vec<Strin
             let g = grids.iter().find(|g| g.task == c.task)?;
             let x = &c.config;
             let differences: Vec<String> = [
-                (x.trials != g.trials).then(|| format!("{} trials", x.trials)),
+                (x.trials != g.trials).then(|| trials(x.trials)),
                 (x.iterations != g.iterations).then(|| format!("{} iterations", x.iterations)),
                 (x.samples != g.samples).then(|| format!("{} samples", x.samples)),
                 (x.seed != g.seed).then(|| format!("seed {}", x.seed)),
