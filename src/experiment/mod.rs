@@ -12,6 +12,7 @@ pub mod report;
 pub mod reproduce;
 pub mod results;
 mod runner;
+mod verdict;
 
 pub use arm_figure::write_arm_figure;
 pub use config::{RunConfig, MAX_OPTIONS, MAX_SAMPLES};
