@@ -78,11 +78,7 @@ fn fk_json_has_every_frame() {
 
 #[test]
 fn rrbot_fk_in_its_xz_plane() {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/peer-robots/rrbot.urdf");
-    if !path.exists() {
-        eprintln!("skipping: {} not found", path.display());
-        return;
-    }
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/rrbot_like.urdf");
     let chain = PlanarChain::from_urdf_file(path).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     for _ in 0..20 {

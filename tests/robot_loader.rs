@@ -1,4 +1,4 @@
-//! URDF loader: the robots in `robots/`, the peer robots, and every rejection.
+//! URDF loader: the robots in `robots/`, ROS-style arms in `tests/data/`, and every rejection.
 
 use std::path::PathBuf;
 
@@ -9,14 +9,10 @@ fn manifest(rel: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
 }
 
-/// A peer URDF, or `None` (test skipped) if the shared folder is absent.
-fn peer(name: &str) -> Option<PlanarChain> {
-    let path = manifest("../shared/peer-robots").join(name);
-    if !path.exists() {
-        eprintln!("skipping: {} not found", path.display());
-        return None;
-    }
-    Some(PlanarChain::from_urdf_file(&path).expect("peer URDF must load unchanged"))
+/// A ROS-style test URDF from `tests/data/`, which must load unchanged.
+fn ros_style(name: &str) -> PlanarChain {
+    PlanarChain::from_urdf_file(manifest("tests/data").join(name))
+        .expect("ROS-style URDF must load unchanged")
 }
 
 const ROD: &str = r#"<inertial><origin xyz="0.5 0 0"/><mass value="1"/>
@@ -87,10 +83,8 @@ fn planar_3link_matches_spec() {
 }
 
 #[test]
-fn peer_3link_loads() {
-    let Some(chain) = peer("3link_planar_model.urdf") else {
-        return;
-    };
+fn ros_style_3link_loads() {
+    let chain = ros_style("ros_3link_continuous.urdf");
     assert_eq!(chain.dof(), 3);
     assert_eq!(chain.plane().normal, [0.0, 0.0, 1.0]);
     assert!(chain
@@ -100,14 +94,12 @@ fn peer_3link_loads() {
     assert_eq!(chain.joints()[0].origin.x, 0.1);
     let masses: Vec<f64> = chain.bodies().iter().map(|b| b.inertia.mass).collect();
     assert_eq!(masses, vec![0.0, 2.0, 1.0, 1.0]);
-    assert_eq!(chain.tip_frame().name, "wrist_link");
+    assert_eq!(chain.tip_frame().name, "hand");
 }
 
 #[test]
-fn peer_rrbot_loads_in_the_xz_plane() {
-    let Some(chain) = peer("rrbot.urdf") else {
-        return;
-    };
+fn rrbot_like_loads_in_the_xz_plane() {
+    let chain = ros_style("rrbot_like.urdf");
     assert_eq!(chain.dof(), 2);
     let plane = chain.plane();
     assert_eq!(plane.normal, [0.0, -1.0, 0.0]);

@@ -124,11 +124,7 @@ fn free_swing_rapier_agrees_with_analytic_and_converges() {
 
 #[test]
 fn damped_rrbot_swings_alike_on_both_backends() {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/peer-robots/rrbot.urdf");
-    if !path.exists() {
-        eprintln!("skipping: {} not found", path.display());
-        return;
-    }
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/rrbot_like.urdf");
     let chain = PlanarChain::from_urdf_file(path).unwrap();
     let config = SimConfig::default()
         .with_dt(0.002)

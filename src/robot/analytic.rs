@@ -17,6 +17,14 @@ use super::model::PlanarChain;
 use super::simulator::{ArmSimulator, Backend, SimConfig};
 use crate::{Error, Result};
 
+/// The most a joint may turn in one step (rad), whatever its URDF velocity limit: the analytic
+/// backend bounds |q̇| by `MAX_TURN_PER_STEP / dt`. Our choice, because semi-implicit Euler treats
+/// the velocity-product (Coriolis) terms explicitly and diverges once a joint turns by about a
+/// radian per step (DMP weights of ~1e4 drive a limitless arm there); one radian per step is the
+/// shipped arms' URDF limit of 100 rad/s at the reaching task's dt = 10 ms, so their runs do not
+/// change, and an arm without `<limit velocity>` (ROS `continuous` joints) gets the same bound.
+pub const MAX_TURN_PER_STEP: f64 = 1.0;
+
 /// The fast analytic simulator.
 #[derive(Debug, Clone)]
 pub struct AnalyticArm {
@@ -26,7 +34,8 @@ pub struct AnalyticArm {
     gravity: [f64; 2],
     effort: Vec<f64>,
     lower: Vec<f64>,
-    /// |q̇| bound per joint: the URDF velocity limit, a numerical safeguard (see `integrate`).
+    /// |q̇| bound per joint: the URDF velocity limit or [`MAX_TURN_PER_STEP`] / dt, whichever is
+    /// smaller, a numerical safeguard (see `integrate`).
     speed: Vec<f64>,
     upper: Vec<f64>,
     q: Vec<f64>,
@@ -68,7 +77,11 @@ impl AnalyticArm {
                 f64::NEG_INFINITY,
             ),
             upper: pick(config.enforce_position_limits, &|l| l.upper, f64::INFINITY),
-            speed: pick(true, &|l| l.velocity.abs(), f64::INFINITY),
+            speed: pick(
+                true,
+                &|l| l.velocity.abs().min(MAX_TURN_PER_STEP / config.dt),
+                f64::INFINITY,
+            ),
             q: vec![0.0; n],
             qd: vec![0.0; n],
             tau: vec![0.0; n],
@@ -156,9 +169,10 @@ impl AnalyticArm {
         let n = self.q.len();
         for i in 0..n {
             // Semi-implicit Euler treats the velocity-product (Coriolis) terms explicitly, which
-            // is unstable once a joint turns by a large fraction of a radian per step; the URDF
-            // velocity limit keeps absurd actions (DMP weights of ~1e4) finite. Ordinary motions
-            // never reach it (100 rad/s in robots/).
+            // is unstable once a joint turns by about a radian per step; the bound (URDF velocity
+            // limit, at most MAX_TURN_PER_STEP / dt) keeps absurd actions (DMP weights of ~1e4)
+            // finite. Ordinary motions never reach it (at most ~0.5 rad per step measured on the
+            // reaching task's first iterations).
             self.qd[i] = (self.qd[i] + dt * self.acc[i]).clamp(-self.speed[i], self.speed[i]);
             self.q[i] += dt * self.qd[i];
         }

@@ -143,7 +143,8 @@ pub struct JointLimits {
     /// Largest joint torque magnitude (N·m); `+inf` when the URDF gives none (or 0, see the loader).
     pub effort: f64,
     /// Largest speed (rad/s): a bound on |q̇| in the analytic backend (a numerical safeguard for
-    /// extreme actions); not enforced by the Rapier backend.
+    /// extreme actions, never looser than one radian per step, see
+    /// [`MAX_TURN_PER_STEP`](super::analytic::MAX_TURN_PER_STEP)); not enforced by the Rapier backend.
     pub velocity: f64,
 }
 
