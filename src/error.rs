@@ -128,13 +128,29 @@ pub enum Error {
         /// The joint's name.
         joint: String,
     },
-    /// A moving joint's axis is zero or not finite.
-    #[error("joint `{joint}` has an invalid axis {axis:?}")]
+    /// A moving joint's axis is zero, not finite or absurdly large.
+    #[error("joint `{joint}` has an invalid axis {axis:?} (it must be finite, non-zero and at most 1e6 per component)")]
     InvalidAxis {
         /// The joint's name.
         joint: String,
         /// The axis as written.
         axis: [f64; 3],
+    },
+    /// A joint origin with a non-finite or absurdly large value.
+    #[error("joint `{joint}` has an invalid <origin>: {reason}")]
+    InvalidOrigin {
+        /// The joint's name.
+        joint: String,
+        /// Which value is wrong.
+        reason: String,
+    },
+    /// Two links or two joints of one URDF share a name.
+    #[error("the URDF has two {what}s named `{name}`: names must be unique")]
+    DuplicateName {
+        /// `link` or `joint`.
+        what: &'static str,
+        /// The repeated name.
+        name: String,
     },
     /// A joint origin rotation tilts the plane of motion (it does not turn about the common axis).
     #[error("joint `{joint}` has origin rpy {rpy:?}, which tilts the plane of motion")]
@@ -203,12 +219,14 @@ pub enum Error {
         robot: String,
     },
     /// A joint moves a subtree without mass or without inertia about its axis (singular mass matrix).
-    #[error(
-        "joint `{joint}` moves links with no mass or no inertia about its axis (massless DoF)"
-    )]
+    #[error("joint `{joint}` moves links {links:?} with {problem} (massless DoF): give them an <inertial> with mass > 0 away from the axis")]
     MasslessDof {
         /// The joint's name.
         joint: String,
+        /// The URDF links the joint moves (all of them lack mass, or all their mass is on the axis).
+        links: Vec<String>,
+        /// `no mass` or `no inertia about its axis`.
+        problem: &'static str,
     },
     /// A simulation step failed (a singular mass matrix, a rejected joint, a non-finite state).
     #[error("simulation failed: {reason}")]

@@ -7,7 +7,7 @@ use clap::{Args, Parser, Subcommand};
 use versatile::experiment::reproduce::{GridTask, ReproduceConfig};
 use versatile::experiment::{run_experiment, NoObserver, Output, RunConfig};
 use versatile::learner::Algorithm;
-use versatile::robot::{describe, fk_json, simulate_csv, Backend, PlanarChain};
+use versatile::robot::{describe, fk_json, write_simulation_csv, Backend, PlanarChain};
 use versatile::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig};
 use versatile::{Error, Result};
 
@@ -126,24 +126,27 @@ struct ReachArgs {
 struct RobotArgs {
     /// The URDF file.
     path: PathBuf,
-    /// Print forward kinematics (JSON) at these joint angles, e.g. `--fk 0,0.5,-0.5`.
+    /// Print forward kinematics (JSON) at these joint angles (rad), one per joint, e.g.
+    /// `--fk 0,0.5,-0.5`.
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     fk: Option<Vec<f64>>,
-    /// Print a passive simulation of this many seconds as CSV (needs --q0).
-    #[arg(long)]
+    /// Print a passive simulation of this many seconds as CSV, streamed as it runs (needs --q0;
+    /// at most 10 million steps).
+    #[arg(long, allow_hyphen_values = true)]
     simulate: Option<f64>,
-    /// Start angles of the simulation, e.g. `--q0 1.57,0,0`.
+    /// Start angles of the simulation (rad), one per joint, e.g. `--q0 1.57,0,0`.
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     q0: Option<Vec<f64>>,
-    /// Gravity in the URDF root frame (m/s²), e.g. `--gravity 0,-9.81,0`. Default: none.
+    /// Gravity of the simulation in the URDF root frame (m/s²), e.g. `--gravity 0,-9.81,0`.
+    /// Default: none.
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     gravity: Option<Vec<f64>>,
-    /// Simulation step (s).
-    #[arg(long, default_value_t = 0.01)]
-    dt: f64,
-    /// Simulator: rapier or analytic.
-    #[arg(long, default_value = "rapier")]
-    backend: Backend,
+    /// Simulation step (s). Default 0.01 (the reaching task's control step).
+    #[arg(long, allow_hyphen_values = true)]
+    dt: Option<f64>,
+    /// Simulator: rapier or analytic. Default rapier (the reference backend).
+    #[arg(long)]
+    backend: Option<Backend>,
 }
 
 /// Options shared by every training command. Defaults: SPEC.md.
@@ -323,59 +326,167 @@ fn reproduce(args: &ReproduceArgs) -> Result<()> {
     Ok(())
 }
 
+/// The passive simulation `versatile robot --simulate` prints.
+struct RobotSimulation {
+    q0: Vec<f64>,
+    gravity: [f64; 3],
+    dt: f64,
+    seconds: f64,
+    backend: Backend,
+}
+
+/// What `versatile robot` prints, checked in full before anything is printed; the description
+/// when neither is asked for.
+struct RobotOutput {
+    fk: Option<Vec<f64>>,
+    simulation: Option<RobotSimulation>,
+}
+
+/// Checks every `robot` flag against the chain, naming the flag that is wrong.
+fn robot_output(args: &RobotArgs, chain: &PlanarChain) -> Result<RobotOutput> {
+    let dof = chain.dof();
+    let angles = |flag: &'static str, values: &[f64]| -> Result<Vec<f64>> {
+        if values.len() != dof {
+            return Err(Error::invalid(
+                flag,
+                format!("{values:?}"),
+                format!(
+                    "expected {dof} comma-separated angles (rad), one per joint of `{}`, got {}",
+                    chain.name(),
+                    values.len()
+                ),
+            ));
+        }
+        if let Some(x) = values.iter().find(|x| !x.is_finite()) {
+            return Err(Error::invalid(
+                flag,
+                format!("{values:?}"),
+                format!("every angle must be a finite number, found {x}"),
+            ));
+        }
+        Ok(values.to_vec())
+    };
+    let fk = args.fk.as_deref().map(|q| angles("--fk", q)).transpose()?;
+    let Some(seconds) = args.simulate else {
+        for (flag, given) in [
+            ("--q0", args.q0.is_some()),
+            ("--gravity", args.gravity.is_some()),
+            ("--dt", args.dt.is_some()),
+            ("--backend", args.backend.is_some()),
+        ] {
+            if given {
+                return Err(Error::invalid(
+                    flag,
+                    "given",
+                    "only used with --simulate SECONDS",
+                ));
+            }
+        }
+        return Ok(RobotOutput {
+            fk,
+            simulation: None,
+        });
+    };
+    if !(seconds.is_finite() && seconds > 0.0) {
+        return Err(Error::invalid(
+            "--simulate",
+            seconds,
+            "a finite, positive number of seconds",
+        ));
+    }
+    let Some(q0) = args.q0.as_deref() else {
+        return Err(Error::invalid(
+            "--q0",
+            "missing",
+            format!(
+                "--simulate needs the start angles, e.g. --q0 {}",
+                vec!["0"; dof].join(",")
+            ),
+        ));
+    };
+    let q0 = angles("--q0", q0)?;
+    let dt = args.dt.unwrap_or(0.01);
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(Error::invalid(
+            "--dt",
+            dt,
+            "a finite, positive step in seconds",
+        ));
+    }
+    let gravity = match args.gravity.as_deref() {
+        None => [0.0; 3],
+        Some(&[x, y, z]) if [x, y, z].iter().all(|g| g.is_finite()) => [x, y, z],
+        Some(other) => {
+            return Err(Error::invalid(
+                "--gravity",
+                format!("{other:?}"),
+                "three finite comma-separated numbers GX,GY,GZ (m/s²)",
+            ))
+        }
+    };
+    let steps = (seconds / dt).round();
+    if steps > versatile::robot::MAX_SIMULATION_STEPS as f64 {
+        return Err(Error::invalid(
+            "--simulate",
+            seconds,
+            format!(
+                "{seconds:?} s at --dt {dt:?} is {steps:e} steps, more than the limit of {} \
+                 (about 1 GB of CSV): simulate less or use a larger --dt",
+                versatile::robot::MAX_SIMULATION_STEPS
+            ),
+        ));
+    }
+    let backend = args.backend.unwrap_or_default();
+    Ok(RobotOutput {
+        fk,
+        simulation: Some(RobotSimulation {
+            q0,
+            gravity,
+            dt,
+            seconds,
+            backend,
+        }),
+    })
+}
+
 fn robot(args: &RobotArgs) -> Result<()> {
+    use std::io::Write as _;
     let chain = PlanarChain::from_urdf_file(&args.path)?;
-    let mut printed = false;
-    if let Some(q) = &args.fk {
-        let json = fk_json(&chain, q)?;
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&json).map_err(|e| Error::Serialization {
+    let output = robot_output(args, &chain)?;
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let io = |e: std::io::Error| Error::io("standard output", e);
+    let result = (|| {
+        if output.fk.is_none() && output.simulation.is_none() {
+            return write!(out, "{}", describe(&chain)).map_err(io);
+        }
+        if let Some(q) = &output.fk {
+            let json = fk_json(&chain, q)?;
+            let text = serde_json::to_string_pretty(&json).map_err(|e| Error::Serialization {
                 what: "FK".into(),
                 reason: e.to_string(),
-            })?
-        );
-        printed = true;
-    }
-    match (args.simulate, &args.q0) {
-        (Some(seconds), Some(q0)) => {
-            let gravity = match args.gravity.as_deref() {
-                None => [0.0; 3],
-                Some(&[x, y, z]) => [x, y, z],
-                Some(other) => {
-                    return Err(Error::invalid(
-                        "gravity",
-                        format!("{other:?}"),
-                        "three comma-separated numbers GX,GY,GZ",
-                    ))
-                }
-            };
-            print!(
-                "{}",
-                simulate_csv(&chain, q0, gravity, args.dt, seconds, args.backend)?
-            );
-            printed = true;
+            })?;
+            writeln!(out, "{text}").map_err(io)?;
         }
-        (Some(_), None) => {
-            return Err(Error::invalid(
-                "q0",
-                "missing",
-                "--simulate needs the start angles, e.g. --q0 0,0,0",
-            ))
+        if let Some(sim) = &output.simulation {
+            write_simulation_csv(
+                &chain,
+                &sim.q0,
+                sim.gravity,
+                sim.dt,
+                sim.seconds,
+                sim.backend,
+                &mut out,
+            )?;
         }
-        (None, Some(_)) => {
-            return Err(Error::invalid(
-                "simulate",
-                "missing",
-                "--q0 is only used with --simulate SECONDS",
-            ))
-        }
-        (None, None) => {}
+        Ok(())
+    })()
+    .and_then(|()| out.flush().map_err(io));
+    match result {
+        // The reader went away (`| head`): what it wanted was printed.
+        Err(Error::Io { source, .. }) if source.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => other,
     }
-    if !printed {
-        print!("{}", describe(&chain));
-    }
-    Ok(())
 }
 
 fn compare(args: &CompareArgs) -> Result<()> {

@@ -328,7 +328,13 @@ fn rejects_massless_dof_and_bad_inertials() {
     );
     expect(
         load(&text),
-        |e| matches!(e, Error::MasslessDof { joint } if joint == "j2"),
+        |e| matches!(e, Error::MasslessDof { joint, links, problem } if joint == "j2" && links == &["l2"] && *problem == "no mass"),
+    );
+    // The message names the link without mass, not only the joint.
+    let message = load(&text).unwrap_err().to_string();
+    assert!(
+        message.contains("\"l2\"") && message.contains("no mass"),
+        "{message}"
     );
     let text = two_link("continuous", r#"<axis xyz="0 0 1"/>"#).replace(
         r#"<link name="l2"><inertial><origin xyz="0.5 0 0"/><mass value="1"/>"#,
@@ -356,4 +362,197 @@ fn rejects_unreadable_input() {
         PlanarChain::from_urdf_file(manifest("robots/does_not_exist.urdf")),
         |e| matches!(e, Error::Urdf { path, .. } if path.ends_with("does_not_exist.urdf")),
     );
+}
+
+/// The planar 3-link arm of `robots/` with `from` replaced by `to` (once, or everywhere).
+fn shipped_with(from: &str, to: &str, everywhere: bool) -> String {
+    let text = std::fs::read_to_string(manifest("robots/planar_3link.urdf")).unwrap();
+    assert!(text.contains(from), "{from}");
+    if everywhere {
+        text.replace(from, to)
+    } else {
+        text.replacen(from, to, 1)
+    }
+}
+
+#[test]
+fn rejects_non_finite_and_huge_numbers_naming_the_element() {
+    let joint2_origin = r#"<origin xyz="1 0 0" rpy="0 0 0"/>
+    <axis xyz="0 0 1"/>
+    <limit lower="-3.1""#;
+    for value in ["inf", "-inf", "nan", "1e300", "-2e6"] {
+        let text = shipped_with(
+            joint2_origin,
+            &joint2_origin.replace(r#"xyz="1 0 0""#, &format!(r#"xyz="{value} 0 0""#)),
+            false,
+        );
+        expect(
+            load(&text),
+            |e| matches!(e, Error::InvalidOrigin { joint, .. } if joint == "joint2"),
+        );
+        let text = shipped_with(
+            joint2_origin,
+            &joint2_origin.replace(r#"rpy="0 0 0""#, &format!(r#"rpy="0 0 {value}""#)),
+            false,
+        );
+        expect(
+            load(&text),
+            |e| matches!(e, Error::InvalidOrigin { joint, .. } if joint == "joint2"),
+        );
+        let text = shipped_with(
+            r#"<axis xyz="0 0 1"/>"#,
+            &format!(r#"<axis xyz="0 0 {value}"/>"#),
+            false,
+        );
+        expect(
+            load(&text),
+            |e| matches!(e, Error::InvalidAxis { joint, .. } if joint == "joint1"),
+        );
+        for attribute in ["lower", "upper", "effort", "velocity"] {
+            let from = r#"<limit lower="-3.1" upper="3.1" effort="10000" velocity="100"/>"#;
+            let to = from.replace(
+                &format!(r#"{attribute}=""#),
+                &format!(r#"{attribute}="{value}" x=""#),
+            );
+            let text = shipped_with(from, &to, false);
+            expect(
+                load(&text),
+                |e| matches!(e, Error::InvalidLimit { joint, reason } if joint == "joint2" && reason.contains(attribute)),
+            );
+        }
+        let text = shipped_with(
+            r#"<dynamics damping="0" friction="0"/>"#,
+            &format!(r#"<dynamics damping="{value}" friction="0"/>"#),
+            false,
+        );
+        expect(
+            load(&text),
+            |e| matches!(e, Error::InvalidLimit { joint, .. } if joint == "joint1"),
+        );
+        for (from, to) in [
+            (
+                r#"<mass value="1"/>"#,
+                format!(r#"<mass value="{value}"/>"#),
+            ),
+            (r#"izz="0.08333333333333333""#, format!(r#"izz="{value}""#)),
+            (
+                r#"<origin xyz="0.5 0 0" rpy="0 0 0"/>
+      <mass"#,
+                format!(
+                    r#"<origin xyz="{value} 0 0" rpy="0 0 0"/>
+      <mass"#
+                ),
+            ),
+        ] {
+            let text = shipped_with(from, &to, false);
+            expect(
+                load(&text),
+                |e| matches!(e, Error::InvalidInertial { link, .. } if link == "link1"),
+            );
+        }
+    }
+    // The bound is on magnitude, and it is stated.
+    let text = shipped_with(r#"<mass value="1"/>"#, r#"<mass value="1e300"/>"#, false);
+    let message = load(&text).unwrap_err().to_string();
+    assert!(
+        message.contains("1e300") && message.contains("1e6"),
+        "{message}"
+    );
+    let text = shipped_with(r#"<mass value="1"/>"#, r#"<mass value="1e5"/>"#, false);
+    assert!(load(&text).is_ok(), "large but plausible values load");
+}
+
+#[test]
+fn rejects_a_revolute_limit_without_lower_or_upper() {
+    let from = r#"<limit lower="-3.1" upper="3.1" effort="10000" velocity="100"/>"#;
+    for (to, missing) in [
+        (r#"<limit effort="10000" velocity="100"/>"#, "lower"),
+        (
+            r#"<limit lower="-3.1" effort="10000" velocity="100"/>"#,
+            "upper",
+        ),
+        (
+            r#"<limit upper="3.1" effort="10000" velocity="100"/>"#,
+            "lower",
+        ),
+    ] {
+        let text = shipped_with(from, to, false);
+        expect(
+            load(&text),
+            |e| matches!(e, Error::InvalidLimit { joint, reason } if joint == "joint2" && reason.contains(missing)),
+        );
+    }
+    // A continuous joint needs no position bounds.
+    let text = two_link(
+        "continuous",
+        r#"<axis xyz="0 0 1"/><limit effort="10" velocity="5"/>"#,
+    );
+    assert!(load(&text).is_ok());
+}
+
+#[test]
+fn rejects_duplicate_names() {
+    let text = shipped_with(r#"name="joint3""#, r#"name="joint2""#, false);
+    expect(
+        load(&text),
+        |e| matches!(e, Error::DuplicateName { what: "joint", name } if name == "joint2"),
+    );
+    let text = shipped_with("</robot>", r#"<link name="tip"/></robot>"#, false);
+    expect(
+        load(&text),
+        |e| matches!(e, Error::DuplicateName { what: "link", name } if name == "tip"),
+    );
+}
+
+/// The reason of an [`Error::Urdf`] for `text`.
+fn urdf_reason(text: &str) -> String {
+    match load(text) {
+        Err(Error::Urdf { reason, .. }) => reason,
+        other => panic!("expected Error::Urdf, got {other:?}"),
+    }
+}
+
+#[test]
+fn unreadable_files_say_what_is_wrong_and_where() {
+    for empty in ["", "  \n\t\n", "\u{feff}"] {
+        assert_eq!(urdf_reason(empty), "empty file");
+    }
+    assert_eq!(
+        urdf_reason("<notrobot/>"),
+        "root element is <notrobot>, expected <robot>"
+    );
+    let xacro = "<?xml version=\"1.0\"?>\n<robot name=\"r\" xmlns:xacro=\"http://www.ros.org/wiki/xacro\">\n  <xacro:property name=\"l\" value=\"1\"/>\n  <link name=\"base\"/>\n</robot>\n";
+    let reason = urdf_reason(xacro);
+    assert!(
+        reason.contains("unexpanded xacro")
+            && reason.contains("line 3")
+            && reason.contains("run xacro first"),
+        "{reason}"
+    );
+    let expression = shipped_with(r#"<mass value="1"/>"#, r#"<mass value="${m}"/>"#, false);
+    assert!(urdf_reason(&expression).contains("unexpanded xacro"));
+    // A comment that mentions xacro is not xacro.
+    let commented = shipped_with(
+        "<robot ",
+        "<!-- from <xacro:arm> with ${l} -->\n<robot ",
+        false,
+    );
+    assert!(load(&commented).is_ok());
+    let shipped = std::fs::read_to_string(manifest("robots/planar_3link.urdf")).unwrap();
+    let reason = urdf_reason(&shipped[..shipped.len() / 2]);
+    assert!(
+        reason.starts_with("truncated XML") && reason.contains("<robot>"),
+        "{reason}"
+    );
+    let reason = urdf_reason(
+        "<robot name=\"r\">\n  <link name=\"a\"/>\n  <joint name=\"j\"><parent link=\"a\"/>\n",
+    );
+    assert!(
+        reason.contains("<robot> > <joint>") && reason.contains("line 3"),
+        "{reason}"
+    );
+    let reason = urdf_reason("<robot name=\"r\">\n<link name=\"a\" x=1/></robot>");
+    assert!(reason.contains("line 2, column"), "{reason}");
+    let reason = urdf_reason("<robot name=\"r\"><link name=\"a\"></joint></robot>");
+    assert!(reason.contains("</joint> closes <link>"), "{reason}");
 }

@@ -6,8 +6,9 @@ use std::path::PathBuf;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use versatile::robot::{
-    make_simulator, simulate_csv, AnalyticArm, ArmSimulator, Backend, JointLimits, JointReference,
-    PlanarChain, RapierArm, SimConfig, TrackingGains,
+    make_simulator, simulate_csv, write_simulation_csv, AnalyticArm, ArmSimulator, Backend,
+    JointLimits, JointReference, PlanarChain, RapierArm, SimConfig, TrackingGains,
+    MAX_SIMULATION_STEPS,
 };
 use versatile::Error;
 
@@ -321,6 +322,56 @@ fn simulate_csv_rows_and_header() {
     }
     assert!(simulate_csv(&chain, &[0.0], [0.0; 3], 0.01, 1.0, Backend::Analytic).is_err());
     assert!(simulate_csv(&chain, &[0.0, 0.0], [0.0; 3], 0.01, -1.0, Backend::Analytic).is_err());
+}
+
+#[test]
+fn simulation_csv_refuses_bad_input_before_running() {
+    let chain = robot("planar_2link.urdf");
+    let run = |q0: &[f64], gravity: [f64; 3], dt: f64, seconds: f64| {
+        let mut out = Vec::new();
+        let result = write_simulation_csv(
+            &chain,
+            q0,
+            gravity,
+            dt,
+            seconds,
+            Backend::Analytic,
+            &mut out,
+        );
+        (result, out)
+    };
+    for (q0, gravity, dt, seconds) in [
+        (vec![f64::NAN, 0.0], [0.0; 3], 0.01, 1.0),
+        (vec![0.0, 0.0], [0.0, f64::INFINITY, 0.0], 0.01, 1.0),
+        (vec![0.0, 0.0], [0.0; 3], 0.0, 1.0),
+        (vec![0.0, 0.0], [0.0; 3], f64::NAN, 1.0),
+        // 1e18 steps: refused at once, with the limit in the message.
+        (vec![0.0, 0.0], [0.0; 3], 1e-9, 1e9),
+    ] {
+        let (result, out) = run(&q0, gravity, dt, seconds);
+        let e = result.unwrap_err();
+        assert!(matches!(e, Error::InvalidParameter { .. }), "{e}");
+        assert!(out.is_empty(), "nothing written before the error");
+    }
+    let (result, _) = run(&[0.0, 0.0], [0.0; 3], 1e-9, 1e9);
+    assert!(result
+        .unwrap_err()
+        .to_string()
+        .contains(&MAX_SIMULATION_STEPS.to_string()));
+    let (result, out) = run(&[0.3, 0.0], [0.0, -9.81, 0.0], 0.01, 0.05);
+    assert_eq!(result.unwrap(), 5);
+    assert_eq!(String::from_utf8(out).unwrap().lines().count(), 7);
+}
+
+#[test]
+fn fk_json_rejects_non_finite_angles() {
+    let chain = robot("planar_2link.urdf");
+    for q in [[f64::NAN, 0.0], [0.0, f64::INFINITY]] {
+        assert!(matches!(
+            versatile::robot::fk_json(&chain, &q),
+            Err(Error::InvalidParameter { name: "q", .. })
+        ));
+    }
 }
 
 #[test]

@@ -13,6 +13,7 @@ pub mod fk;
 pub mod model;
 pub mod report;
 pub mod urdf;
+pub mod urdf_checks;
 
 pub use fk::NamedPose;
 pub use model::{
@@ -29,6 +30,6 @@ mod trig;
 pub use analytic::AnalyticArm;
 pub use controller::{JointReference, TrackingGains};
 pub use dynamics::ChainDynamics;
-pub use report::{describe, fk_json, simulate_csv};
+pub use report::{describe, fk_json, simulate_csv, write_simulation_csv, MAX_SIMULATION_STEPS};
 pub use sim::RapierArm;
 pub use simulator::{make_simulator, ArmSimulator, Backend, SimConfig};

@@ -312,6 +312,16 @@ impl PlanarChain {
             if mass <= MASS_EPS || inertia <= MASS_EPS {
                 return Err(Error::MasslessDof {
                     joint: joint.name.clone(),
+                    links: self.bodies[i + 1..]
+                        .iter()
+                        .flat_map(|b| std::iter::once(&b.link).chain(&b.merged_links))
+                        .cloned()
+                        .collect(),
+                    problem: if mass <= MASS_EPS {
+                        "no mass"
+                    } else {
+                        "no inertia about its axis"
+                    },
                 });
             }
         }

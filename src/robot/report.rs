@@ -93,8 +93,10 @@ pub fn describe(chain: &PlanarChain) -> String {
 /// `{"frames": [{"name": LINK, "x": …, "y": …, "theta": …}, …], "tip": NAME}`.
 ///
 /// # Errors
-/// [`Error::DimensionMismatch`] if `q` does not have one entry per DoF.
+/// [`Error::DimensionMismatch`] if `q` does not have one entry per DoF,
+/// [`Error::InvalidParameter`] if an angle is not finite (JSON would print it as `null`).
 pub fn fk_json(chain: &PlanarChain, q: &[f64]) -> Result<serde_json::Value> {
+    finite("q", q)?;
     let frames: Vec<serde_json::Value> = chain
         .frame_poses(q)?
         .into_iter()
@@ -103,12 +105,96 @@ pub fn fk_json(chain: &PlanarChain, q: &[f64]) -> Result<serde_json::Value> {
     Ok(json!({"frames": frames, "tip": chain.tip_frame().name}))
 }
 
+/// The most steps [`write_simulation_csv`] runs: 10 million. Our choice, because that is already
+/// ~1 GB of CSV for a 3-DoF arm and minutes of rapier time (the analytic backend does about
+/// 3 million steps a second, rapier about 150,000), while a typo such as `--dt 1e-9` would
+/// otherwise run for hours before the user learns why nothing happens.
+pub const MAX_SIMULATION_STEPS: u64 = 10_000_000;
+
+/// `Err` unless every entry of `values` is finite.
+fn finite(name: &'static str, values: &[f64]) -> Result<()> {
+    if values.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            name,
+            format!("{values:?}"),
+            "every entry must be finite",
+        ))
+    }
+}
+
 /// A passive simulation (zero torque, URDF damping) from rest at `q0`, as CSV `t,q1,…,qn`
-/// (joint coordinates as the URDF defines them), one row per step including t = 0.
+/// (joint coordinates as the URDF defines them), one row per step including t = 0, written to
+/// `out` as the steps are computed. Returns the number of steps.
 ///
 /// # Errors
-/// [`Error::DimensionMismatch`] for a wrong `q0`, [`Error::InvalidParameter`] for a
-/// non-positive `dt` or a negative `seconds`.
+/// [`Error::DimensionMismatch`] for a wrong `q0`; [`Error::InvalidParameter`] for a non-finite
+/// `q0` or gravity, a non-positive or non-finite `dt`, a negative or non-finite `seconds`, or
+/// more than [`MAX_SIMULATION_STEPS`] steps (checked before anything runs);
+/// [`Error::Io`] if writing fails; [`Error::Simulation`] if a step fails.
+pub fn write_simulation_csv(
+    chain: &PlanarChain,
+    q0: &[f64],
+    gravity_world: [f64; 3],
+    dt: f64,
+    seconds: f64,
+    backend: Backend,
+    out: &mut dyn std::io::Write,
+) -> Result<u64> {
+    if !(seconds.is_finite() && seconds >= 0.0) {
+        return Err(Error::InvalidParameter {
+            name: "seconds",
+            value: seconds.to_string(),
+            reason: "must be finite and non-negative".into(),
+        });
+    }
+    finite("q0", q0)?;
+    let config = SimConfig::default()
+        .with_backend(backend)
+        .with_dt(dt)
+        .with_gravity(gravity_world);
+    config.validate()?;
+    let steps = (seconds / dt).round();
+    if steps > MAX_SIMULATION_STEPS as f64 {
+        return Err(Error::invalid(
+            "seconds",
+            seconds,
+            format!(
+                "{seconds} s at dt = {dt} s is {steps:e} steps, more than the limit of \
+                 {MAX_SIMULATION_STEPS} (about 1 GB of CSV): simulate less or use a larger dt"
+            ),
+        ));
+    }
+    let steps = steps as u64;
+    let mut sim = make_simulator(chain, &config)?;
+    sim.reset(q0, &vec![0.0; chain.dof()])?;
+    let io = |e: std::io::Error| Error::io("simulation CSV output", e);
+    let mut header = String::from("t");
+    for i in 1..=chain.dof() {
+        let _ = write!(header, ",q{i}");
+    }
+    writeln!(out, "{header}").map_err(io)?;
+    let mut row = String::new();
+    for k in 0..=steps {
+        if k > 0 {
+            sim.step_passive()?;
+        }
+        row.clear();
+        let _ = write!(row, "{}", k as f64 * dt);
+        for x in sim.q() {
+            let _ = write!(row, ",{x}");
+        }
+        writeln!(out, "{row}").map_err(io)?;
+    }
+    out.flush().map_err(io)?;
+    Ok(steps)
+}
+
+/// [`write_simulation_csv`] into a string.
+///
+/// # Errors
+/// As [`write_simulation_csv`].
 pub fn simulate_csv(
     chain: &PlanarChain,
     q0: &[f64],
@@ -117,36 +203,10 @@ pub fn simulate_csv(
     seconds: f64,
     backend: Backend,
 ) -> Result<String> {
-    if !(seconds.is_finite() && seconds >= 0.0) {
-        return Err(Error::InvalidParameter {
-            name: "seconds",
-            value: seconds.to_string(),
-            reason: "must be finite and non-negative".into(),
-        });
-    }
-    let config = SimConfig::default()
-        .with_backend(backend)
-        .with_dt(dt)
-        .with_gravity(gravity_world);
-    let mut sim = make_simulator(chain, &config)?;
-    sim.reset(q0, &vec![0.0; chain.dof()])?;
-    let steps = (seconds / dt).round() as usize;
-    let mut out = String::from("t");
-    for i in 1..=chain.dof() {
-        let _ = write!(out, ",q{i}");
-    }
-    out.push('\n');
-    let row = |k: usize, q: &[f64], out: &mut String| {
-        let _ = write!(out, "{}", k as f64 * dt);
-        for x in q {
-            let _ = write!(out, ",{x}");
-        }
-        out.push('\n');
-    };
-    row(0, sim.q(), &mut out);
-    for k in 1..=steps {
-        sim.step_passive()?;
-        row(k, sim.q(), &mut out);
-    }
-    Ok(out)
+    let mut out = Vec::new();
+    write_simulation_csv(chain, q0, gravity_world, dt, seconds, backend, &mut out)?;
+    String::from_utf8(out).map_err(|e| Error::Serialization {
+        what: "simulation CSV".into(),
+        reason: e.to_string(),
+    })
 }

@@ -19,24 +19,33 @@
 //!   joint); [`PlanarChain::set_tip_frame`] picks another.
 //!
 //! # What is rejected, with a typed [`Error`] naming the joint or link
-//! unreadable XML ([`Error::Urdf`]); `floating`, `planar`, `spherical`, `prismatic` joints and
-//! joints with `<mimic>` ([`Error::UnsupportedJoint`]); a moving joint without `<axis>`
-//! ([`Error::MissingAxis`]: urdf-rs would silently default it to x, so the raw XML is inspected)
-//! or with a zero axis ([`Error::InvalidAxis`]); axes not parallel ([`Error::NonParallelAxis`]);
-//! an origin rotation that does not turn about `n` ([`Error::TiltedOrigin`]); a `revolute` joint
-//! without `<limit>` ([`Error::MissingLimit`]); lower > upper, negative effort, velocity or
-//! damping ([`Error::InvalidLimit`]); negative or non-finite mass/inertia
-//! ([`Error::InvalidInertial`]); unknown link names ([`Error::UnknownLink`]); a link with several
-//! moving children ([`Error::BranchedChain`]); a link with several parents or on a loop
-//! ([`Error::KinematicLoop`]); no root or several ([`Error::RootCount`]); no moving joint
-//! ([`Error::NoMovingJoint`]); a joint that moves no mass or no inertia ([`Error::MasslessDof`]).
+//! An empty file, malformed or truncated XML (with the parser's line and column, or the element
+//! left unclosed), a root element other than `<robot>`, and an unexpanded xacro file
+//! (`<xacro:…>` elements or `${…}` expressions) ([`Error::Urdf`]); two links or two joints of
+//! one name ([`Error::DuplicateName`]); a non-finite value or one beyond
+//! [`MAX_URDF_MAGNITUDE`](super::urdf_checks::MAX_URDF_MAGNITUDE) in an origin
+//! ([`Error::InvalidOrigin`]), an axis ([`Error::InvalidAxis`]), a limit or damping
+//! ([`Error::InvalidLimit`]) or an inertial ([`Error::InvalidInertial`]); `floating`, `planar`,
+//! `spherical`, `prismatic` joints and joints with `<mimic>` ([`Error::UnsupportedJoint`]); a
+//! moving joint without `<axis>` ([`Error::MissingAxis`]: urdf-rs would silently default it to
+//! x, so the raw XML is inspected) or with a zero axis ([`Error::InvalidAxis`]); axes not
+//! parallel ([`Error::NonParallelAxis`]); an origin rotation that does not turn about `n`
+//! ([`Error::TiltedOrigin`]); a `revolute` joint without `<limit>` ([`Error::MissingLimit`]) or
+//! whose `<limit>` lacks `lower` or `upper` ([`Error::InvalidLimit`]: urdf-rs reads an omitted
+//! bound as 0); lower > upper, negative effort, velocity or damping ([`Error::InvalidLimit`]);
+//! negative mass or inertia ([`Error::InvalidInertial`]); unknown link names
+//! ([`Error::UnknownLink`]); a link with several moving children ([`Error::BranchedChain`]); a
+//! link with several parents or on a loop ([`Error::KinematicLoop`]); no root or several
+//! ([`Error::RootCount`]); no moving joint ([`Error::NoMovingJoint`]); a joint that moves no
+//! mass or no inertia ([`Error::MasslessDof`], naming the links it moves).
 //!
 //! # Limitations
 //! - Serial chains of hinges only: no prismatic joints, no branches (a branch of *fixed* links is
 //!   fine), no mimic joints, no closed loops.
-//! - A revolute joint without `<limit>` is rejected rather than guessed. urdf-rs reads it, as
-//!   URDF 1.0 says, as lower = upper = 0 (a frozen joint), which is almost never what the author
-//!   meant; the author should write `continuous` or give limits. A `<limit>` with lower = upper
+//! - A revolute joint without `<limit>`, or with a `<limit>` missing `lower` or `upper`, is
+//!   rejected rather than guessed. urdf-rs reads it, as URDF 1.0 says, as lower = upper = 0 (a
+//!   frozen joint), which is almost never what the author meant; the author should write
+//!   `continuous` or give limits. A `<limit>` with lower = upper
 //!   is accepted (a deliberately locked joint).
 //! - `effort = 0` and `velocity = 0` (also what urdf-rs reports for a `continuous` joint without
 //!   `<limit>`) are read as "no limit" (`+inf`), with a note; a joint that must not be driven
@@ -49,8 +58,8 @@
 //!   whole arm: express the URDF so that the root frame contains the plane's normal unchanged.
 //! - Mass-property offsets along `n` and joint offsets along `n` are dropped (they do not change
 //!   planar dynamics about `n`; they do change the bearing loads, which are not modelled).
-//! - The omission checks read the raw XML with the same parser urdf-rs uses (`RustyXML`) and
-//!   only look at top-level `<joint>` elements of `<robot>`, as urdf-rs does.
+//! - The omission checks ([`super::urdf_checks`]) read the raw XML with the same parser urdf-rs
+//!   uses (`RustyXML`) and only look at top-level `<joint>` elements of `<robot>`, as urdf-rs does.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -61,6 +70,7 @@ use super::model::{
     check_limits, dot3, JointKind, JointLimits, PlanarBody, PlanarChain, PlanarFrame,
     PlanarInertia, PlanarJoint, PlanarPose, Plane,
 };
+use super::urdf_checks::{check_numbers, raw_joints, RawJoint};
 use crate::{Error, Result};
 
 /// Two unit vectors closer than this (in cross-product norm) are parallel.
@@ -89,35 +99,6 @@ impl PlanarChain {
     pub fn from_urdf_str(text: &str) -> Result<Self> {
         load(text, "<string>")
     }
-}
-
-/// What urdf-rs cannot tell: which child elements a `<joint>` really has.
-#[derive(Debug, Default, Clone, Copy)]
-struct RawJoint {
-    has_axis: bool,
-    has_limit: bool,
-    has_mimic: bool,
-}
-
-fn raw_joints(text: &str, path: &str) -> Result<HashMap<String, RawJoint>> {
-    let root: xml::Element = text.parse().map_err(|e| Error::Urdf {
-        path: path.to_owned(),
-        reason: format!("{e:?}"),
-    })?;
-    let mut out = HashMap::new();
-    for joint in root.get_children("joint", None) {
-        let name = joint.get_attribute("name", None).unwrap_or_default();
-        let has = |tag: &str| joint.get_child(tag, None).is_some();
-        out.insert(
-            name.to_owned(),
-            RawJoint {
-                has_axis: has("axis"),
-                has_limit: has("limit"),
-                has_mimic: has("mimic"),
-            },
-        );
-    }
-    Ok(out)
 }
 
 fn rotation(rpy: [f64; 3]) -> Rotation3<f64> {
@@ -160,32 +141,6 @@ fn plane_for_axis(a: Vector3<f64>) -> Plane {
         u: arr(&u),
         v: arr(&v),
     }
-}
-
-fn check_inertial(link: &urdf_rs::Link) -> Result<()> {
-    let i = &link.inertial;
-    let values = [
-        i.mass.value,
-        i.inertia.ixx,
-        i.inertia.ixy,
-        i.inertia.ixz,
-        i.inertia.iyy,
-        i.inertia.iyz,
-        i.inertia.izz,
-    ];
-    if values.iter().any(|x| !x.is_finite()) {
-        return Err(Error::InvalidInertial {
-            link: link.name.clone(),
-            reason: "a mass or inertia value is not finite".into(),
-        });
-    }
-    if i.mass.value < 0.0 {
-        return Err(Error::InvalidInertial {
-            link: link.name.clone(),
-            reason: format!("mass {} is negative", i.mass.value),
-        });
-    }
-    Ok(())
 }
 
 /// Mass properties of one URDF link in its own frame, reduced to the plane.
@@ -247,6 +202,18 @@ fn joint_limits(
                 return Err(Error::MissingLimit {
                     joint: joint.name.clone(),
                 });
+            }
+            // urdf-rs reads an omitted bound as 0: a silently frozen joint.
+            for (attribute, present) in [("lower", raw.has_lower), ("upper", raw.has_upper)] {
+                if !present {
+                    return Err(Error::InvalidLimit {
+                        joint: joint.name.clone(),
+                        reason: format!(
+                            "<limit> has no `{attribute}` attribute (URDF would read it as 0); \
+                             give both bounds, or use type=\"continuous\""
+                        ),
+                    });
+                }
             }
             JointLimits {
                 lower: l.lower,
@@ -329,6 +296,7 @@ fn load(text: &str, path: &str) -> Result<PlanarChain> {
         path: path.to_owned(),
         reason: e.to_string(),
     })?;
+    check_numbers(&robot)?;
     let mut notes = Vec::new();
     let (root, parent_joint) = topology(&robot)?;
     let link_index: HashMap<&str, usize> = robot
@@ -436,9 +404,6 @@ fn load(text: &str, path: &str) -> Result<PlanarChain> {
                 });
             }
         }
-    }
-    for link in &robot.links {
-        check_inertial(link)?;
     }
 
     // Group links into bodies: the root and its fixed descendants are body 0; each moving joint
