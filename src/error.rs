@@ -228,6 +228,16 @@ pub enum Error {
         /// `no mass` or `no inertia about its axis`.
         problem: &'static str,
     },
+    /// A task's start pose lies outside a joint's position limits for some context.
+    #[error("the start angle of joint `{joint}` ranges over [{}, {}] (start angle + context range), outside its limits [{}, {}]", start[0], start[1], limits[0], limits[1])]
+    StartOutsideLimits {
+        /// The joint's name.
+        joint: String,
+        /// The lowest and highest start angle over the context range (rad).
+        start: [f64; 2],
+        /// The joint's lower and upper limit (rad).
+        limits: [f64; 2],
+    },
     /// A simulation step failed (a singular mass matrix, a rejected joint, a non-finite state).
     #[error("simulation failed: {reason}")]
     Simulation {

@@ -57,6 +57,7 @@ pub struct ReachTask {
     chain: PlanarChain,
     goal: Vec<f64>,
     term_names: Vec<&'static str>,
+    warnings: Vec<String>,
 }
 
 /// Per-thread state: the simulator, the DMP and a reusable reference buffer.
@@ -94,9 +95,15 @@ pub struct Rollout {
 impl ReachTask {
     /// Loads the URDF once and checks the configuration against the arm.
     ///
+    /// With position limits enforced (`sim.enforce_position_limits`), every start pose
+    /// q₀(s) = (start_angle + s, 0, …) for s in the context range must lie within the joints'
+    /// limits; locked joints (lower = upper) and a goal beyond a limit are allowed but reported
+    /// by [`Self::warnings`].
+    ///
     /// # Errors
     /// Any URDF error ([`Error::Urdf`] naming the path, …), [`Error::InvalidParameter`] for a bad
-    /// setting, or a simulator that cannot be built for the arm.
+    /// setting, [`Error::StartOutsideLimits`] naming the joint whose start angle can leave its
+    /// limits, or a simulator that cannot be built for the arm.
     pub fn new(config: ReachTaskConfig) -> Result<Self> {
         config.validate()?;
         let chain = PlanarChain::from_urdf_file(resolve_urdf(&config.urdf))?;
@@ -112,6 +119,11 @@ impl ReachTask {
                 format!("one entry per joint ({dof}) or empty"),
             ));
         };
+        let warnings = if config.sim.enforce_position_limits {
+            check_start_and_goal(&chain, &config, &goal)?
+        } else {
+            Vec::new()
+        };
         let term_names = config
             .via_points
             .iter()
@@ -122,6 +134,7 @@ impl ReachTask {
             chain,
             goal,
             term_names,
+            warnings,
         };
         // Build one worker now so that a simulator or DMP problem shows up here, not in a thread.
         task.worker()?;
@@ -164,6 +177,7 @@ impl ReachTask {
             chain: self.chain.clone(),
             goal: self.goal.clone(),
             term_names,
+            warnings: self.warnings.clone(),
         })
     }
 
@@ -174,6 +188,14 @@ impl ReachTask {
     pub fn without_point(&self, set: usize, point: usize) -> Result<Self> {
         let config = self.config.without_point(set, point)?;
         self.with_via_points(config.via_points)
+    }
+
+    /// What is legal but probably not meant, one sentence each: locked joints (lower = upper,
+    /// which the task cannot move: with every joint locked the reward is constant) and a goal
+    /// beyond a joint's limits. Empty for the shipped arms; the `reach` command prints them.
+    #[must_use]
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
     }
 
     /// The start pose q₀(s) = (start_angle + s, 0, …).
@@ -377,6 +399,46 @@ impl ReachTask {
         }
         Ok((per_point.iter().sum(), per_point))
     }
+}
+
+/// The start poses over the context range against the joint limits (an error), locked joints
+/// and the goal (warnings).
+fn check_start_and_goal(
+    chain: &PlanarChain,
+    config: &ReachTaskConfig,
+    goal: &[f64],
+) -> Result<Vec<String>> {
+    let (lo, hi) = config.context_range;
+    let mut warnings = Vec::new();
+    for (i, joint) in chain.joints().iter().enumerate() {
+        let l = &joint.limits;
+        // q₀(s) = (start_angle + s, 0, …): joint 0 sweeps the context range, the others sit at 0.
+        let start = if i == 0 {
+            [config.start_angle + lo, config.start_angle + hi]
+        } else {
+            [0.0, 0.0]
+        };
+        if start[0] < l.lower || start[1] > l.upper {
+            return Err(Error::StartOutsideLimits {
+                joint: joint.name.clone(),
+                start,
+                limits: [l.lower, l.upper],
+            });
+        }
+        if l.lower == l.upper {
+            warnings.push(format!(
+                "joint `{}` is locked (lower = upper = {}): the reaching task cannot move it",
+                joint.name, l.lower
+            ));
+        }
+        if !(l.lower..=l.upper).contains(&goal[i]) {
+            warnings.push(format!(
+                "the goal of joint `{}` ({}) is outside its limits [{}, {}]: the arm stops at the limit",
+                joint.name, goal[i], l.lower, l.upper
+            ));
+        }
+    }
+    Ok(warnings)
 }
 
 /// min_p ‖tip − p‖².

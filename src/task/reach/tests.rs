@@ -345,3 +345,82 @@ fn five_link_arm_has_25_weights() {
         .unwrap();
     assert!(e.reward.is_finite());
 }
+
+fn test_arm(file: &str) -> ReachTaskConfig {
+    ReachTaskConfig {
+        urdf: PathBuf::from("tests/data").join(file),
+        sim: SimConfig::default().with_backend(Backend::Analytic),
+        ..ReachTaskConfig::default()
+    }
+}
+
+#[test]
+fn start_pose_outside_a_joint_limit_is_a_typed_error() {
+    match ReachTask::new(test_arm("narrow_shoulder_3link.urdf")) {
+        Err(Error::StartOutsideLimits {
+            joint,
+            start,
+            limits,
+        }) => {
+            assert_eq!(joint, "joint1");
+            let pi = std::f64::consts::PI;
+            assert_eq!(start, [pi - 0.5, pi + 0.5]);
+            assert_eq!(limits, [-3.0, 3.0]);
+        }
+        other => panic!("{other:?}"),
+    }
+    let message = ReachTask::new(test_arm("narrow_shoulder_3link.urdf"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        message.contains("joint1") && message.contains("[-3, 3]"),
+        "{message}"
+    );
+    // A context range that stays inside the limits is fine.
+    let inside = ReachTaskConfig {
+        start_angle: 2.0,
+        ..test_arm("narrow_shoulder_3link.urdf")
+    };
+    assert!(ReachTask::new(inside).is_ok());
+    // Without enforced position limits the start pose is not constrained.
+    let mut unenforced = test_arm("narrow_shoulder_3link.urdf");
+    unenforced.sim.enforce_position_limits = false;
+    assert!(ReachTask::new(unenforced).is_ok());
+}
+
+#[test]
+fn locked_joints_and_unreachable_goals_are_warned_about() {
+    let task = ReachTask::new(test_arm("locked_wrist_3link.urdf")).unwrap();
+    assert_eq!(task.warnings().len(), 1, "{:?}", task.warnings());
+    assert!(task.warnings()[0].contains("joint3") && task.warnings()[0].contains("locked"));
+    let beyond = ReachTaskConfig {
+        goal: vec![0.0, 3.5, 0.0],
+        ..test_arm("narrow_shoulder_3link.urdf")
+    };
+    let beyond = ReachTaskConfig {
+        start_angle: 2.0,
+        ..beyond
+    };
+    let task = ReachTask::new(beyond).unwrap();
+    assert!(
+        task.warnings()
+            .iter()
+            .any(|w| w.contains("joint2") && w.contains("outside")),
+        "{:?}",
+        task.warnings()
+    );
+    // The shipped arms need no warning.
+    for file in [
+        "planar_2link.urdf",
+        "planar_3link.urdf",
+        "planar_5link.urdf",
+    ] {
+        let task = ReachTask::new(ReachTaskConfig {
+            urdf: PathBuf::from("robots").join(file),
+            sim: SimConfig::default().with_backend(Backend::Analytic),
+            ..ReachTaskConfig::default()
+        })
+        .unwrap();
+        assert!(task.warnings().is_empty(), "{file}: {:?}", task.warnings());
+    }
+}
