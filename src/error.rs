@@ -238,6 +238,15 @@ pub enum Error {
         /// The joint's lower and upper limit (rad).
         limits: [f64; 2],
     },
+    /// The mass matrix is singular at q = 0: a joint adds no motion independent of the joints
+    /// before it (e.g. two coincident joints with massless links between them).
+    #[error("the mass matrix is singular at q = 0: joint `{joint}` moves the arm like the joints before it; the links between it and its parent joint, {links:?}, have no mass or inertia (merge the joints or give the links mass)")]
+    SingularMassMatrix {
+        /// The joint whose degree of freedom is redundant.
+        joint: String,
+        /// The links of the body between it and the previous joint.
+        links: Vec<String>,
+    },
     /// A simulation step failed (a singular mass matrix, a rejected joint, a non-finite state).
     #[error("simulation failed: {reason}")]
     Simulation {

@@ -556,3 +556,34 @@ fn unreadable_files_say_what_is_wrong_and_where() {
     let reason = urdf_reason("<robot name=\"r\"><link name=\"a\"></joint></robot>");
     assert!(reason.contains("</joint> closes <link>"), "{reason}");
 }
+
+/// Found by `tests/fuzz_urdf.rs`: each joint moves mass, yet two coincident joints with a
+/// massless link between them are one degree of freedom; the analytic backend then failed at
+/// its first step with "mass matrix not positive definite".
+#[test]
+fn rejects_coincident_joints_around_a_massless_link() {
+    let text = format!(
+        r#"<robot name="t"><link name="base"/>{}{}{}<link name="hub"/>{}{}</robot>"#,
+        joint("j1", "revolute", "base", "l1", AXIS_Z),
+        link("l1"),
+        joint(
+            "j2",
+            "continuous",
+            "l1",
+            "hub",
+            r#"<origin xyz="1 0 0"/><axis xyz="0 0 1"/>"#
+        ),
+        joint("j3", "continuous", "hub", "l3", r#"<axis xyz="0 0 1"/>"#),
+        link("l3"),
+    );
+    expect(
+        load(&text),
+        |e| matches!(e, Error::SingularMassMatrix { joint, links } if joint == "j3" && links == &["hub"]),
+    );
+    // With an offset between the joints the massless hub is fine.
+    let offset = text.replace(
+        r#"<parent link="hub"/><child link="l3"/><axis"#,
+        r#"<parent link="hub"/><child link="l3"/><origin xyz="0.2 0 0"/><axis"#,
+    );
+    assert!(load(&offset).is_ok());
+}

@@ -290,6 +290,7 @@ impl PlanarChain {
             notes,
         };
         chain.check_massless_dofs()?;
+        chain.check_mass_matrix()?;
         Ok(chain)
     }
 
@@ -323,6 +324,38 @@ impl PlanarChain {
                         "no inertia about its axis"
                     },
                 });
+            }
+        }
+        Ok(())
+    }
+
+    /// Rejects a mass matrix that is singular at q = 0 (an LDLᵀ pivot below `MASS_EPS` times
+    /// its diagonal entry): the simulators could not solve for the accelerations. Each joint
+    /// moving mass is not enough, e.g. two coincident joints with a massless body between them
+    /// are one degree of freedom.
+    fn check_mass_matrix(&self) -> Result<()> {
+        let n = self.dof();
+        let mut dynamics = super::dynamics::ChainDynamics::new(self);
+        let m = dynamics.mass_matrix(&vec![0.0; n])?;
+        let mut l = nalgebra::DMatrix::<f64>::zeros(n, n);
+        let mut d = vec![0.0; n];
+        for j in 0..n {
+            d[j] = m[(j, j)] - (0..j).map(|k| l[(j, k)].powi(2) * d[k]).sum::<f64>();
+            // NaN counts as singular too.
+            let independent = d[j] > MASS_EPS * m[(j, j)].abs().max(MASS_EPS);
+            if !independent {
+                let body = &self.bodies[j];
+                return Err(Error::SingularMassMatrix {
+                    joint: self.joints[j].name.clone(),
+                    links: std::iter::once(&body.link)
+                        .chain(&body.merged_links)
+                        .cloned()
+                        .collect(),
+                });
+            }
+            for i in j + 1..n {
+                l[(i, j)] =
+                    (m[(i, j)] - (0..j).map(|k| l[(i, k)] * l[(j, k)] * d[k]).sum::<f64>()) / d[j];
             }
         }
         Ok(())
