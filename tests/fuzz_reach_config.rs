@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use nalgebra::DVector;
 use proptest::prelude::*;
-use proptest::test_runner::{Config, TestCaseError, TestRunner};
+use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestRng, TestRunner};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
@@ -241,7 +241,9 @@ fn check_task(task: &ReachTask) -> Result<(), String> {
     Ok(())
 }
 
-fn fuzz(cases: u32) {
+/// Runs `cases` inputs; the default suite's are the same every run (`deterministic`), the
+/// long run draws new ones.
+fn fuzz(cases: u32, deterministic: bool) {
     watchdog();
     let base = serde_json::to_value(ReachTaskConfig::default()).unwrap();
     let config = Config {
@@ -250,7 +252,11 @@ fn fuzz(cases: u32) {
         max_shrink_iters: 500,
         ..Config::default()
     };
-    let mut runner = TestRunner::new(config);
+    let mut runner = if deterministic {
+        TestRunner::new_with_rng(config, TestRng::deterministic_rng(RngAlgorithm::ChaCha))
+    } else {
+        TestRunner::new(config)
+    };
     let start = Instant::now();
     let outcomes = Mutex::new(std::collections::BTreeMap::<String, u64>::new());
     let result = runner.run(&prop::collection::vec(edit(), 1..4), |edits| {
@@ -291,7 +297,7 @@ fn fuzz(cases: u32) {
 
 #[test]
 fn reach_config_survives_generated_json() {
-    fuzz(QUICK_CASES);
+    fuzz(QUICK_CASES, true);
 }
 
 /// The long run; `PROPTEST_CASES` sets the count (default 100,000).
@@ -302,5 +308,5 @@ fn reach_config_survives_many_generated_json_values() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(100_000);
-    fuzz(cases);
+    fuzz(cases, false);
 }

@@ -14,7 +14,7 @@ use std::sync::{Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use proptest::prelude::*;
-use proptest::test_runner::{Config, TestCaseError, TestRunner};
+use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestRng, TestRunner};
 use versatile::robot::{
     describe, fk_json, AnalyticArm, ArmSimulator, Backend, JointReference, PlanarChain, SimConfig,
 };
@@ -357,24 +357,32 @@ fn check_accepted(chain: &PlanarChain, angles: &[f64]) -> Result<(), String> {
     Ok(())
 }
 
-/// One fuzz case: load, and check whatever loads.
-fn run_case(text: &str, angles: &[f64]) -> Result<(), TestCaseError> {
+/// One fuzz case: load, and check whatever loads. Returns the outcome: the error variant, or
+/// `accepted`.
+fn run_case(text: &str, angles: &[f64]) -> Result<String, TestCaseError> {
     *CURRENT.lock().unwrap_or_else(|e| e.into_inner()) = Some((Instant::now(), text.to_owned()));
     let result = match PlanarChain::from_urdf_str(text) {
         Err(e) => {
             // A typed error with a message, never an empty one.
             prop_assert!(!e.to_string().is_empty());
-            Ok(())
+            Ok(format!("{e:?}")
+                .chars()
+                .take_while(|c| c.is_alphanumeric())
+                .collect())
         }
-        Ok(chain) => check_accepted(&chain, angles).map_err(|reason| {
-            TestCaseError::fail(format!("accepted model is not sound: {reason}\n{text}"))
-        }),
+        Ok(chain) => check_accepted(&chain, angles)
+            .map(|()| "accepted".to_owned())
+            .map_err(|reason| {
+                TestCaseError::fail(format!("accepted model is not sound: {reason}\n{text}"))
+            }),
     };
     *CURRENT.lock().unwrap_or_else(|e| e.into_inner()) = None;
     result
 }
 
-fn fuzz(cases: u32) {
+/// Runs `cases` inputs; the default suite's are the same every run (`deterministic`), the
+/// long run draws new ones.
+fn fuzz(cases: u32, deterministic: bool) {
     watchdog();
     let config = Config {
         cases,
@@ -382,7 +390,11 @@ fn fuzz(cases: u32) {
         max_shrink_iters: 2000,
         ..Config::default()
     };
-    let mut runner = TestRunner::new(config);
+    let mut runner = if deterministic {
+        TestRunner::new_with_rng(config, TestRng::deterministic_rng(RngAlgorithm::ChaCha))
+    } else {
+        TestRunner::new(config)
+    };
     let strategy = (
         chain_text(),
         mutation(),
@@ -392,16 +404,9 @@ fn fuzz(cases: u32) {
     // Outcomes by error variant ("accepted" for a loaded chain), to see what the inputs exercise.
     let outcomes = Mutex::new(std::collections::BTreeMap::<String, u64>::new());
     let result = runner.run(&strategy, |(text, m, angles)| {
-        let text = mutate(text, &m);
-        let outcome = match PlanarChain::from_urdf_str(&text) {
-            Ok(_) => "accepted".to_owned(),
-            Err(e) => format!("{e:?}")
-                .chars()
-                .take_while(|c| c.is_alphanumeric())
-                .collect(),
-        };
+        let outcome = run_case(&mutate(text, &m), &angles)?;
         *outcomes.lock().unwrap().entry(outcome).or_default() += 1;
-        run_case(&text, &angles)
+        Ok(())
     });
     eprintln!(
         "fuzz_urdf: {cases} cases in {:.1} s; outcomes {:?}",
@@ -415,7 +420,7 @@ fn fuzz(cases: u32) {
 
 #[test]
 fn urdf_loader_survives_generated_inputs() {
-    fuzz(QUICK_CASES);
+    fuzz(QUICK_CASES, true);
 }
 
 /// The long run; `PROPTEST_CASES` sets the count (default 1,000,000).
@@ -426,5 +431,5 @@ fn urdf_loader_survives_a_million_generated_inputs() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(1_000_000);
-    fuzz(cases);
+    fuzz(cases, false);
 }

@@ -32,4 +32,4 @@ pub use controller::{JointReference, TrackingGains};
 pub use dynamics::ChainDynamics;
 pub use report::{describe, fk_json, simulate_csv, write_simulation_csv, MAX_SIMULATION_STEPS};
 pub use sim::RapierArm;
-pub use simulator::{make_simulator, ArmSimulator, Backend, SimConfig};
+pub use simulator::{make_simulator, ArmSimulator, Backend, SimConfig, MAX_SUBSTEPS};

@@ -44,6 +44,11 @@ impl std::fmt::Display for Backend {
     }
 }
 
+/// Most rapier substeps per step: 1000. Our choice, because each substep is a full rapier
+/// solve, so 1000 already make an episode ~1000 times slower than the default 1, and a larger
+/// value (a typo, `u64::MAX`) would hang the first step.
+pub const MAX_SUBSTEPS: usize = 1000;
+
 /// Simulation settings shared by both backends.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -141,11 +146,11 @@ impl SimConfig {
                 reason: "must be finite and positive".into(),
             });
         }
-        if self.substeps == 0 {
+        if self.substeps == 0 || self.substeps > MAX_SUBSTEPS {
             return Err(Error::InvalidParameter {
                 name: "substeps",
-                value: "0".into(),
-                reason: "at least one substep".into(),
+                value: self.substeps.to_string(),
+                reason: format!("between 1 and {MAX_SUBSTEPS}"),
             });
         }
         if self.gravity_world.iter().any(|g| !g.is_finite()) {

@@ -86,6 +86,19 @@ impl Default for ReachTaskConfig {
     }
 }
 
+/// Most control steps of one episode: 100,000 (1000 s at the default dt). Our choice, because
+/// that is 1000 times the thesis's 100 steps (§5.2), the DMP tabulates its forcing term per
+/// step and joint, and a larger value is a typo that would allocate without bound (`u64::MAX`
+/// steps overflowed a vector's capacity).
+pub const MAX_EPISODE_STEPS: usize = 100_000;
+/// Most DMP basis functions per joint: 100. Our choice, because the thesis uses 5 (§5.2) and
+/// the policy's covariance is d × d with d = joints × basis functions.
+pub const MAX_BASIS_FUNCTIONS: usize = 100;
+/// Most samples per option in the diversity evaluation: 100,000. Our choice, because the
+/// thesis's 20 (SPEC §3) already resolve the metric and a larger value only makes the final
+/// evaluation of a run take hours.
+pub const MAX_DIVERSITY_SAMPLES: usize = 100_000;
+
 impl ReachTaskConfig {
     /// The same task with point `point` of via-point set `set` removed (a damage scenario).
     ///
@@ -146,6 +159,20 @@ impl ReachTaskConfig {
                 "must be finite",
             ));
         }
+        if self.dmp.steps > MAX_EPISODE_STEPS {
+            return Err(Error::invalid(
+                "dmp.steps",
+                self.dmp.steps,
+                format!("at most {MAX_EPISODE_STEPS} control steps per episode"),
+            ));
+        }
+        if self.dmp.basis_functions > MAX_BASIS_FUNCTIONS {
+            return Err(Error::invalid(
+                "dmp.basis_functions",
+                self.dmp.basis_functions,
+                format!("at most {MAX_BASIS_FUNCTIONS} per joint"),
+            ));
+        }
         self.dmp.validate()?;
         self.sim.validate()?;
         if (self.sim.dt - self.dmp.dt).abs() > 1e-12 * self.dmp.dt {
@@ -195,18 +222,21 @@ impl ReachTaskConfig {
                 "must be finite and ≥ 0",
             ));
         }
-        if !(self.initial_std.is_finite() && self.initial_std > 0.0) {
+        // The options start with covariance σ²I: σ² must neither underflow to 0 (or a
+        // subnormal) nor overflow.
+        let variance = self.initial_std * self.initial_std;
+        if !(self.initial_std > 0.0 && variance.is_normal()) {
             return Err(Error::invalid(
                 "initial_std",
                 self.initial_std,
-                "must be finite and > 0",
+                "must be > 0 with σ² a finite normal number (about 1.5e-154 ≤ σ ≤ 1.3e154)",
             ));
         }
-        if self.diversity_samples == 0 {
+        if self.diversity_samples == 0 || self.diversity_samples > MAX_DIVERSITY_SAMPLES {
             return Err(Error::invalid(
                 "diversity_samples",
-                0,
-                "at least one sample",
+                self.diversity_samples,
+                format!("between 1 and {MAX_DIVERSITY_SAMPLES}"),
             ));
         }
         if self.diversity_via_point >= self.via_points.len() {

@@ -24,7 +24,9 @@ mod config;
 #[cfg(test)]
 mod tests;
 
-pub use config::{ReachTaskConfig, ViaPoint};
+pub use config::{
+    ReachTaskConfig, ViaPoint, MAX_BASIS_FUNCTIONS, MAX_DIVERSITY_SAMPLES, MAX_EPISODE_STEPS,
+};
 
 /// Resolves the URDF path: as given, or relative to the crate's source directory.
 fn resolve_urdf(path: &Path) -> PathBuf {

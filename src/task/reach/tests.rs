@@ -424,3 +424,61 @@ fn locked_joints_and_unreachable_goals_are_warned_about() {
         assert!(task.warnings().is_empty(), "{file}: {:?}", task.warnings());
     }
 }
+
+/// Found by `tests/fuzz_reach_config.rs`: `u64::MAX` steps or basis functions panicked with
+/// "capacity overflow" in `ReachTask::new`; huge sample or substep counts would hang; an
+/// initial σ whose square underflows was accepted and failed only when training began.
+#[test]
+fn absurd_sizes_are_typed_errors_not_panics() {
+    let huge = usize::MAX;
+    let dmp = DmpConfig::default();
+    for (config, name) in [
+        (
+            ReachTaskConfig {
+                dmp: DmpConfig { steps: huge, ..dmp },
+                ..ReachTaskConfig::default()
+            },
+            "dmp.steps",
+        ),
+        (
+            ReachTaskConfig {
+                dmp: DmpConfig {
+                    basis_functions: huge,
+                    ..dmp
+                },
+                ..ReachTaskConfig::default()
+            },
+            "dmp.basis_functions",
+        ),
+        (
+            ReachTaskConfig {
+                initial_std: 3.8e-283,
+                ..ReachTaskConfig::default()
+            },
+            "initial_std",
+        ),
+        (
+            ReachTaskConfig {
+                initial_std: 1e200,
+                ..ReachTaskConfig::default()
+            },
+            "initial_std",
+        ),
+        (
+            ReachTaskConfig {
+                diversity_samples: huge,
+                ..ReachTaskConfig::default()
+            },
+            "diversity_samples",
+        ),
+        (
+            ReachTaskConfig {
+                sim: SimConfig::default().with_substeps(huge),
+                ..ReachTaskConfig::default()
+            },
+            "substeps",
+        ),
+    ] {
+        assert_eq!(name_of(config), name);
+    }
+}
