@@ -357,11 +357,14 @@ fn robot_output(args: &RobotArgs, chain: &PlanarChain) -> Result<RobotOutput> {
                 ),
             ));
         }
-        if let Some(x) = values.iter().find(|x| !x.is_finite()) {
+        let bound = versatile::robot::urdf_checks::MAX_URDF_MAGNITUDE;
+        if let Some(x) = values.iter().find(|x| !(x.is_finite() && x.abs() <= bound)) {
             return Err(Error::invalid(
                 flag,
                 format!("{values:?}"),
-                format!("every angle must be a finite number, found {x}"),
+                format!(
+                    "every angle must be a finite number of at most {bound:e} rad, found {x:?}"
+                ),
             ));
         }
         Ok(values.to_vec())
@@ -415,12 +418,12 @@ fn robot_output(args: &RobotArgs, chain: &PlanarChain) -> Result<RobotOutput> {
     }
     let gravity = match args.gravity.as_deref() {
         None => [0.0; 3],
-        Some(&[x, y, z]) if [x, y, z].iter().all(|g| g.is_finite()) => [x, y, z],
+        Some(&[x, y, z]) if [x, y, z].iter().all(|g| g.is_finite() && g.abs() <= 1e6) => [x, y, z],
         Some(other) => {
             return Err(Error::invalid(
                 "--gravity",
                 format!("{other:?}"),
-                "three finite comma-separated numbers GX,GY,GZ (m/s²)",
+                "three finite comma-separated numbers GX,GY,GZ (m/s²), each at most 1e6",
             ))
         }
     };

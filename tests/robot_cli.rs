@@ -49,6 +49,12 @@ fn simulation_flags_are_checked_and_named() {
         (&["--simulate", "1", "--q0", "0,0"][..], "--q0"),
         (&["--simulate", "1", "--q0", "nan,0,0"], "--q0"),
         (&["--simulate", "1", "--q0", "0,inf,0"], "--q0"),
+        // Finite but absurd: rapier's f32 state overflowed ("state is not finite at t = 0").
+        (&["--simulate", "1", "--q0", "1e300,0,0"], "--q0"),
+        (
+            &["--simulate", "1", "--q0", "0,0,0", "--gravity", "1e300,0,0"],
+            "--gravity",
+        ),
         (&["--simulate", "0", "--q0", "0,0,0"], "--simulate"),
         (&["--simulate", "-1", "--q0", "0,0,0"], "--simulate"),
         (&["--simulate", "nan", "--q0", "0,0,0"], "--simulate"),
@@ -146,6 +152,7 @@ fn odd_files_get_errors_that_say_what_is_wrong() {
     for (name, text, expected) in [
         ("empty.urdf", "", "empty file"),
         ("other.urdf", "<notrobot/>", "root element is <notrobot>"),
+        ("bare.urdf", "<robot name=\"x\"/>", "has no <link> elements"),
         (
             "arm.urdf.xacro",
             "<robot name=\"a\" xmlns:xacro=\"http://www.ros.org/wiki/xacro\"><xacro:include filename=\"x\"/></robot>",

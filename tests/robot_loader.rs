@@ -587,3 +587,20 @@ fn rejects_coincident_joints_around_a_massless_link() {
     );
     assert!(load(&offset).is_ok());
 }
+
+#[test]
+fn endless_or_huge_files_are_refused_not_read_forever() {
+    // /dev/zero is valid UTF-8 without end: it used to be read until memory ran out.
+    if std::path::Path::new("/dev/zero").exists() {
+        expect(
+            PlanarChain::from_urdf_file("/dev/zero"),
+            |e| matches!(e, Error::Urdf { reason, .. } if reason.contains("not a URDF")),
+        );
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let binary = dir.path().join("mesh.stl");
+    std::fs::write(&binary, [0xff_u8, 0xfe, 0x00, 0x80]).unwrap();
+    expect(PlanarChain::from_urdf_file(&binary), |e| {
+        matches!(e, Error::Urdf { .. })
+    });
+}

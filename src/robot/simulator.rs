@@ -153,11 +153,17 @@ impl SimConfig {
                 reason: format!("between 1 and {MAX_SUBSTEPS}"),
             });
         }
-        if self.gravity_world.iter().any(|g| !g.is_finite()) {
+        // Our choice: 1e6 m/s² (10⁵ g) is far beyond any experiment, and 1e300 overflowed
+        // the first step's torques to inf.
+        if self
+            .gravity_world
+            .iter()
+            .any(|g| !(g.is_finite() && g.abs() <= 1e6))
+        {
             return Err(Error::InvalidParameter {
                 name: "gravity_world",
                 value: format!("{:?}", self.gravity_world),
-                reason: "must be finite".into(),
+                reason: "must be finite, each component at most 1e6 m/s² in magnitude".into(),
             });
         }
         self.gains.validate()

@@ -73,6 +73,10 @@ use super::model::{
 use super::urdf_checks::{check_numbers, raw_joints, RawJoint};
 use crate::{Error, Result};
 
+/// The largest URDF file read: 64 MB. Our choice, because the largest public robot
+/// descriptions are a few MB, and a larger file is something else passed by mistake.
+pub const MAX_URDF_BYTES: u64 = 64 << 20;
+
 /// Two unit vectors closer than this (in cross-product norm) are parallel.
 const PARALLEL_TOL: f64 = 1e-6;
 /// Lengths below this (m) count as zero when reporting dropped offsets.
@@ -84,11 +88,24 @@ impl PlanarChain {
     /// # Errors
     /// See the [module documentation](self) for every rejection.
     pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Self> {
+        use std::io::Read as _;
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| Error::Urdf {
+        let fail = |reason: String| Error::Urdf {
             path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
+            reason,
+        };
+        // Read at most one byte past the bound, so that `/dev/zero` or a mesh passed by
+        // mistake is refused instead of read until memory runs out.
+        let mut text = String::new();
+        std::fs::File::open(path)
+            .and_then(|f| f.take(MAX_URDF_BYTES + 1).read_to_string(&mut text))
+            .map_err(|e| fail(e.to_string()))?;
+        if text.len() as u64 > MAX_URDF_BYTES {
+            return Err(fail(format!(
+                "larger than {} MB: not a URDF (a mesh or a log?)",
+                MAX_URDF_BYTES >> 20
+            )));
+        }
         load(&text, &path.display().to_string())
     }
 

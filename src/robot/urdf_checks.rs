@@ -55,6 +55,9 @@ pub(super) fn raw_joints(text: &str, path: &str) -> Result<HashMap<String, RawJo
             format!("root element is <{}>, expected <robot>", root.name),
         ));
     }
+    if root.get_children("link", None).next().is_none() {
+        return Err(urdf_error(path, "<robot> has no <link> elements"));
+    }
     for what in ["link", "joint"] {
         let mut seen = HashMap::new();
         for element in root.get_children(what, None) {
