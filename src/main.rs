@@ -434,7 +434,7 @@ fn robot_output(args: &RobotArgs, chain: &PlanarChain) -> Result<RobotOutput> {
             seconds,
             format!(
                 "{seconds:?} s at --dt {dt:?} is {steps:e} steps, more than the limit of {} \
-                 (about 1 GB of CSV): simulate less or use a larger --dt",
+                 (hundreds of MB of CSV): simulate less or use a larger --dt",
                 versatile::robot::MAX_SIMULATION_STEPS
             ),
         ));

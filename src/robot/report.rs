@@ -106,9 +106,9 @@ pub fn fk_json(chain: &PlanarChain, q: &[f64]) -> Result<serde_json::Value> {
 }
 
 /// The most steps [`write_simulation_csv`] runs: 10 million. Our choice, because that is already
-/// ~1 GB of CSV for a 3-DoF arm and minutes of rapier time (the analytic backend does about
-/// 3 million steps a second, rapier about 150,000), while a typo such as `--dt 1e-9` would
-/// otherwise run for hours before the user learns why nothing happens.
+/// 0.2–0.7 GB of CSV for a 3-DoF arm, ~6 s on the analytic backend and ~90 s on rapier
+/// (measured, release build), while a typo such as `--dt 1e-9` (1e18 steps) would otherwise run
+/// for ever before the user learns why.
 pub const MAX_SIMULATION_STEPS: u64 = 10_000_000;
 
 /// `Err` unless every entry of `values` is finite.
@@ -162,7 +162,7 @@ pub fn write_simulation_csv(
             seconds,
             format!(
                 "{seconds} s at dt = {dt} s is {steps:e} steps, more than the limit of \
-                 {MAX_SIMULATION_STEPS} (about 1 GB of CSV): simulate less or use a larger dt"
+                 {MAX_SIMULATION_STEPS} (hundreds of MB of CSV): simulate less or use a larger dt"
             ),
         ));
     }
