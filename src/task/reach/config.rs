@@ -95,8 +95,8 @@ pub const MAX_EPISODE_STEPS: usize = 100_000;
 /// the policy's covariance is d × d with d = joints × basis functions.
 pub const MAX_BASIS_FUNCTIONS: usize = 100;
 /// Most samples per option in the diversity evaluation: 100,000. Our choice, because the
-/// thesis's 20 (SPEC §3) already resolve the metric and a larger value only makes the final
-/// evaluation of a run take hours.
+/// default 20 already resolve the metric and a larger value only makes the final evaluation of
+/// a run take hours.
 pub const MAX_DIVERSITY_SAMPLES: usize = 100_000;
 
 impl ReachTaskConfig {
