@@ -126,6 +126,9 @@ fn run(args: &Args) -> Result<()> {
     };
     task_config.sim.backend = args.backend;
     let task = ReachTask::new(task_config.clone())?;
+    for w in task.warnings() {
+        eprintln!("warning: {w}");
+    }
     let config = RunConfig {
         algorithm: Algorithm::from_label(&args.algo)?,
         options: args.options,

@@ -172,13 +172,29 @@ pub enum Error {
         /// The joint's name.
         joint: String,
     },
-    /// A moving joint's axis is zero or not finite.
-    #[error("joint `{joint}` has an invalid axis {axis:?}")]
+    /// A moving joint's axis is zero, not finite or absurdly large.
+    #[error("joint `{joint}` has an invalid axis {axis:?} (it must be finite, non-zero and at most 1e6 per component)")]
     InvalidAxis {
         /// The joint's name.
         joint: String,
         /// The axis as written.
         axis: [f64; 3],
+    },
+    /// A joint origin with a non-finite or absurdly large value.
+    #[error("joint `{joint}` has an invalid <origin>: {reason}")]
+    InvalidOrigin {
+        /// The joint's name.
+        joint: String,
+        /// Which value is wrong.
+        reason: String,
+    },
+    /// Two links or two joints of one URDF share a name.
+    #[error("the URDF has two {what}s named `{name}`: names must be unique")]
+    DuplicateName {
+        /// `link` or `joint`.
+        what: &'static str,
+        /// The repeated name.
+        name: String,
     },
     /// A joint origin rotation tilts the plane of motion (it does not turn about the common axis).
     #[error("joint `{joint}` has origin rpy {rpy:?}, which tilts the plane of motion")]
@@ -247,12 +263,33 @@ pub enum Error {
         robot: String,
     },
     /// A joint moves a subtree without mass or without inertia about its axis (singular mass matrix).
-    #[error(
-        "joint `{joint}` moves links with no mass or no inertia about its axis (massless DoF)"
-    )]
+    #[error("joint `{joint}` moves links {links:?} with {problem} (massless DoF): give them an <inertial> with mass > 0 away from the axis")]
     MasslessDof {
         /// The joint's name.
         joint: String,
+        /// The URDF links the joint moves (all of them lack mass, or all their mass is on the axis).
+        links: Vec<String>,
+        /// `no mass` or `no inertia about its axis`.
+        problem: &'static str,
+    },
+    /// A task's start pose lies outside a joint's position limits for some context.
+    #[error("the start angle of joint `{joint}` ranges over [{}, {}] (start angle + context range), outside its limits [{}, {}]", start[0], start[1], limits[0], limits[1])]
+    StartOutsideLimits {
+        /// The joint's name.
+        joint: String,
+        /// The lowest and highest start angle over the context range (rad).
+        start: [f64; 2],
+        /// The joint's lower and upper limit (rad).
+        limits: [f64; 2],
+    },
+    /// The mass matrix is singular at q = 0: a joint adds no motion independent of the joints
+    /// before it (e.g. two coincident joints with massless links between them).
+    #[error("the mass matrix is singular at q = 0: joint `{joint}` moves the arm like the joints before it; the links between it and its parent joint, {links:?}, have no mass or inertia (merge the joints or give the links mass)")]
+    SingularMassMatrix {
+        /// The joint whose degree of freedom is redundant.
+        joint: String,
+        /// The links of the body between it and the previous joint.
+        links: Vec<String>,
     },
     /// A simulation step failed (a singular mass matrix, a rejected joint, a non-finite state).
     #[error("simulation failed: {reason}")]

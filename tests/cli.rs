@@ -189,3 +189,32 @@ fn tiny_gaussian_run_writes_the_documented_files() {
         "{csv}"
     );
 }
+
+#[test]
+fn reach_says_when_a_joint_is_locked() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = versatile(&[
+        "reach",
+        "--urdf",
+        "tests/data/locked_wrist_3link.urdf",
+        "--backend",
+        "analytic",
+        "--trials",
+        "1",
+        "--iterations",
+        "1",
+        "--samples",
+        "20",
+        "--options",
+        "2",
+        "--quiet",
+        "--out",
+        dir.path().join("run").to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("warning: joint `joint3` is locked"),
+        "{}",
+        stderr(&out)
+    );
+}

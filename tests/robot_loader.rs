@@ -1,4 +1,4 @@
-//! URDF loader: the robots in `robots/`, the peer robots, and every rejection.
+//! URDF loader: the robots in `robots/`, ROS-style arms in `tests/data/`, and every rejection.
 
 use std::path::PathBuf;
 
@@ -9,14 +9,10 @@ fn manifest(rel: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
 }
 
-/// A peer URDF, or `None` (test skipped) if the shared folder is absent.
-fn peer(name: &str) -> Option<PlanarChain> {
-    let path = manifest("../shared/peer-robots").join(name);
-    if !path.exists() {
-        eprintln!("skipping: {} not found", path.display());
-        return None;
-    }
-    Some(PlanarChain::from_urdf_file(&path).expect("peer URDF must load unchanged"))
+/// A ROS-style test URDF from `tests/data/`, which must load unchanged.
+fn ros_style(name: &str) -> PlanarChain {
+    PlanarChain::from_urdf_file(manifest("tests/data").join(name))
+        .expect("ROS-style URDF must load unchanged")
 }
 
 const ROD: &str = r#"<inertial><origin xyz="0.5 0 0"/><mass value="1"/>
@@ -87,10 +83,8 @@ fn planar_3link_matches_spec() {
 }
 
 #[test]
-fn peer_3link_loads() {
-    let Some(chain) = peer("3link_planar_model.urdf") else {
-        return;
-    };
+fn ros_style_3link_loads() {
+    let chain = ros_style("ros_3link_continuous.urdf");
     assert_eq!(chain.dof(), 3);
     assert_eq!(chain.plane().normal, [0.0, 0.0, 1.0]);
     assert!(chain
@@ -100,14 +94,12 @@ fn peer_3link_loads() {
     assert_eq!(chain.joints()[0].origin.x, 0.1);
     let masses: Vec<f64> = chain.bodies().iter().map(|b| b.inertia.mass).collect();
     assert_eq!(masses, vec![0.0, 2.0, 1.0, 1.0]);
-    assert_eq!(chain.tip_frame().name, "wrist_link");
+    assert_eq!(chain.tip_frame().name, "hand");
 }
 
 #[test]
-fn peer_rrbot_loads_in_the_xz_plane() {
-    let Some(chain) = peer("rrbot.urdf") else {
-        return;
-    };
+fn rrbot_like_loads_in_the_xz_plane() {
+    let chain = ros_style("rrbot_like.urdf");
     assert_eq!(chain.dof(), 2);
     let plane = chain.plane();
     assert_eq!(plane.normal, [0.0, -1.0, 0.0]);
@@ -336,7 +328,13 @@ fn rejects_massless_dof_and_bad_inertials() {
     );
     expect(
         load(&text),
-        |e| matches!(e, Error::MasslessDof { joint } if joint == "j2"),
+        |e| matches!(e, Error::MasslessDof { joint, links, problem } if joint == "j2" && links == &["l2"] && *problem == "no mass"),
+    );
+    // The message names the link without mass, not only the joint.
+    let message = load(&text).unwrap_err().to_string();
+    assert!(
+        message.contains("\"l2\"") && message.contains("no mass"),
+        "{message}"
     );
     let text = two_link("continuous", r#"<axis xyz="0 0 1"/>"#).replace(
         r#"<link name="l2"><inertial><origin xyz="0.5 0 0"/><mass value="1"/>"#,
@@ -364,4 +362,245 @@ fn rejects_unreadable_input() {
         PlanarChain::from_urdf_file(manifest("robots/does_not_exist.urdf")),
         |e| matches!(e, Error::Urdf { path, .. } if path.ends_with("does_not_exist.urdf")),
     );
+}
+
+/// The planar 3-link arm of `robots/` with `from` replaced by `to` (once, or everywhere).
+fn shipped_with(from: &str, to: &str, everywhere: bool) -> String {
+    let text = std::fs::read_to_string(manifest("robots/planar_3link.urdf")).unwrap();
+    assert!(text.contains(from), "{from}");
+    if everywhere {
+        text.replace(from, to)
+    } else {
+        text.replacen(from, to, 1)
+    }
+}
+
+#[test]
+fn rejects_non_finite_and_huge_numbers_naming_the_element() {
+    let joint2_origin = r#"<origin xyz="1 0 0" rpy="0 0 0"/>
+    <axis xyz="0 0 1"/>
+    <limit lower="-3.1""#;
+    for value in ["inf", "-inf", "nan", "1e300", "-2e6"] {
+        let text = shipped_with(
+            joint2_origin,
+            &joint2_origin.replace(r#"xyz="1 0 0""#, &format!(r#"xyz="{value} 0 0""#)),
+            false,
+        );
+        expect(
+            load(&text),
+            |e| matches!(e, Error::InvalidOrigin { joint, .. } if joint == "joint2"),
+        );
+        let text = shipped_with(
+            joint2_origin,
+            &joint2_origin.replace(r#"rpy="0 0 0""#, &format!(r#"rpy="0 0 {value}""#)),
+            false,
+        );
+        expect(
+            load(&text),
+            |e| matches!(e, Error::InvalidOrigin { joint, .. } if joint == "joint2"),
+        );
+        let text = shipped_with(
+            r#"<axis xyz="0 0 1"/>"#,
+            &format!(r#"<axis xyz="0 0 {value}"/>"#),
+            false,
+        );
+        expect(
+            load(&text),
+            |e| matches!(e, Error::InvalidAxis { joint, .. } if joint == "joint1"),
+        );
+        for attribute in ["lower", "upper", "effort", "velocity"] {
+            let from = r#"<limit lower="-3.1" upper="3.1" effort="10000" velocity="100"/>"#;
+            let to = from.replace(
+                &format!(r#"{attribute}=""#),
+                &format!(r#"{attribute}="{value}" x=""#),
+            );
+            let text = shipped_with(from, &to, false);
+            expect(
+                load(&text),
+                |e| matches!(e, Error::InvalidLimit { joint, reason } if joint == "joint2" && reason.contains(attribute)),
+            );
+        }
+        let text = shipped_with(
+            r#"<dynamics damping="0" friction="0"/>"#,
+            &format!(r#"<dynamics damping="{value}" friction="0"/>"#),
+            false,
+        );
+        expect(
+            load(&text),
+            |e| matches!(e, Error::InvalidLimit { joint, .. } if joint == "joint1"),
+        );
+        for (from, to) in [
+            (
+                r#"<mass value="1"/>"#,
+                format!(r#"<mass value="{value}"/>"#),
+            ),
+            (r#"izz="0.08333333333333333""#, format!(r#"izz="{value}""#)),
+            (
+                r#"<origin xyz="0.5 0 0" rpy="0 0 0"/>
+      <mass"#,
+                format!(
+                    r#"<origin xyz="{value} 0 0" rpy="0 0 0"/>
+      <mass"#
+                ),
+            ),
+        ] {
+            let text = shipped_with(from, &to, false);
+            expect(
+                load(&text),
+                |e| matches!(e, Error::InvalidInertial { link, .. } if link == "link1"),
+            );
+        }
+    }
+    // The bound is on magnitude, and it is stated.
+    let text = shipped_with(r#"<mass value="1"/>"#, r#"<mass value="1e300"/>"#, false);
+    let message = load(&text).unwrap_err().to_string();
+    assert!(
+        message.contains("1e300") && message.contains("1e6"),
+        "{message}"
+    );
+    let text = shipped_with(r#"<mass value="1"/>"#, r#"<mass value="1e5"/>"#, false);
+    assert!(load(&text).is_ok(), "large but plausible values load");
+}
+
+#[test]
+fn rejects_a_revolute_limit_without_lower_or_upper() {
+    let from = r#"<limit lower="-3.1" upper="3.1" effort="10000" velocity="100"/>"#;
+    for (to, missing) in [
+        (r#"<limit effort="10000" velocity="100"/>"#, "lower"),
+        (
+            r#"<limit lower="-3.1" effort="10000" velocity="100"/>"#,
+            "upper",
+        ),
+        (
+            r#"<limit upper="3.1" effort="10000" velocity="100"/>"#,
+            "lower",
+        ),
+    ] {
+        let text = shipped_with(from, to, false);
+        expect(
+            load(&text),
+            |e| matches!(e, Error::InvalidLimit { joint, reason } if joint == "joint2" && reason.contains(missing)),
+        );
+    }
+    // A continuous joint needs no position bounds.
+    let text = two_link(
+        "continuous",
+        r#"<axis xyz="0 0 1"/><limit effort="10" velocity="5"/>"#,
+    );
+    assert!(load(&text).is_ok());
+}
+
+#[test]
+fn rejects_duplicate_names() {
+    let text = shipped_with(r#"name="joint3""#, r#"name="joint2""#, false);
+    expect(
+        load(&text),
+        |e| matches!(e, Error::DuplicateName { what: "joint", name } if name == "joint2"),
+    );
+    let text = shipped_with("</robot>", r#"<link name="tip"/></robot>"#, false);
+    expect(
+        load(&text),
+        |e| matches!(e, Error::DuplicateName { what: "link", name } if name == "tip"),
+    );
+}
+
+/// The reason of an [`Error::Urdf`] for `text`.
+fn urdf_reason(text: &str) -> String {
+    match load(text) {
+        Err(Error::Urdf { reason, .. }) => reason,
+        other => panic!("expected Error::Urdf, got {other:?}"),
+    }
+}
+
+#[test]
+fn unreadable_files_say_what_is_wrong_and_where() {
+    for empty in ["", "  \n\t\n", "\u{feff}"] {
+        assert_eq!(urdf_reason(empty), "empty file");
+    }
+    assert_eq!(
+        urdf_reason("<notrobot/>"),
+        "root element is <notrobot>, expected <robot>"
+    );
+    let xacro = "<?xml version=\"1.0\"?>\n<robot name=\"r\" xmlns:xacro=\"http://www.ros.org/wiki/xacro\">\n  <xacro:property name=\"l\" value=\"1\"/>\n  <link name=\"base\"/>\n</robot>\n";
+    let reason = urdf_reason(xacro);
+    assert!(
+        reason.contains("unexpanded xacro")
+            && reason.contains("line 3")
+            && reason.contains("run xacro first"),
+        "{reason}"
+    );
+    let expression = shipped_with(r#"<mass value="1"/>"#, r#"<mass value="${m}"/>"#, false);
+    assert!(urdf_reason(&expression).contains("unexpanded xacro"));
+    // A comment that mentions xacro is not xacro.
+    let commented = shipped_with(
+        "<robot ",
+        "<!-- from <xacro:arm> with ${l} -->\n<robot ",
+        false,
+    );
+    assert!(load(&commented).is_ok());
+    let shipped = std::fs::read_to_string(manifest("robots/planar_3link.urdf")).unwrap();
+    let reason = urdf_reason(&shipped[..shipped.len() / 2]);
+    assert!(
+        reason.starts_with("truncated XML") && reason.contains("<robot>"),
+        "{reason}"
+    );
+    let reason = urdf_reason(
+        "<robot name=\"r\">\n  <link name=\"a\"/>\n  <joint name=\"j\"><parent link=\"a\"/>\n",
+    );
+    assert!(
+        reason.contains("<robot> > <joint>") && reason.contains("line 3"),
+        "{reason}"
+    );
+    let reason = urdf_reason("<robot name=\"r\">\n<link name=\"a\" x=1/></robot>");
+    assert!(reason.contains("line 2, column"), "{reason}");
+    let reason = urdf_reason("<robot name=\"r\"><link name=\"a\"></joint></robot>");
+    assert!(reason.contains("</joint> closes <link>"), "{reason}");
+}
+
+/// Found by `tests/fuzz_urdf.rs`: each joint moves mass, yet two coincident joints with a
+/// massless link between them are one degree of freedom; the analytic backend then failed at
+/// its first step with "mass matrix not positive definite".
+#[test]
+fn rejects_coincident_joints_around_a_massless_link() {
+    let text = format!(
+        r#"<robot name="t"><link name="base"/>{}{}{}<link name="hub"/>{}{}</robot>"#,
+        joint("j1", "revolute", "base", "l1", AXIS_Z),
+        link("l1"),
+        joint(
+            "j2",
+            "continuous",
+            "l1",
+            "hub",
+            r#"<origin xyz="1 0 0"/><axis xyz="0 0 1"/>"#
+        ),
+        joint("j3", "continuous", "hub", "l3", r#"<axis xyz="0 0 1"/>"#),
+        link("l3"),
+    );
+    expect(
+        load(&text),
+        |e| matches!(e, Error::SingularMassMatrix { joint, links } if joint == "j3" && links == &["hub"]),
+    );
+    // With an offset between the joints the massless hub is fine.
+    let offset = text.replace(
+        r#"<parent link="hub"/><child link="l3"/><axis"#,
+        r#"<parent link="hub"/><child link="l3"/><origin xyz="0.2 0 0"/><axis"#,
+    );
+    assert!(load(&offset).is_ok());
+}
+
+#[test]
+fn endless_or_huge_files_are_refused_not_read_forever() {
+    // /dev/zero is valid UTF-8 without end: it used to be read until memory ran out.
+    if std::path::Path::new("/dev/zero").exists() {
+        expect(
+            PlanarChain::from_urdf_file("/dev/zero"),
+            |e| matches!(e, Error::Urdf { reason, .. } if reason.contains("not a URDF")),
+        );
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let binary = dir.path().join("mesh.stl");
+    std::fs::write(&binary, [0xff_u8, 0xfe, 0x00, 0x80]).unwrap();
+    expect(PlanarChain::from_urdf_file(&binary), |e| {
+        matches!(e, Error::Urdf { .. })
+    });
 }

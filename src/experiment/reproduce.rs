@@ -346,6 +346,9 @@ fn run_grid(task: GridTask, config: &ReproduceConfig, bar: &ProgressBar) -> Resu
         }
         GridTask::Reach => {
             let t = ReachTask::new(reach_config(config))?;
+            for w in t.warnings() {
+                bar.suspend(|| eprintln!("warning: {w}"));
+            }
             let (_, json) = task_json(task, config)?;
             run_cells(&t, &json, &cells, config, bar)
         }
