@@ -1,7 +1,7 @@
 //! Writes one of each plot kind to a folder (default `target/plot-gallery`), as SVG and, with
 //! `--features png`, as PNG: `cargo run --example plot_gallery --features png -- out/`.
 //!
-//! The arm figure rolls a DMP (SPEC.md §3) out on the planar 3-link arm with 1 m links, so it is
+//! The arm figure rolls a DMP (the reaching task's, docs/defaults.md) out on the planar 3-link arm with 1 m links, so it is
 //! also a visual check of the DMP module.
 
 use std::path::PathBuf;

@@ -1,5 +1,5 @@
 <?xml version="1.0"?>
-<!-- The reaching arm of SPEC section 3 (thesis section 5.2): 3 revolute joints about z, 1 m / 1 kg uniform rods. -->
+<!-- The reaching arm (thesis section 5.2; docs/defaults.md): 3 revolute joints about z, 1 m / 1 kg uniform rods. -->
 <robot name="planar_3link">
   <!-- Fixed base: the root frame is the world; the arm moves in its x-y plane. -->
   <link name="base_link"/>

@@ -29,7 +29,7 @@ pub struct TrackingGains {
 }
 
 impl Default for TrackingGains {
-    /// SPEC §3 start gains: Kp = 200 N·m/rad, Kd = 20 N·m·s/rad, with feedforward.
+    /// Default gains (our choice, docs/defaults.md): Kp = 200 N·m/rad, Kd = 20 N·m·s/rad, with feedforward.
     fn default() -> Self {
         Self {
             kp: 200.0,

@@ -12,7 +12,7 @@ use crate::{Error, Result};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Backend {
-    /// rapier2d multibody with force-based joint motors (the reference backend, SPEC §3).
+    /// rapier2d multibody with force-based joint motors (the reference backend).
     #[default]
     Rapier,
     /// The analytic planar dynamics with the same control law (≈ 18× faster on the 3-link arm).
@@ -55,9 +55,9 @@ pub const MAX_SUBSTEPS: usize = 1000;
 pub struct SimConfig {
     /// Which simulator.
     pub backend: Backend,
-    /// Control and integration step (s); SPEC §3: 0.01.
+    /// Control and integration step (s); default 0.01 (docs/defaults.md).
     pub dt: f64,
-    /// Gravity in the URDF root frame (m/s²); projected into the plane. SPEC §3: none by default.
+    /// Gravity in the URDF root frame (m/s²); projected into the plane. Default: none (docs/defaults.md).
     pub gravity_world: [f64; 3],
     /// Rapier substeps per step (`IntegrationParameters::num_solver_iterations`); default 1.
     /// The analytic backend always takes one step.

@@ -1,4 +1,4 @@
-//! The reaching task's configuration (SPEC.md §3 defaults).
+//! The reaching task's configuration (defaults: docs/defaults.md).
 
 use std::path::PathBuf;
 
@@ -19,7 +19,7 @@ pub struct ViaPoint {
     pub points: Vec<[f64; 2]>,
 }
 
-/// The task's parameters. Defaults: SPEC.md §3.
+/// The task's parameters. Defaults: docs/defaults.md.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ReachTaskConfig {

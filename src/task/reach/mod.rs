@@ -1,4 +1,4 @@
-//! The reaching task (thesis §5.2, SPEC.md §3): a planar arm swings from pointing left to
+//! The reaching task (thesis §5.2; defaults in docs/defaults.md): a planar arm swings from pointing left to
 //! pointing right and must pass near one of several reaching points at given times.
 //!
 //! An action is the joint-major weight vector of a [`Dmp`]; the DMP's reference is tracked by a
@@ -6,7 +6,7 @@
 //!
 //! R = −w_via · Σ_k min_{p∈P_k} ‖tip_k − p‖² − w_acc · Σ_t ‖q̈_ref,t‖² dt,
 //!
-//! where tip_k is the simulated tip position after step k (SPEC: k ∈ {50, 100}).
+//! where tip_k is the simulated tip position after step k (by default k ∈ {50, 100}).
 
 use std::path::{Path, PathBuf};
 
@@ -372,7 +372,7 @@ impl ReachTask {
         Ok(scores)
     }
 
-    /// The leave-one-out diversity of SPEC.md §3 / thesis Fig. 5.14: for each point of the
+    /// The leave-one-out diversity of thesis §5.2, Fig. 5.14: for each point of the
     /// diversity set in turn, remove it, evaluate every live option with `diversity_samples`
     /// samples without the acceleration penalty and take the best option's mean reward; the sum
     /// over the removed points, and each removal's value.
