@@ -12,6 +12,8 @@ pub mod report;
 pub mod reproduce;
 pub mod results;
 mod runner;
+mod summary;
+mod trial_files;
 mod verdict;
 
 pub use arm_figure::write_arm_figure;

@@ -1,7 +1,6 @@
 //! The one run loop: sample → evaluate → update, per trial; trials in parallel.
 
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::{DMatrix, DVector};
@@ -14,11 +13,15 @@ use super::guard::check_results_dir;
 use super::records::{
     remove_stale_temp_files, to_csv, to_json, write_atomic, MetricsRow, OptionRow,
 };
+pub use super::summary::{summarize, Stat, Summary};
+pub use super::trial_files::check_output_dir;
+use super::trial_files::{
+    load_trial, run_record, save_trial, trial_path, warnings_csv, TrialShape,
+};
 use super::RunConfig;
 use crate::learner::{Batch, Learner, Update, UpdateReport};
-use crate::math::mean_std;
 use crate::policy::MixedOptions;
-use crate::task::{Metric, MetricKind, Task};
+use crate::task::{Metric, Task};
 use crate::{Error, Result};
 
 /// Hooks into the loop; every method defaults to doing nothing.
@@ -167,7 +170,8 @@ fn to_batch(parts: &[&Samples], context_dim: usize, action_dim: usize) -> Batch 
     batch
 }
 
-fn metric(metrics: &[Metric], name: &str) -> f64 {
+/// The value of the metric called `name`, NaN when there is none.
+pub(super) fn metric(metrics: &[Metric], name: &str) -> f64 {
     metrics
         .iter()
         .find(|m| m.name == name)
@@ -360,37 +364,6 @@ pub fn run_trial<T: Task>(
     Ok(result)
 }
 
-/// Mean and standard deviation over trials.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
-pub struct Stat {
-    /// Mean over trials (NaN values skipped).
-    pub mean: f64,
-    /// Population standard deviation over trials.
-    pub std: f64,
-}
-
-/// `summary.json`.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct Summary {
-    /// Task name.
-    pub task: String,
-    /// Learner label.
-    pub algo: String,
-    /// K.
-    pub options: usize,
-    /// Trials.
-    pub trials: usize,
-    /// Iterations.
-    pub iterations: usize,
-    /// Final-iteration metrics over trials (quantities only).
-    #[serde(rename = "final")]
-    pub final_metrics: BTreeMap<String, Stat>,
-    /// Final metrics that are indices (e.g. `best_option`): one value per trial, in trial order,
-    /// `null` where a trial has none. Never averaged.
-    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
-    pub per_trial: BTreeMap<String, Vec<Option<usize>>>,
-}
-
 /// Everything a run produced.
 #[derive(Debug, Clone)]
 pub struct ExperimentResult {
@@ -400,60 +373,6 @@ pub struct ExperimentResult {
     pub summary: Summary,
     /// Trials loaded from a previous run's files instead of being run (`Output::resume`).
     pub resumed_trials: usize,
-}
-
-/// Summarises trials: mean ± std of each final metric.
-#[must_use]
-pub fn summarize(task: &str, config: &RunConfig, trials: &[TrialResult]) -> Summary {
-    let mut names: Vec<String> = Vec::new();
-    let mut index_names: Vec<String> = Vec::new();
-    for t in trials {
-        for m in &t.final_metrics {
-            let list = match m.kind {
-                MetricKind::Quantity => &mut names,
-                MetricKind::Index => &mut index_names,
-            };
-            if !list.iter().any(|n| *n == m.name) {
-                list.push(m.name.to_string());
-            }
-        }
-    }
-    let per_trial = index_names
-        .into_iter()
-        .map(|name| {
-            let values = trials
-                .iter()
-                .map(|t| {
-                    let v = metric(&t.final_metrics, &name);
-                    // An index is stored as an exact small integer.
-                    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-                    (v.is_finite() && v >= 0.0).then_some(v as usize)
-                })
-                .collect();
-            (name, values)
-        })
-        .collect();
-    let final_metrics = names
-        .into_iter()
-        .map(|name| {
-            let values: Vec<f64> = trials
-                .iter()
-                .map(|t| metric(&t.final_metrics, &name))
-                .filter(|v| v.is_finite())
-                .collect();
-            let (mean, std) = mean_std(&values);
-            (name, Stat { mean, std })
-        })
-        .collect();
-    Summary {
-        task: task.to_string(),
-        algo: config.algorithm.label().to_string(),
-        options: config.options,
-        trials: config.trials,
-        iterations: config.iterations,
-        final_metrics,
-        per_trial,
-    }
 }
 
 /// Where a run writes, and how.
@@ -470,137 +389,9 @@ pub struct Output {
     pub log_warnings: bool,
 }
 
-#[derive(Serialize)]
-struct RunRecord<'a> {
-    task: &'a str,
-    task_config: &'a serde_json::Value,
-    config: &'a RunConfig,
-    seed: u64,
-    crate_version: &'static str,
-}
-
-/// The `run.json` a run of `config` on a task writes.
-pub(crate) fn run_record(
-    task: &str,
-    task_config: &serde_json::Value,
-    config: &RunConfig,
-) -> Result<serde_json::Value> {
-    let record = RunRecord {
-        task,
-        task_config,
-        config,
-        seed: config.seed,
-        crate_version: env!("CARGO_PKG_VERSION"),
-    };
-    serde_json::to_value(&record).map_err(|e| Error::Serialization {
-        what: "run.json".into(),
-        reason: e.to_string(),
-    })
-}
-
-/// Refuses `dir` if it holds results of other settings than a run of `config` on the task.
-///
-/// # Errors
-/// [`Error::ResultsMismatch`] naming the first setting that differs; nothing is written.
-pub fn check_output_dir(
-    dir: &Path,
-    task: &str,
-    task_config: &serde_json::Value,
-    config: &RunConfig,
-) -> Result<()> {
-    check_results_dir(dir, &run_record(task, task_config, config)?)
-}
-
-fn trial_path(dir: &Path, trial: usize, suffix: &str) -> PathBuf {
-    dir.join("trials").join(format!("trial-{trial:03}{suffix}"))
-}
-
-/// The part of a trial kept as JSON; its rows go to CSV files beside it (CSV keeps NaN and
-/// every bit of an f64).
-#[derive(Serialize, Deserialize)]
-struct TrialRecord {
-    trial: usize,
-    policy: MixedOptions,
-    final_metrics: Vec<Metric>,
-    #[serde(default)]
-    warnings: Vec<RunWarning>,
-}
-
-/// Writes a finished trial: the two CSV files first, the JSON last, so that a JSON file marks a
-/// complete trial.
-fn save_trial(dir: &Path, result: &TrialResult) -> Result<()> {
-    let t = result.trial;
-    write_atomic(&trial_path(dir, t, ".metrics.csv"), &to_csv(&result.rows)?)?;
-    write_atomic(
-        &trial_path(dir, t, ".options.csv"),
-        &to_csv(&result.option_rows)?,
-    )?;
-    let record = TrialRecord {
-        trial: t,
-        policy: result.policy.clone(),
-        final_metrics: result.final_metrics.clone(),
-        warnings: result.warnings.clone(),
-    };
-    write_atomic(&trial_path(dir, t, ".json"), &to_json(&record, "trial")?)
-}
-
-/// What a trial loaded on resume must hold to count as finished.
-struct TrialShape {
-    iterations: usize,
-    options: usize,
-    action_dim: usize,
-}
-
-/// A trial written by [`save_trial`], if its files are readable and complete: one metrics row
-/// per iteration and one option row per iteration and option, in order, and a policy of the
-/// run's shape. Anything else (a file cut short, edited or from another run) is `None`, and the
-/// trial runs again.
-fn load_trial(dir: &Path, trial: usize, shape: &TrialShape) -> Option<TrialResult> {
-    let record: TrialRecord =
-        serde_json::from_slice(&std::fs::read(trial_path(dir, trial, ".json")).ok()?).ok()?;
-    fn read_csv<T: serde::de::DeserializeOwned>(path: PathBuf) -> Option<Vec<T>> {
-        let mut r = csv::Reader::from_path(path).ok()?;
-        r.deserialize()
-            .collect::<std::result::Result<Vec<T>, _>>()
-            .ok()
-    }
-    let rows: Vec<MetricsRow> = read_csv(trial_path(dir, trial, ".metrics.csv"))?;
-    let option_rows: Vec<OptionRow> = read_csv(trial_path(dir, trial, ".options.csv"))?;
-    let k = shape.options;
-    let complete = record.trial == trial
-        && rows.len() == shape.iterations
-        && rows
-            .iter()
-            .enumerate()
-            .all(|(i, r)| r.trial == trial && r.iteration == i && r.options == k)
-        && option_rows.len() == shape.iterations * k
-        && option_rows
-            .iter()
-            .enumerate()
-            .all(|(i, r)| r.trial == trial && r.iteration == i / k && r.option == i % k)
-        && record.policy.len() == k
-        && record.policy.action_dim() == shape.action_dim;
-    complete.then_some(TrialResult {
-        trial,
-        rows,
-        option_rows,
-        policy: record.policy,
-        final_metrics: record.final_metrics,
-        warnings: record.warnings,
-    })
-}
-
 /// How many warnings a run prints to stderr before it points to `warnings.csv` instead
 /// (LHiREPS raises κ routinely, thesis §4.2: a grid would print thousands of lines).
 const MAX_LOGGED_WARNINGS: usize = 10;
-
-/// `warnings.csv`: a header even when there is no warning, so that an empty file means "none".
-fn warnings_csv(warnings: &[&RunWarning]) -> Result<Vec<u8>> {
-    if warnings.is_empty() {
-        return Ok(b"trial,iteration,message\n".to_vec());
-    }
-    to_csv(warnings)
-}
 
 /// Runs every trial (in parallel, one task worker per thread), writing each trial's results as
 /// it finishes, then `metrics.csv`, `options.csv`, `policies.json` and `summary.json`.
