@@ -10,8 +10,11 @@
 //! PROPTEST_CASES=100000 cargo test --release --test fuzz_reach_config -- --ignored --nocapture
 //! ```
 
-use std::sync::{Mutex, OnceLock};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
+
+#[path = "support/watchdog.rs"]
+mod watchdog;
 
 use nalgebra::DVector;
 use proptest::prelude::*;
@@ -26,24 +29,6 @@ use versatile::task::{ReachTask, ReachTaskConfig, Task};
 const QUICK_CASES: u32 = 150;
 /// A case that takes longer than this is a hang: the watchdog aborts the run, printing it.
 const CASE_TIME_LIMIT: Duration = Duration::from_secs(60);
-
-static CURRENT: Mutex<Option<(Instant, String)>> = Mutex::new(None);
-
-fn watchdog() {
-    static STARTED: OnceLock<()> = OnceLock::new();
-    STARTED.get_or_init(|| {
-        std::thread::spawn(|| loop {
-            std::thread::sleep(Duration::from_millis(500));
-            let current = CURRENT.lock().unwrap_or_else(|e| e.into_inner());
-            if let Some((start, input)) = current.as_ref() {
-                if start.elapsed() > CASE_TIME_LIMIT {
-                    eprintln!("HANG: a case ran for more than {CASE_TIME_LIMIT:?}:\n{input}");
-                    std::process::exit(3);
-                }
-            }
-        });
-    });
-}
 
 fn json_number() -> impl Strategy<Value = Value> {
     prop_oneof![
@@ -244,7 +229,7 @@ fn check_task(task: &ReachTask) -> Result<(), String> {
 /// Runs `cases` inputs; the default suite's are the same every run (`deterministic`), the
 /// long run draws new ones.
 fn fuzz(cases: u32, deterministic: bool) {
-    watchdog();
+    watchdog::start(CASE_TIME_LIMIT);
     let base = serde_json::to_value(ReachTaskConfig::default()).unwrap();
     let config = Config {
         cases,
@@ -262,7 +247,7 @@ fn fuzz(cases: u32, deterministic: bool) {
     let result = runner.run(&prop::collection::vec(edit(), 1..4), |edits| {
         let value = apply(base.clone(), &edits);
         let text = value.to_string();
-        *CURRENT.lock().unwrap_or_else(|e| e.into_inner()) = Some((Instant::now(), text.clone()));
+        watchdog::begin(text.clone());
         let outcome = match serde_json::from_value::<ReachTaskConfig>(value) {
             Err(_) => "serde error".to_owned(),
             Ok(config) => match ReachTask::new(config) {
@@ -281,7 +266,7 @@ fn fuzz(cases: u32, deterministic: bool) {
                 }
             },
         };
-        *CURRENT.lock().unwrap_or_else(|e| e.into_inner()) = None;
+        watchdog::end();
         *outcomes.lock().unwrap().entry(outcome).or_default() += 1;
         Ok(())
     });

@@ -10,8 +10,11 @@
 //! PROPTEST_CASES=1000000 cargo test --release --test fuzz_urdf -- --ignored --nocapture
 //! ```
 
-use std::sync::{Mutex, OnceLock};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
+
+#[path = "support/watchdog.rs"]
+mod watchdog;
 
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestRng, TestRunner};
@@ -23,25 +26,6 @@ use versatile::robot::{
 const QUICK_CASES: u32 = 400;
 /// A case that takes longer than this is a hang: the watchdog aborts the run, printing it.
 const CASE_TIME_LIMIT: Duration = Duration::from_secs(20);
-
-/// The case being run, for the watchdog.
-static CURRENT: Mutex<Option<(Instant, String)>> = Mutex::new(None);
-
-fn watchdog() {
-    static STARTED: OnceLock<()> = OnceLock::new();
-    STARTED.get_or_init(|| {
-        std::thread::spawn(|| loop {
-            std::thread::sleep(Duration::from_millis(500));
-            let current = CURRENT.lock().unwrap_or_else(|e| e.into_inner());
-            if let Some((start, input)) = current.as_ref() {
-                if start.elapsed() > CASE_TIME_LIMIT {
-                    eprintln!("HANG: a case ran for more than {CASE_TIME_LIMIT:?}:\n{input}");
-                    std::process::exit(3);
-                }
-            }
-        });
-    });
-}
 
 /// A number as a typo, a placeholder or a broken generator might write it.
 fn weird_number() -> impl Strategy<Value = String> {
@@ -360,7 +344,7 @@ fn check_accepted(chain: &PlanarChain, angles: &[f64]) -> Result<(), String> {
 /// One fuzz case: load, and check whatever loads. Returns the outcome: the error variant, or
 /// `accepted`.
 fn run_case(text: &str, angles: &[f64]) -> Result<String, TestCaseError> {
-    *CURRENT.lock().unwrap_or_else(|e| e.into_inner()) = Some((Instant::now(), text.to_owned()));
+    watchdog::begin(text.to_owned());
     let result = match PlanarChain::from_urdf_str(text) {
         Err(e) => {
             // A typed error with a message, never an empty one.
@@ -376,14 +360,14 @@ fn run_case(text: &str, angles: &[f64]) -> Result<String, TestCaseError> {
                 TestCaseError::fail(format!("accepted model is not sound: {reason}\n{text}"))
             }),
     };
-    *CURRENT.lock().unwrap_or_else(|e| e.into_inner()) = None;
+    watchdog::end();
     result
 }
 
 /// Runs `cases` inputs; the default suite's are the same every run (`deterministic`), the
 /// long run draws new ones.
 fn fuzz(cases: u32, deterministic: bool) {
-    watchdog();
+    watchdog::start(CASE_TIME_LIMIT);
     let config = Config {
         cases,
         failure_persistence: None,
