@@ -194,14 +194,14 @@ impl BarPlot {
             })
             .collect();
         let layout = |extra: f64| {
-            Frame::new(
-                self.size.0 + extra,
+            Frame::with_column(
+                self.size.0,
                 self.size.1,
+                extra,
                 &labels,
                 x_axis.clone(),
                 y_axis.clone(),
             )
-            .reserve_right(extra)
         };
         let legend::Layout {
             frame,

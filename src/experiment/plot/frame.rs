@@ -110,10 +110,19 @@ impl Frame {
         }
     }
 
-    /// Keeps `width` px free right of the plot area (for a legend column).
-    pub fn reserve_right(mut self, width: f64) -> Self {
-        self.plot_width = (self.plot_width - width).max(10.0);
-        self
+    /// A frame of `width + column` × `height` px whose plot area leaves `column` px free on its
+    /// right (for a legend column; 0 = no column).
+    pub fn with_column(
+        width: f64,
+        height: f64,
+        column: f64,
+        labels: &Labels<'_>,
+        x: Axis,
+        y: Axis,
+    ) -> Self {
+        let mut frame = Self::new(width + column, height, labels, x, y);
+        frame.plot_width = (frame.plot_width - column).max(10.0);
+        frame
     }
 
     /// Pixel x of data x.

@@ -247,14 +247,14 @@ impl LinePlot {
             })
             .collect();
         let layout = |extra: f64| {
-            Frame::new(
-                self.size.0 + extra,
+            Frame::with_column(
+                self.size.0,
                 self.size.1,
+                extra,
                 &labels,
                 x_axis.clone(),
                 y_axis.clone(),
             )
-            .reserve_right(extra)
         };
         let legend::Layout {
             frame,

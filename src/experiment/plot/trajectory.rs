@@ -402,8 +402,8 @@ impl TrajectoryPlot {
         let y_axis = self
             .y_range
             .map_or_else(|| Axis::auto(yb), |(a, b)| Axis::exact(a, b));
-        let (width, height) = (self.size.0 + extra, self.size.1);
-        let frame = Frame::new(width, height, labels, x_axis, y_axis).reserve_right(extra);
+        let (width, height) = self.size;
+        let frame = Frame::with_column(width, height, extra, labels, x_axis, y_axis);
         if !self.equal_aspect {
             return frame;
         }
@@ -418,7 +418,7 @@ impl TrajectoryPlot {
         };
         let x_axis = widen(&frame.x, frame.plot_width);
         let y_axis = widen(&frame.y, frame.plot_height);
-        let mut frame = Frame::new(width, height, labels, x_axis, y_axis).reserve_right(extra);
+        let mut frame = Frame::with_column(width, height, extra, labels, x_axis, y_axis);
         frame.equalise_scales();
         frame
     }
