@@ -223,8 +223,14 @@ mod tests {
     #[test]
     fn an_old_run_json_without_a_newer_setting_compares_by_its_default() {
         let dir = tempfile::tempdir().unwrap();
+        // `strict` is not compared at all, so the test removes a learner setting instead: an
+        // older run.json without it must read as its default.
         let mut old = json!({"task": "t", "config": RunConfig::default()});
-        old["config"].as_object_mut().unwrap().remove("strict");
+        old["config"]["algorithm"]
+            .as_object_mut()
+            .unwrap()
+            .remove("kappa_retries")
+            .expect("the default learner has kappa_retries");
         std::fs::write(dir.path().join("run.json"), old.to_string()).unwrap();
         check_results_dir(
             dir.path(),
