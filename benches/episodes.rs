@@ -14,8 +14,7 @@ use versatile::robot::{
     SimConfig,
 };
 
-// Measure with the allocator of the binaries (see src/main.rs).
-#[cfg(feature = "mimalloc")]
+// Measure with the allocator of the binaries (see app/src/main.rs).
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 

@@ -12,8 +12,7 @@ use rand_chacha::ChaCha8Rng;
 use versatile::learner::{Algorithm, Batch, Learner};
 use versatile::policy::{Features, LinearGaussian, MixedOptions};
 
-// Measure with the allocator of the binaries (see src/main.rs).
-#[cfg(feature = "mimalloc")]
+// Measure with the allocator of the binaries (see app/src/main.rs).
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 

@@ -17,17 +17,15 @@ use std::time::Instant;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use versatile::experiment::records::{to_json, write_atomic};
-use versatile::experiment::{
-    run_experiment, write_arm_figure, MetricsRow, Observer, OptionRow, Output, RunConfig,
-};
+use versatile::experiment::{run_experiment, MetricsRow, Observer, OptionRow, Output, RunConfig};
 use versatile::learner::Algorithm;
 use versatile::robot::Backend;
 use versatile::task::{ReachTask, ReachTaskConfig};
 use versatile::Result;
+use versatile_app::write_arm_figure;
 
 // rapier allocates and frees small buffers on every step; mimalloc serves them faster than
-// glibc's malloc (feature `mimalloc`, on by default; results are the same bits either way).
-#[cfg(feature = "mimalloc")]
+// glibc's malloc (results are the same bits either way).
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 

@@ -1,22 +1,12 @@
 //! Experiments: the one run loop, its configuration, and what it records.
 
-mod arm_figure;
-pub mod claims;
-pub mod compare;
 mod config;
-pub mod figures;
 mod guard;
-pub mod plot;
 pub mod records;
-pub mod report;
-pub mod reproduce;
-pub mod results;
 mod runner;
 mod summary;
 mod trial_files;
-mod verdict;
 
-pub use arm_figure::write_arm_figure;
 pub use config::{RunConfig, MAX_OPTIONS, MAX_SAMPLES};
 pub use records::{MetricsRow, OptionRow};
 pub use runner::{

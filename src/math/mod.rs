@@ -6,7 +6,6 @@ mod exp;
 mod newton;
 mod regression;
 pub mod simd;
-pub mod stats;
 
 pub use dual::{DualEvaluation, DualProblem, Group};
 pub use exp::{exp, exp_in_place, EXP_OVERFLOW, EXP_UNDERFLOW};

@@ -99,7 +99,17 @@ impl PlanarChain {
         let mut text = String::new();
         std::fs::File::open(path)
             .and_then(|f| f.take(MAX_URDF_BYTES + 1).read_to_string(&mut text))
-            .map_err(|e| fail(e.to_string()))?;
+            .map_err(|e| {
+                // A relative path is taken from the working directory, never from the source
+                // tree the binary was built in: say which directory that was.
+                let cwd = std::env::current_dir().map(|d| d.display().to_string());
+                match cwd {
+                    Ok(cwd) if path.is_relative() && e.kind() == std::io::ErrorKind::NotFound => {
+                        fail(format!("{e} (relative to the working directory {cwd})"))
+                    }
+                    _ => fail(e.to_string()),
+                }
+            })?;
         if text.len() as u64 > MAX_URDF_BYTES {
             return Err(fail(format!(
                 "larger than {} MB: not a URDF (a mesh or a log?)",

@@ -8,8 +8,6 @@
 //!
 //! where tip_k is the simulated tip position after step k (by default k ∈ {50, 100}).
 
-use std::path::{Path, PathBuf};
-
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, RngExt};
 use serde::Serialize;
@@ -27,17 +25,6 @@ mod tests;
 pub use config::{
     ReachTaskConfig, ViaPoint, MAX_BASIS_FUNCTIONS, MAX_DIVERSITY_SAMPLES, MAX_EPISODE_STEPS,
 };
-
-/// Resolves the URDF path: as given, or relative to the crate's source directory.
-fn resolve_urdf(path: &Path) -> PathBuf {
-    if path.is_relative() && !path.exists() {
-        let in_crate = Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
-        if in_crate.exists() {
-            return in_crate;
-        }
-    }
-    path.to_path_buf()
-}
 
 /// The name of the via-point term for `step` (`via_point_reward_50`, …): a reward, ≤ 0.
 fn term_name(step: usize) -> &'static str {
@@ -108,7 +95,7 @@ impl ReachTask {
     /// limits, or a simulator that cannot be built for the arm.
     pub fn new(config: ReachTaskConfig) -> Result<Self> {
         config.validate()?;
-        let chain = PlanarChain::from_urdf_file(resolve_urdf(&config.urdf))?;
+        let chain = PlanarChain::from_urdf_file(&config.urdf)?;
         let dof = chain.dof();
         let goal = if config.goal.is_empty() {
             vec![0.0; dof]

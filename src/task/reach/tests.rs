@@ -1,4 +1,6 @@
 use super::*;
+use std::path::PathBuf;
+
 use crate::dmp::DmpConfig;
 use crate::policy::Features;
 use crate::robot::{Backend, SimConfig};

@@ -2,7 +2,7 @@
 //! t-test and the Mann–Whitney U test, two-sided. Checked against scipy 1.x
 //! (`ttest_ind(equal_var=False)`, `mannwhitneyu(method="asymptotic", use_continuity=True)`).
 
-use super::mean_std;
+use versatile::math::mean_std;
 
 /// A test's statistic and two-sided p-value.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]

@@ -10,7 +10,7 @@ use super::frame::{Frame, Labels, Legend, LegendEntry, LegendKey, XTicks};
 use super::legend::{self, Ink};
 use super::svg::{Stroke, Svg};
 use super::write_file;
-use crate::Result;
+use versatile::Result;
 
 /// A polyline through 2-D points, optionally with a marker on every vertex (e.g. the joints of
 /// an arm pose) and optionally filled down to a baseline (e.g. a density curve).
@@ -167,7 +167,7 @@ enum Element {
 /// optional equal aspect ratio (one metre is as long along x as along y).
 ///
 /// ```
-/// use versatile::experiment::plot::{Markers, MarkerShape, Polyline, TrajectoryPlot};
+/// use versatile_app::plot::{Markers, MarkerShape, Polyline, TrajectoryPlot};
 /// let svg = TrajectoryPlot::new()
 ///     .equal_aspect(true)
 ///     .line(Polyline::new("pose", [(0.0, 0.0), (1.0, 0.0), (1.5, 0.8)]).vertex_markers(3.0))

@@ -4,10 +4,10 @@ use std::path::Path;
 
 use nalgebra::DVector;
 
-use super::plot::{Color, Legend, MarkerShape, Markers, Polyline, TrajectoryPlot};
-use crate::policy::MixedOptions;
-use crate::task::{ReachTask, Task};
-use crate::Result;
+use crate::plot::{Color, Legend, MarkerShape, Markers, Polyline, TrajectoryPlot};
+use versatile::policy::MixedOptions;
+use versatile::task::{ReachTask, Task};
+use versatile::Result;
 
 /// Writes the figure to `path`: the start poses at three contexts (the range's ends and middle),
 /// each live option's mean tip path at those contexts in its own colour, and the via-points.

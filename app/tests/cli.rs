@@ -6,7 +6,7 @@ use std::process::{Command, Output};
 fn versatile(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_versatile"))
         .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
         .output()
         .expect("run versatile")
 }
@@ -217,4 +217,46 @@ fn reach_says_when_a_joint_is_locked() {
         "{}",
         stderr(&out)
     );
+}
+
+/// A relative URDF path is taken from the working directory: run from elsewhere, the default
+/// arm is not found (the binary does not fall back to the source tree it was built from), and the
+/// error names the path and the directory; an absolute path works from anywhere.
+#[test]
+fn reach_finds_robots_from_the_working_directory_not_the_build_tree() {
+    let elsewhere = tempfile::tempdir().expect("tempdir");
+    let run = |extra: &[&str]| {
+        let out_dir = elsewhere.path().join("out");
+        Command::new(env!("CARGO_BIN_EXE_versatile"))
+            .args([
+                "reach",
+                "--trials",
+                "1",
+                "--iterations",
+                "1",
+                "--samples",
+                "20",
+            ])
+            .args([
+                "--options",
+                "2",
+                "--backend",
+                "analytic",
+                "--quiet",
+                "--out",
+            ])
+            .arg(&out_dir)
+            .args(extra)
+            .current_dir(elsewhere.path())
+            .output()
+            .expect("run versatile")
+    };
+    let out = run(&[]);
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    assert!(err.contains("robots/planar_3link.urdf"), "{err}");
+    assert!(err.contains("relative to the working directory"), "{err}");
+    let arm = concat!(env!("CARGO_MANIFEST_DIR"), "/../robots/planar_3link.urdf");
+    let out = run(&["--urdf", arm]);
+    assert!(out.status.success(), "{}", stderr(&out));
 }

@@ -7,7 +7,7 @@
 use std::path::PathBuf;
 
 use versatile::dmp::{Dmp, DmpConfig};
-use versatile::experiment::plot::{
+use versatile_app::plot::{
     BarPlot, BarSeries, Color, Legend, LinePlot, LineSeries, MarkerShape, Markers, Polyline,
     TrajectoryPlot,
 };
@@ -33,7 +33,7 @@ fn main() -> versatile::Result<()> {
             source,
         })?;
         #[cfg(feature = "png")]
-        versatile::experiment::plot::svg_to_png(&svg, dir.join(format!("{name}.png")))?;
+        versatile_app::plot::svg_to_png(&svg, dir.join(format!("{name}.png")))?;
         println!("wrote {}", svg_path.display());
     }
     Ok(())

@@ -16,15 +16,15 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::records::{to_json, write_atomic, MetricsRow};
-use super::{
-    check_output_dir, figures, report, results, run_experiment, Observer, Output, RunConfig,
-    Summary, TrialResult,
+use crate::{figures, report, results};
+use versatile::experiment::records::{to_json, write_atomic, MetricsRow};
+use versatile::experiment::{
+    check_output_dir, run_experiment, Observer, Output, RunConfig, Summary, TrialResult,
 };
-use crate::learner::Algorithm;
-use crate::robot::Backend;
-use crate::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig, Task};
-use crate::{Error, Result};
+use versatile::learner::Algorithm;
+use versatile::robot::Backend;
+use versatile::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig, Task};
+use versatile::{Error, Result};
 
 /// The learners of every grid, in the thesis's order.
 pub const ALGOS: [&str; 3] = ["hireps", "lhireps-em", "lhireps"];

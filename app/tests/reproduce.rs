@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use versatile::experiment::reproduce::{reproduce, GridTask, ReproduceConfig};
+use versatile_app::reproduce::{reproduce, GridTask, ReproduceConfig};
 
 fn tiny(out: &Path, tasks: Vec<GridTask>) -> ReproduceConfig {
     ReproduceConfig {
@@ -13,7 +13,8 @@ fn tiny(out: &Path, tasks: Vec<GridTask>) -> ReproduceConfig {
         iterations: Some(3),
         samples: 50,
         out: out.to_path_buf(),
-        urdf: Path::new(env!("CARGO_MANIFEST_DIR")).join("robots/planar_3link.urdf"),
+        urdf: Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+            .join("robots/planar_3link.urdf"),
         progress: false,
         command: "test".into(),
         ..ReproduceConfig::default()
@@ -206,7 +207,7 @@ fn the_cli_runs_a_grid_and_rebuilds_the_report() {
     let run = |args: &[&str]| {
         let o = Command::new(env!("CARGO_BIN_EXE_versatile"))
             .args(args)
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
             .output()
             .expect("run versatile");
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -239,7 +240,7 @@ fn the_cli_runs_a_grid_and_rebuilds_the_report() {
 
 #[test]
 fn compare_finds_a_run_identical_to_itself_and_rejects_unrelated_directories() {
-    use versatile::experiment::compare::{compare, CompareOptions};
+    use versatile_app::compare::{compare, CompareOptions};
     let tmp = tempfile::tempdir().expect("tempdir");
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
     let mut config = tiny(&a, vec![GridTask::Gaussian]);

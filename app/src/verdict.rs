@@ -2,7 +2,7 @@
 //! above another, a spread compared) become a [`Verdict`], with ties and differences within
 //! noise counted as no support and spread criteria needing [`MIN_TRIALS_FOR_SPREAD`] trials.
 
-use crate::math::mean_std;
+use versatile::math::mean_std;
 
 /// A claim's outcome.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

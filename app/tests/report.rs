@@ -5,13 +5,13 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use versatile::experiment::reproduce::{rebuild, reproduce, GridTask, ReproduceConfig};
 use versatile::Error;
+use versatile_app::reproduce::{rebuild, reproduce, GridTask, ReproduceConfig};
 
 fn versatile(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_versatile"))
         .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
         .output()
         .expect("run versatile")
 }

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 fn versatile(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_versatile"))
         .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
         .output()
         .expect("run versatile")
 }
@@ -110,7 +110,7 @@ fn simulation_csv_streams_and_a_closed_pipe_ends_it_quietly() {
             "--backend",
             "analytic",
         ])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()

@@ -94,7 +94,7 @@ fn command(s: &Scenario, out: &Path, resume: bool) -> Command {
         .arg("--out")
         .arg(out)
         // The reaching task's default URDF path is relative to the repository.
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
         .stdin(Stdio::null());
     if resume {
         c.arg("--resume");

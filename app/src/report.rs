@@ -5,13 +5,13 @@
 use std::fmt::Write as _;
 use std::path::{Component, Path, PathBuf};
 
-use super::claims::{
+use crate::claims::{
     final_stat, gaussian_claims, pm, reach_claims, Claim, Verdict, MIN_TRIALS_FOR_SPREAD,
 };
-use super::figures::{algo_name, CellData, CAPTIONS};
-use super::reproduce::GridRecord;
-use super::results::unfinished;
-use crate::Result;
+use crate::figures::{algo_name, CellData, CAPTIONS};
+use crate::reproduce::GridRecord;
+use crate::results::unfinished;
+use versatile::Result;
 
 /// `path` relative to `base` (both absolute), with `..` where needed; `.` for `base` itself.
 fn relative_to(path: &Path, base: &Path) -> PathBuf {
@@ -271,7 +271,7 @@ pub fn markdown(
     }
     if grids
         .iter()
-        .any(|g| g.task == "reach" && g.backend == Some(crate::robot::Backend::Analytic))
+        .any(|g| g.task == "reach" && g.backend == Some(versatile::robot::Backend::Analytic))
     {
         text.push_str("\nThe reaching grid ran on the analytic simulator (same chain and control law as the Rapier reference backend, not bit-identical to it).\n");
     }

@@ -2,9 +2,9 @@
 
 use std::path::Path;
 
-use versatile::experiment::claims::{gaussian_claims, reach_claims, Claim, Verdict};
-use versatile::experiment::reproduce::{reproduce, GridTask, ReproduceConfig};
-use versatile::experiment::results::{load_cells, CellData};
+use versatile_app::claims::{gaussian_claims, reach_claims, Claim, Verdict};
+use versatile_app::reproduce::{reproduce, GridTask, ReproduceConfig};
+use versatile_app::results::{load_cells, CellData};
 
 fn grid(out: &Path, tasks: Vec<GridTask>, trials: usize) -> Vec<CellData> {
     reproduce(&ReproduceConfig {
@@ -13,7 +13,8 @@ fn grid(out: &Path, tasks: Vec<GridTask>, trials: usize) -> Vec<CellData> {
         iterations: Some(3),
         samples: 50,
         out: out.to_path_buf(),
-        urdf: Path::new(env!("CARGO_MANIFEST_DIR")).join("robots/planar_3link.urdf"),
+        urdf: Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+            .join("robots/planar_3link.urdf"),
         progress: false,
         command: "test".into(),
         ..ReproduceConfig::default()

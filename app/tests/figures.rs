@@ -4,7 +4,7 @@
 use std::collections::BTreeSet;
 use std::path::Path;
 
-use versatile::experiment::reproduce::{reproduce, GridTask, ReproduceConfig};
+use versatile_app::reproduce::{reproduce, GridTask, ReproduceConfig};
 
 fn attribute(tag: &str, name: &str) -> Option<f64> {
     let start = tag.find(&format!(" {name}=\""))? + name.len() + 3;
@@ -66,7 +66,8 @@ fn figures_of_a_tiny_grid_are_legible() {
         iterations: Some(3),
         samples: 50,
         out: out.to_path_buf(),
-        urdf: Path::new(env!("CARGO_MANIFEST_DIR")).join("robots/planar_3link.urdf"),
+        urdf: Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+            .join("robots/planar_3link.urdf"),
         progress: false,
         command: "test".into(),
         ..ReproduceConfig::default()

@@ -11,7 +11,7 @@ use std::sync::{Arc, OnceLock};
 
 use resvg::{tiny_skia, usvg};
 
-use crate::{Error, Result};
+use versatile::{Error, Result};
 
 /// Pixel density of [`svg_to_png`] relative to the SVG's px: 2 keeps lines and text sharp on
 /// high-density screens and in print.

@@ -3,11 +3,11 @@
 
 use std::fmt::Write as _;
 
-use super::figures::{algo_name, curve, find, CellData};
-use super::records::MetricsRow;
-use super::reproduce::ALGOS;
-use super::verdict::{above, enough_for_spread, Check, Stat};
-pub use super::verdict::{Verdict, MIN_TRIALS_FOR_SPREAD};
+use crate::figures::{algo_name, curve, find, CellData};
+use crate::reproduce::ALGOS;
+use crate::verdict::{above, enough_for_spread, Check, Stat};
+pub use crate::verdict::{Verdict, MIN_TRIALS_FOR_SPREAD};
+use versatile::experiment::records::MetricsRow;
 
 /// One row of the claims table.
 #[derive(Debug, Clone)]

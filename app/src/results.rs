@@ -3,11 +3,11 @@
 
 use std::path::{Path, PathBuf};
 
-use super::records::{MetricsRow, OptionRow};
-use super::{RunConfig, Summary};
-use crate::math::mean_std;
-use crate::policy::MixedOptions;
-use crate::{Error, Result};
+use versatile::experiment::records::{MetricsRow, OptionRow};
+use versatile::experiment::{RunConfig, Summary};
+use versatile::math::mean_std;
+use versatile::policy::MixedOptions;
+use versatile::{Error, Result};
 
 /// One configuration's results, read back from its directory.
 #[derive(Debug, Clone)]
@@ -98,7 +98,7 @@ pub fn load_cells(out: &Path) -> Result<Vec<CellData>> {
             dir,
         });
     }
-    let order = |a: &str| super::reproduce::ALGOS.iter().position(|x| *x == a);
+    let order = |a: &str| crate::reproduce::ALGOS.iter().position(|x| *x == a);
     cells.sort_by(|a, b| {
         (a.task.as_str(), order(&a.algo), a.options).cmp(&(
             b.task.as_str(),

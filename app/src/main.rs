@@ -4,12 +4,12 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
-use versatile::experiment::reproduce::{GridTask, ReproduceConfig};
 use versatile::experiment::{run_experiment, NoObserver, Output, RunConfig};
 use versatile::learner::Algorithm;
 use versatile::robot::{describe, fk_json, write_simulation_csv, Backend, PlanarChain};
 use versatile::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig};
 use versatile::{Error, Result};
+use versatile_app::reproduce::{GridTask, ReproduceConfig};
 
 // rapier allocates and frees small buffers on every step; mimalloc serves them faster than
 // glibc's malloc (feature `mimalloc`, on by default; results are the same bits either way).
@@ -67,7 +67,7 @@ struct CompareArgs {
     /// Fewest trials per side for a metric to be tested; rows with fewer are shown as "too few
     /// trials" and left out of the verdict (default 5: below it only Welch's test, on variances
     /// from 2–4 values, could call two runs different).
-    #[arg(long, default_value_t = versatile::experiment::compare::DEFAULT_MIN_TRIALS)]
+    #[arg(long, default_value_t = versatile_app::compare::DEFAULT_MIN_TRIALS)]
     min_trials: usize,
 }
 
@@ -406,7 +406,7 @@ impl AfterTraining<ReachTask> for ArmFigure {
     ) -> Result<()> {
         if let Some(first) = result.trials.first() {
             let path = out.join("arm.svg");
-            versatile::experiment::write_arm_figure(task, &first.policy, &path)?;
+            versatile_app::write_arm_figure(task, &first.policy, &path)?;
             eprintln!("arm figure of trial 0: {}", path.display());
         }
         Ok(())
@@ -437,7 +437,7 @@ fn reach(args: &ReachArgs) -> Result<()> {
 fn reproduce(args: &ReproduceArgs) -> Result<()> {
     if args.grid == Grid::Report {
         let (summaries, figures) =
-            versatile::experiment::reproduce::rebuild(&args.out, args.publish.as_deref())?;
+            versatile_app::reproduce::rebuild(&args.out, args.publish.as_deref())?;
         eprintln!(
             "{} configurations, {} figures; wrote {}",
             summaries.len(),
@@ -467,7 +467,7 @@ fn reproduce(args: &ReproduceArgs) -> Result<()> {
             .fold("versatile".to_string(), |a, b| a + " " + &b),
         publish: args.publish.clone(),
     };
-    let report = versatile::experiment::reproduce::reproduce(&config)?;
+    let report = versatile_app::reproduce::reproduce(&config)?;
     for g in &report.grids {
         if g.resumed_trials > 0 {
             eprintln!(
@@ -672,11 +672,11 @@ fn compare(args: &CompareArgs) -> Result<()> {
             return Err(Error::invalid("task", task, "gaussian or reach"));
         }
     }
-    let options = versatile::experiment::compare::CompareOptions {
+    let options = versatile_app::compare::CompareOptions {
         task: args.task.clone(),
         min_trials: args.min_trials,
     };
-    let comparison = versatile::experiment::compare::compare(&args.first, &args.second, &options)?;
+    let comparison = versatile_app::compare::compare(&args.first, &args.second, &options)?;
     print!("{}", comparison.markdown());
     let verdict = if comparison.indistinguishable(0.05) {
         "no Holm-adjusted p below 0.05: indistinguishable at this sample size"

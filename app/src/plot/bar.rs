@@ -8,7 +8,7 @@ use super::frame::{Frame, Labels, Legend, LegendEntry, LegendKey, XTicks};
 use super::legend::{self, Ink, Rect};
 use super::svg::{Stroke, Svg};
 use super::write_file;
-use crate::Result;
+use versatile::Result;
 
 /// Fraction of a category's width taken by its bars; the rest separates categories.
 const GROUP_WIDTH: f64 = 0.8;
@@ -79,7 +79,7 @@ struct Bar {
 /// A grouped bar chart: categories along x, one bar per series inside each category.
 ///
 /// ```
-/// use versatile::experiment::plot::{BarPlot, BarSeries};
+/// use versatile_app::plot::{BarPlot, BarSeries};
 /// let svg = BarPlot::new(["2 options", "5 options", "10 options"])
 ///     .y_label("reward with a point removed")
 ///     .series(BarSeries::new("HiREPS", vec![-3.0, -2.5, -2.0]).std(vec![0.3, 0.2, 0.4]))

@@ -11,15 +11,15 @@ use nalgebra::DVector;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::plot::{BarPlot, BarSeries, Color, Legend, LinePlot, LineSeries, Scale};
-use super::plot::{MarkerShape, Markers, Polyline, TrajectoryPlot};
-use super::records::{MetricsRow, OptionRow};
-pub use super::results::{algo_name, curve, find, load_cells, CellData};
-use super::RunConfig;
-use crate::math::mean_std;
-use crate::policy::MixedOptions;
-use crate::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig, Task};
-use crate::{Error, Result};
+use crate::plot::{BarPlot, BarSeries, Color, Legend, LinePlot, LineSeries, Scale};
+use crate::plot::{MarkerShape, Markers, Polyline, TrajectoryPlot};
+pub use crate::results::{algo_name, curve, find, load_cells, CellData};
+use versatile::experiment::records::{MetricsRow, OptionRow};
+use versatile::experiment::RunConfig;
+use versatile::math::mean_std;
+use versatile::policy::MixedOptions;
+use versatile::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig, Task};
+use versatile::{Error, Result};
 
 /// Every figure file stem, its task and what it shows (the thesis's caption, shortened), in the
 /// thesis's order.
@@ -59,9 +59,9 @@ impl Writer<'_> {
     fn svg(&mut self, name: &str, svg: &str) -> Result<()> {
         let path = self.dir.join(format!("{name}.svg"));
         // Atomic like every results file: a full disk must not leave a truncated figure.
-        super::records::write_atomic(&path, svg.as_bytes())?;
+        versatile::experiment::records::write_atomic(&path, svg.as_bytes())?;
         #[cfg(feature = "png")]
-        super::plot::svg_to_png(svg, self.dir.join(format!("{name}.png")))?;
+        crate::plot::svg_to_png(svg, self.dir.join(format!("{name}.png")))?;
         self.written.push(path);
         Ok(())
     }
@@ -394,19 +394,19 @@ fn loo_bars(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         Color::rgb(44, 160, 44),
         Color::rgb(188, 189, 34),
     ];
-    let mut plot = BarPlot::new(super::reproduce::ALGOS.iter().map(|a| algo_name(a)))
+    let mut plot = BarPlot::new(crate::reproduce::ALGOS.iter().map(|a| algo_name(a)))
         .title("Reaching: leave-one-out diversity (final)")
         .y_label("summed reward")
         .legend(Legend::Auto);
     let mut any = false;
-    for (i, k) in super::reproduce::REACH_OPTIONS.iter().enumerate() {
+    for (i, k) in crate::reproduce::REACH_OPTIONS.iter().enumerate() {
         let stat = |a: &str| {
             find(cells, "reach", a, *k)
                 .and_then(|c| c.summary.final_metrics.get("leave_one_out_diversity"))
                 .map_or((f64::NAN, f64::NAN), |s| (s.mean, s.std))
         };
         let (means, stds): (Vec<f64>, Vec<f64>) =
-            super::reproduce::ALGOS.iter().map(|a| stat(a)).unzip();
+            crate::reproduce::ALGOS.iter().map(|a| stat(a)).unzip();
         any |= means.iter().any(|m| m.is_finite());
         plot = plot.series(
             BarSeries::new(format!("K={k}"), means)
@@ -499,7 +499,7 @@ pub fn compose(panels: &[String], columns: usize, width: f64, height: f64) -> St
 fn trajectories(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
     let (pw, ph) = (420.0, 300.0);
     let mut panels = Vec::new();
-    for algo in super::reproduce::ALGOS {
+    for algo in crate::reproduce::ALGOS {
         for k in [2, 5] {
             let Some(c) = find(cells, "reach", algo, k) else {
                 continue;

@@ -13,11 +13,11 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::results::{load_results, CellData};
-use crate::math::mean_std;
-use crate::math::stats::{holm_adjusted, mann_whitney_u, welch_t_test};
-use crate::task::Metric;
-use crate::{Error, Result};
+use crate::results::{load_results, CellData};
+use crate::stats::{holm_adjusted, mann_whitney_u, welch_t_test};
+use versatile::math::mean_std;
+use versatile::task::Metric;
+use versatile::{Error, Result};
 
 /// The final-iteration columns of `metrics.csv` that are compared.
 const ROW_METRICS: [&str; 3] = ["best_option_reward", "active_options", "diversity"];
@@ -148,7 +148,7 @@ fn trial_values(cell: &CellData, metric: &str) -> Result<Vec<f64>> {
             continue;
         };
         let parsed: TrialFinal =
-            serde_json::from_slice(&bytes).map_err(|e| super::results::damaged(&path, e))?;
+            serde_json::from_slice(&bytes).map_err(|e| crate::results::damaged(&path, e))?;
         values.extend(
             parsed
                 .final_metrics

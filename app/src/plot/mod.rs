@@ -28,7 +28,7 @@ pub use png::{png_fonts_available, svg_to_png, svg_to_png_scaled, DEFAULT_PNG_SC
 pub use svg::escape_xml;
 pub use trajectory::{MarkerShape, Markers, Polyline, TrajectoryPlot};
 
-use crate::{Error, Result};
+use versatile::{Error, Result};
 
 /// Writes `contents` to `path`, naming the path in the error.
 fn write_file(path: &Path, contents: &str) -> Result<()> {

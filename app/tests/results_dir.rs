@@ -14,7 +14,7 @@ use versatile::Error;
 fn versatile(args: &[&str]) -> ProcessOutput {
     Command::new(env!("CARGO_BIN_EXE_versatile"))
         .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
         .output()
         .expect("run versatile")
 }
@@ -420,7 +420,7 @@ fn resume_runs_again_a_trial_whose_files_were_cut_short_and_removes_stale_temp_f
 
 #[test]
 fn a_grid_whose_record_cannot_be_written_still_names_the_failed_configurations() {
-    use versatile::experiment::reproduce::{reproduce, GridTask, ReproduceConfig};
+    use versatile_app::reproduce::{reproduce, GridTask, ReproduceConfig};
     let dir = tempfile::tempdir().unwrap();
     // A configuration that cannot create its trials/ folder, and a record path that is a folder.
     let cell = dir.path().join("gaussian/hireps-k5");

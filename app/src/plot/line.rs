@@ -8,7 +8,7 @@ use super::frame::{Frame, Labels, Legend, LegendEntry, LegendKey, XTicks};
 use super::legend::{self, Ink};
 use super::svg::{Stroke, Svg};
 use super::write_file;
-use crate::Result;
+use versatile::Result;
 
 /// An unbroken part of a series: (x, mean, std) per point.
 type Piece = Vec<(f64, f64, f64)>;
@@ -112,7 +112,7 @@ impl LineSeries {
 /// A line plot: title, axis labels, any number of [`LineSeries`], grid and legend.
 ///
 /// ```
-/// use versatile::experiment::plot::{LinePlot, LineSeries};
+/// use versatile_app::plot::{LinePlot, LineSeries};
 /// let svg = LinePlot::new()
 ///     .title("Gaussian Task")
 ///     .x_label("iteration")

@@ -2,9 +2,9 @@
 
 use std::path::Path;
 
-use versatile::experiment::compare::{compare, CompareOptions, RowStatus};
-use versatile::experiment::reproduce::{reproduce, GridTask, ReproduceConfig};
 use versatile::Error;
+use versatile_app::compare::{compare, CompareOptions, RowStatus};
+use versatile_app::reproduce::{reproduce, GridTask, ReproduceConfig};
 
 fn grid(out: &Path, trials: usize, seed: u64) {
     reproduce(&ReproduceConfig {

@@ -1,0 +1,19 @@
+//! The `versatile` command-line application: the thesis's §5 reproduction (`reproduce`), its
+//! figures, claims and report, the comparison of two result sets, and the figures of a single
+//! run. Everything here builds on the public API of the core crate [`versatile`]; the core
+//! depends on none of it (no command-line parser, progress bar, allocator or plotting there).
+
+#![deny(unsafe_code)]
+
+pub mod arm_figure;
+pub mod claims;
+pub mod compare;
+pub mod figures;
+pub mod plot;
+pub mod report;
+pub mod reproduce;
+pub mod results;
+pub mod stats;
+mod verdict;
+
+pub use arm_figure::write_arm_figure;
