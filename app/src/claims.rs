@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 
 use crate::figures::{algo_name, curve, find, CellData};
-use crate::reproduce::ALGOS;
+use crate::grid::ALGOS;
 use crate::verdict::{above, enough_for_spread, Check, Stat};
 pub use crate::verdict::{Verdict, MIN_TRIALS_FOR_SPREAD};
 use versatile::experiment::records::MetricsRow;

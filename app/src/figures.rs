@@ -394,19 +394,19 @@ fn loo_bars(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         Color::rgb(44, 160, 44),
         Color::rgb(188, 189, 34),
     ];
-    let mut plot = BarPlot::new(crate::reproduce::ALGOS.iter().map(|a| algo_name(a)))
+    let mut plot = BarPlot::new(crate::grid::ALGOS.iter().map(|a| algo_name(a)))
         .title("Reaching: leave-one-out diversity (final)")
         .y_label("summed reward")
         .legend(Legend::Auto);
     let mut any = false;
-    for (i, k) in crate::reproduce::REACH_OPTIONS.iter().enumerate() {
+    for (i, k) in crate::grid::REACH_OPTIONS.iter().enumerate() {
         let stat = |a: &str| {
             find(cells, "reach", a, *k)
                 .and_then(|c| c.summary.final_metrics.get("leave_one_out_diversity"))
                 .map_or((f64::NAN, f64::NAN), |s| (s.mean, s.std))
         };
         let (means, stds): (Vec<f64>, Vec<f64>) =
-            crate::reproduce::ALGOS.iter().map(|a| stat(a)).unzip();
+            crate::grid::ALGOS.iter().map(|a| stat(a)).unzip();
         any |= means.iter().any(|m| m.is_finite());
         plot = plot.series(
             BarSeries::new(format!("K={k}"), means)
@@ -499,7 +499,7 @@ pub fn compose(panels: &[String], columns: usize, width: f64, height: f64) -> St
 fn trajectories(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
     let (pw, ph) = (420.0, 300.0);
     let mut panels = Vec::new();
-    for algo in crate::reproduce::ALGOS {
+    for algo in crate::grid::ALGOS {
         for k in [2, 5] {
             let Some(c) = find(cells, "reach", algo, k) else {
                 continue;

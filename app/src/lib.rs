@@ -9,6 +9,7 @@ pub mod arm_figure;
 pub mod claims;
 pub mod compare;
 pub mod figures;
+pub mod grid;
 pub mod plot;
 pub mod report;
 pub mod reproduce;

@@ -9,7 +9,7 @@ use crate::claims::{
     final_stat, gaussian_claims, pm, reach_claims, Claim, Verdict, MIN_TRIALS_FOR_SPREAD,
 };
 use crate::figures::{algo_name, CellData, CAPTIONS};
-use crate::reproduce::GridRecord;
+use crate::grid::GridRecord;
 use crate::results::unfinished;
 use versatile::Result;
 

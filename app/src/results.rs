@@ -98,7 +98,7 @@ pub fn load_cells(out: &Path) -> Result<Vec<CellData>> {
             dir,
         });
     }
-    let order = |a: &str| crate::reproduce::ALGOS.iter().position(|x| *x == a);
+    let order = |a: &str| crate::grid::ALGOS.iter().position(|x| *x == a);
     cells.sort_by(|a, b| {
         (a.task.as_str(), order(&a.algo), a.options).cmp(&(
             b.task.as_str(),
