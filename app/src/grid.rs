@@ -7,6 +7,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 use versatile::robot::Backend;
+use versatile::{Error, Result};
 
 /// The learners of every grid, in the thesis's order.
 pub const ALGOS: [&str; 3] = ["hireps", "lhireps-em", "lhireps"];
@@ -119,4 +120,120 @@ pub struct GridRecord {
     /// still ran. Their finished trials stay in `trials/` for a later `--resume`.
     #[serde(default)]
     pub failed: Vec<(String, String)>,
+    /// The shard this record's directory holds (`I/N`), if the grid was run in shards.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<Shard>,
+    /// The shard directories a merged grid was built from (`reproduce report --from`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub merged_from: Vec<String>,
+}
+
+/// One of `count` shards of a grid (`--shard I/N`, I counted from 0 as in a Slurm array's
+/// `SLURM_ARRAY_TASK_ID` or a Kubernetes indexed Job's `JOB_COMPLETION_INDEX`).
+///
+/// The grid's (configuration, trial) pairs are numbered in order — grids as given, then learner,
+/// K and trial — and pair j belongs to shard j mod N: every shard gets every configuration's
+/// share, so the slow reaching configurations spread evenly.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Shard {
+    /// I, from 0 to N − 1.
+    pub index: usize,
+    /// N ≥ 1.
+    pub count: usize,
+}
+
+impl Shard {
+    /// The shard `index` of `count`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] (`--shard`) unless 0 ≤ index < count.
+    pub fn new(index: usize, count: usize) -> Result<Self> {
+        if count == 0 || index >= count {
+            return Err(Error::invalid(
+                "--shard",
+                format!("{index}/{count}"),
+                "I/N with N ≥ 1 and I from 0 to N − 1 (e.g. 0/3, 1/3, 2/3)",
+            ));
+        }
+        Ok(Self { index, count })
+    }
+
+    /// The trials of each configuration of `tasks` (with `trials` each) that this shard runs.
+    #[must_use]
+    pub fn assign(self, tasks: &[GridTask], trials: usize) -> Vec<(Cell, Vec<usize>)> {
+        let mut pair = 0;
+        let mut out = Vec::new();
+        for task in tasks {
+            for cell in task.cells() {
+                let mine: Vec<usize> = (0..trials)
+                    .filter(|_| {
+                        let is_mine = pair % self.count == self.index;
+                        pair += 1;
+                        is_mine
+                    })
+                    .collect();
+                out.push((cell, mine));
+            }
+        }
+        out
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+impl std::str::FromStr for Shard {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        let bad = || {
+            Error::invalid(
+                "--shard",
+                s,
+                "I/N with N ≥ 1 and I from 0 to N − 1 (e.g. 0/3, 1/3, 2/3)",
+            )
+        };
+        let (i, n) = s.split_once('/').ok_or_else(bad)?;
+        let parse = |x: &str| x.trim().parse::<usize>().map_err(|_| bad());
+        Self::new(parse(i)?, parse(n)?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_cover_every_pair_once_and_evenly() {
+        let tasks = [GridTask::Gaussian, GridTask::Reach];
+        let trials = 4;
+        let n = 3;
+        let mut seen = std::collections::BTreeMap::new();
+        let mut sizes = Vec::new();
+        for i in 0..n {
+            let mut size = 0;
+            for (cell, mine) in Shard::new(i, n).unwrap().assign(&tasks, trials) {
+                for t in mine {
+                    *seen.entry((cell.dir(), t)).or_insert(0) += 1;
+                    size += 1;
+                }
+            }
+            sizes.push(size);
+        }
+        assert_eq!(seen.len(), 18 * trials);
+        assert!(seen.values().all(|&c| c == 1));
+        assert_eq!(sizes, vec![24, 24, 24]);
+    }
+
+    #[test]
+    fn a_shard_is_i_of_n_counted_from_zero() {
+        assert_eq!("2/3".parse::<Shard>().unwrap(), Shard::new(2, 3).unwrap());
+        for bad in ["3/3", "1/0", "1", "a/3", "-1/3", ""] {
+            let e = bad.parse::<Shard>().unwrap_err().to_string();
+            assert!(e.contains("--shard"), "{bad}: {e}");
+        }
+    }
 }

@@ -10,6 +10,7 @@ pub mod claims;
 pub mod compare;
 pub mod figures;
 pub mod grid;
+pub mod merge;
 pub mod plot;
 pub mod report;
 pub mod reproduce;

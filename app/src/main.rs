@@ -113,6 +113,13 @@ struct ReproduceArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Run only shard I of N (I from 0): its share of the (configuration, trial) pairs, for one
+    /// task of a cluster array job; merge the shards with `reproduce report --from DIR...`.
+    #[arg(long, value_name = "I/N")]
+    shard: Option<versatile_app::grid::Shard>,
+    /// With `report`: merge these shard directories into --out, then build the report there.
+    #[arg(long, value_name = "DIR", num_args = 1..)]
+    from: Vec<PathBuf>,
     /// Iterations per trial instead of the thesis's (tests, quick looks).
     #[arg(long, hide = true)]
     iterations: Option<usize>,
@@ -435,9 +442,29 @@ fn reach(args: &ReachArgs) -> Result<()> {
 }
 
 fn reproduce(args: &ReproduceArgs) -> Result<()> {
+    let command = std::env::args()
+        .skip(1)
+        .fold("versatile".to_string(), |a, b| a + " " + &b);
+    if args.grid != Grid::Report && !args.from.is_empty() {
+        return Err(Error::invalid(
+            "--from",
+            args.from[0].display(),
+            "only `reproduce report` merges shard directories",
+        ));
+    }
     if args.grid == Grid::Report {
-        let (summaries, figures) =
-            versatile_app::reproduce::rebuild(&args.out, args.publish.as_deref())?;
+        if args.shard.is_some() {
+            return Err(Error::invalid(
+                "--shard",
+                "report",
+                "a report is built from every shard: use --from DIR... instead",
+            ));
+        }
+        let (summaries, figures) = if args.from.is_empty() {
+            versatile_app::reproduce::rebuild(&args.out, args.publish.as_deref())?
+        } else {
+            versatile_app::merge::merge(&args.from, &args.out, args.publish.as_deref(), &command)?
+        };
         eprintln!(
             "{} configurations, {} figures; wrote {}",
             summaries.len(),
@@ -462,10 +489,9 @@ fn reproduce(args: &ReproduceArgs) -> Result<()> {
         urdf: args.urdf.clone(),
         resume: args.resume,
         progress: !args.quiet,
-        command: std::env::args()
-            .skip(1)
-            .fold("versatile".to_string(), |a, b| a + " " + &b),
+        command,
         publish: args.publish.clone(),
+        shard: args.shard,
     };
     let report = versatile_app::reproduce::reproduce(&config)?;
     for g in &report.grids {
@@ -482,12 +508,20 @@ fn reproduce(args: &ReproduceArgs) -> Result<()> {
             eprintln!("FAILED {cell}: {error}");
         }
     }
-    eprintln!(
-        "{} configurations, {} figures; wrote {}",
-        report.summaries.len(),
-        report.figures.len(),
-        args.out.join("REPRODUCTION.md").display()
-    );
+    if let Some(shard) = args.shard {
+        eprintln!(
+            "shard {shard}: trial files in {}; merge every shard with `versatile reproduce \
+             report --from DIR... --out OUT`",
+            args.out.display()
+        );
+    } else {
+        eprintln!(
+            "{} configurations, {} figures; wrote {}",
+            report.summaries.len(),
+            report.figures.len(),
+            args.out.join("REPRODUCTION.md").display()
+        );
+    }
     if report.grids.iter().any(|g| !g.failed.is_empty()) {
         return Err(Error::invalid(
             "reproduce",

@@ -18,14 +18,14 @@ use rayon::prelude::*;
 use crate::{figures, report, results};
 use versatile::experiment::records::{to_json, write_atomic, MetricsRow};
 use versatile::experiment::{
-    check_output_dir, run_experiment, Observer, Output, RunConfig, Summary, TrialResult,
+    check_output_dir, run_experiment, run_trials, Observer, Output, RunConfig, Summary, TrialResult,
 };
 use versatile::learner::Algorithm;
 use versatile::robot::Backend;
 use versatile::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig, Task};
 use versatile::{Error, Result};
 
-pub use crate::grid::{Cell, GridRecord, GridTask, ALGOS, GAUSSIAN_OPTIONS, REACH_OPTIONS};
+pub use crate::grid::{Cell, GridRecord, GridTask, Shard, ALGOS, GAUSSIAN_OPTIONS, REACH_OPTIONS};
 
 /// What `reproduce` runs, and where.
 #[derive(Debug, Clone)]
@@ -54,6 +54,9 @@ pub struct ReproduceConfig {
     pub command: String,
     /// Also copy the figures to `DIR/docs/figures/` and write `DIR/REPRODUCTION.md`.
     pub publish: Option<PathBuf>,
+    /// Run only this shard's (configuration, trial) pairs ([`Shard::assign`]) and write only
+    /// their trial files and the grid records; `reproduce report --from` merges the shards.
+    pub shard: Option<Shard>,
 }
 
 impl Default for ReproduceConfig {
@@ -71,6 +74,7 @@ impl Default for ReproduceConfig {
             progress: true,
             command: String::new(),
             publish: None,
+            shard: None,
         }
     }
 }
@@ -183,17 +187,34 @@ fn check_cells(config: &ReproduceConfig) -> Result<()> {
     Ok(())
 }
 
+/// The configurations of `task` this call runs, each with the trials it runs: all of them, or
+/// the shard's share (configurations where the shard has none are left out).
+fn cells_to_run(task: GridTask, config: &ReproduceConfig) -> Vec<(Cell, Vec<usize>)> {
+    match config.shard {
+        None => task
+            .cells()
+            .into_iter()
+            .map(|c| (c, (0..config.trials).collect()))
+            .collect(),
+        Some(shard) => shard
+            .assign(&config.tasks, config.trials)
+            .into_iter()
+            .filter(|(cell, trials)| cell.task == task && !trials.is_empty())
+            .collect(),
+    }
+}
+
 fn run_cells<T: Task>(
     task: &T,
     task_json: &serde_json::Value,
-    cells: &[Cell],
+    cells: &[(Cell, Vec<usize>)],
     config: &ReproduceConfig,
     bar: &ProgressBar,
 ) -> (usize, Vec<(String, String)>) {
     let resumed = AtomicUsize::new(0);
     let outcomes: Vec<Result<()>> = cells
         .par_iter()
-        .map(|cell| {
+        .map(|(cell, trials)| {
             let run = config.run_config(cell)?;
             let dir = config.out.join(cell.dir());
             let observer = GridProgress {
@@ -207,15 +228,19 @@ fn run_cells<T: Task>(
                 progress: false,
                 log_warnings: true,
             };
-            let result = run_experiment(task, task_json, &run, &output, &observer)?;
-            resumed.fetch_add(result.resumed_trials, Ordering::Relaxed);
+            let loaded = if config.shard.is_some() {
+                run_trials(task, task_json, &run, trials, &output, &observer)?
+            } else {
+                run_experiment(task, task_json, &run, &output, &observer)?.resumed_trials
+            };
+            resumed.fetch_add(loaded, Ordering::Relaxed);
             Ok(())
         })
         .collect();
     let failed = cells
         .iter()
         .zip(outcomes)
-        .filter_map(|(cell, r)| {
+        .filter_map(|((cell, _), r)| {
             r.err()
                 .map(|e| (cell.dir().display().to_string(), e.to_string()))
         })
@@ -225,7 +250,7 @@ fn run_cells<T: Task>(
 
 fn run_grid(task: GridTask, config: &ReproduceConfig, bar: &ProgressBar) -> Result<GridRecord> {
     let start = Instant::now();
-    let cells = task.cells();
+    let cells = cells_to_run(task, config);
     let (resumed, failed) = match task {
         GridTask::Gaussian => {
             let t = GaussianTask::new(GaussianTaskConfig::default())?;
@@ -255,6 +280,8 @@ fn run_grid(task: GridTask, config: &ReproduceConfig, bar: &ProgressBar) -> Resu
         resumed_trials: resumed,
         peak_rss_kb: peak_rss_kb(),
         failed,
+        shard: config.shard,
+        merged_from: Vec::new(),
     })
 }
 
@@ -270,7 +297,10 @@ pub fn reproduce(config: &ReproduceConfig) -> Result<ReproduceReport> {
     let total: usize = config
         .tasks
         .iter()
-        .map(|t| t.cells().len() * config.trials * config.iterations.unwrap_or(t.iterations()))
+        .map(|&t| {
+            let trials: usize = cells_to_run(t, config).iter().map(|(_, t)| t.len()).sum();
+            trials * config.iterations.unwrap_or(t.iterations())
+        })
         .sum();
     let bar = if config.progress {
         let bar = ProgressBar::new(total as u64);
@@ -306,6 +336,15 @@ pub fn reproduce(config: &ReproduceConfig) -> Result<ReproduceReport> {
         grids.push(record);
     }
     bar.finish_and_clear();
+    if config.shard.is_some() {
+        // A shard holds part of every configuration: there is nothing to summarise until
+        // `reproduce report --from` has merged all of them.
+        return Ok(ReproduceReport {
+            grids,
+            summaries: Vec::new(),
+            figures: Vec::new(),
+        });
+    }
     let (summaries, figures) = rebuild(&config.out, config.publish.as_deref())?;
     Ok(ReproduceReport {
         grids,

@@ -4,6 +4,7 @@ mod config;
 mod guard;
 pub mod records;
 mod runner;
+mod shard;
 mod summary;
 mod trial_files;
 
@@ -13,3 +14,4 @@ pub use runner::{
     check_output_dir, run_experiment, run_trial, summarize, ExperimentResult, NoObserver, Observer,
     Output, RunWarning, Stat, Summary, TrialResult,
 };
+pub use shard::{run_trials, unfinished_trials};

@@ -9,14 +9,11 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::guard::check_results_dir;
-use super::records::{
-    remove_stale_temp_files, to_csv, to_json, write_atomic, MetricsRow, OptionRow,
-};
+use super::records::{to_csv, to_json, write_atomic, MetricsRow, OptionRow};
 pub use super::summary::{summarize, Stat, Summary};
 pub use super::trial_files::check_output_dir;
 use super::trial_files::{
-    load_trial, run_record, save_trial, trial_path, warnings_csv, TrialShape,
+    load_trial, prepare_results_dir, save_trial, trial_path, warnings_csv, TrialShape,
 };
 use super::RunConfig;
 use crate::learner::{Batch, Learner, Update, UpdateReport};
@@ -404,19 +401,7 @@ pub fn run_experiment<T: Task>(
 ) -> Result<ExperimentResult> {
     config.validate()?;
     if let Some(dir) = &output.dir {
-        if dir.exists() && !dir.is_dir() {
-            return Err(Error::invalid(
-                "output directory",
-                dir.display(),
-                "is a file, not a directory",
-            ));
-        }
-        let record = run_record(task.name(), task_config, config)?;
-        check_results_dir(dir, &record)?;
-        std::fs::create_dir_all(dir.join("trials")).map_err(|e| Error::io(dir, e))?;
-        // What an interrupted run left half-written; the files it stood for are rewritten.
-        remove_stale_temp_files(dir)?;
-        write_atomic(&dir.join("run.json"), &to_json(&record, "run.json")?)?;
+        prepare_results_dir(dir, task.name(), task_config, config)?;
     }
     let bar = if output.progress {
         let bar = ProgressBar::new((config.trials * config.iterations) as u64);

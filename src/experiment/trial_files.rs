@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::guard::check_results_dir;
-use super::records::{to_csv, to_json, write_atomic, MetricsRow, OptionRow};
+use super::records::{
+    remove_stale_temp_files, to_csv, to_json, write_atomic, MetricsRow, OptionRow,
+};
 use super::{RunConfig, RunWarning, TrialResult};
 use crate::policy::MixedOptions;
 use crate::task::Metric;
@@ -51,6 +53,29 @@ pub fn check_output_dir(
     config: &RunConfig,
 ) -> Result<()> {
     check_results_dir(dir, &run_record(task, task_config, config)?)
+}
+
+/// Makes `dir` ready for a run of `config` on the task: refuses a file or a directory of other
+/// settings ([`check_output_dir`]), creates `dir/trials/`, removes what an interrupted run left
+/// half-written (the files it stood for are rewritten) and writes `run.json`.
+pub(super) fn prepare_results_dir(
+    dir: &Path,
+    task: &str,
+    task_config: &serde_json::Value,
+    config: &RunConfig,
+) -> Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(Error::invalid(
+            "output directory",
+            dir.display(),
+            "is a file, not a directory",
+        ));
+    }
+    let record = run_record(task, task_config, config)?;
+    check_results_dir(dir, &record)?;
+    std::fs::create_dir_all(dir.join("trials")).map_err(|e| Error::io(dir, e))?;
+    remove_stale_temp_files(dir)?;
+    write_atomic(&dir.join("run.json"), &to_json(&record, "run.json")?)
 }
 
 pub(super) fn trial_path(dir: &Path, trial: usize, suffix: &str) -> PathBuf {
