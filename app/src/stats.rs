@@ -1,7 +1,10 @@
 //! Two-sample tests for comparing result sets (the simulator backends, two learners): Welch's
 //! t-test and the Mann–Whitney U test, two-sided. Checked against scipy 1.x
 //! (`ttest_ind(equal_var=False)`, `mannwhitneyu(method="asymptotic", use_continuity=True)`).
+//! The statistics are computed here; the tail probabilities of the normal and Student's t
+//! distributions come from statrs.
 
+use statrs::distribution::{ContinuousCDF, Normal, StudentsT};
 use versatile::math::mean_std;
 
 /// A test's statistic and two-sided p-value.
@@ -109,108 +112,20 @@ pub fn holm_adjusted(p: &[f64]) -> Vec<f64> {
     out
 }
 
-/// P(Z > z) for a standard normal Z, by `erfc` (relative error below 1.2e-7).
+/// P(Z > z) for a standard normal Z.
 fn normal_upper_tail(z: f64) -> f64 {
-    0.5 * erfc(z / std::f64::consts::SQRT_2)
+    Normal::standard().sf(z)
 }
 
-/// Complementary error function (Numerical Recipes' Chebyshev fit, |relative error| < 1.2e-7).
-fn erfc(x: f64) -> f64 {
-    let z = x.abs();
-    let t = 1.0 / (1.0 + 0.5 * z);
-    let poly = -z * z - 1.265_512_23
-        + t * (1.000_023_68
-            + t * (0.374_091_96
-                + t * (0.096_784_18
-                    + t * (-0.186_288_06
-                        + t * (0.278_868_07
-                            + t * (-1.135_203_98
-                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
-    let r = t * poly.exp();
-    if x >= 0.0 {
-        r
-    } else {
-        2.0 - r
-    }
-}
-
-/// Two-sided p-value of Student's t with `df` degrees of freedom: I_{df/(df+t²)}(df/2, 1/2).
+/// Two-sided p-value of Student's t with `df` degrees of freedom.
 fn student_t_two_sided_p(t: f64, df: f64) -> f64 {
-    if !t.is_finite() {
-        return if t.is_nan() { f64::NAN } else { 0.0 };
+    if t.is_nan() || df.is_nan() {
+        return f64::NAN;
     }
-    regularized_incomplete_beta(df / 2.0, 0.5, df / (df + t * t))
-}
-
-fn ln_gamma(x: f64) -> f64 {
-    // Lanczos approximation (g = 7, n = 9), accurate to ~1e-15 for x > 0.
-    const C: [f64; 9] = [
-        0.999_999_999_999_809_9,
-        676.520_368_121_885_1,
-        -1_259.139_216_722_402_8,
-        771.323_428_777_653_1,
-        -176.615_029_162_140_6,
-        12.507_343_278_686_905,
-        -0.138_571_095_265_720_12,
-        9.984_369_578_019_572e-6,
-        1.505_632_735_149_311_6e-7,
-    ];
-    if x < 0.5 {
-        let pi = std::f64::consts::PI;
-        return (pi / (pi * x).sin()).ln() - ln_gamma(1.0 - x);
+    match StudentsT::new(0.0, 1.0, df) {
+        Ok(dist) => (2.0 * dist.sf(t.abs())).min(1.0),
+        Err(_) => f64::NAN,
     }
-    let x = x - 1.0;
-    let mut a = C[0];
-    let t = x + 7.5;
-    for (i, c) in C.iter().enumerate().skip(1) {
-        a += c / (x + i as f64);
-    }
-    0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
-}
-
-/// I_x(a, b) by the continued fraction (Lentz), with the symmetry for x > (a+1)/(a+b+2).
-fn regularized_incomplete_beta(a: f64, b: f64, x: f64) -> f64 {
-    if x <= 0.0 {
-        return 0.0;
-    }
-    if x >= 1.0 {
-        return 1.0;
-    }
-    let front =
-        (ln_gamma(a + b) - ln_gamma(a) - ln_gamma(b) + a * x.ln() + b * (1.0 - x).ln()).exp();
-    if x > (a + 1.0) / (a + b + 2.0) {
-        return 1.0 - regularized_incomplete_beta(b, a, 1.0 - x);
-    }
-    const TINY: f64 = 1e-300;
-    let (mut c, mut d) = (1.0, 1.0 - (a + b) * x / (a + 1.0));
-    if d.abs() < TINY {
-        d = TINY;
-    }
-    d = 1.0 / d;
-    let mut h = d;
-    for m in 1..300 {
-        let m = m as f64;
-        let even = m * (b - m) * x / ((a + 2.0 * m - 1.0) * (a + 2.0 * m));
-        for numerator in [
-            even,
-            -(a + m) * (a + b + m) * x / ((a + 2.0 * m) * (a + 2.0 * m + 1.0)),
-        ] {
-            d = 1.0 + numerator * d;
-            if d.abs() < TINY {
-                d = TINY;
-            }
-            c = 1.0 + numerator / c;
-            if c.abs() < TINY {
-                c = TINY;
-            }
-            d = 1.0 / d;
-            h *= d * c;
-        }
-        if (d * c - 1.0).abs() < 1e-15 {
-            break;
-        }
-    }
-    front * h / a
 }
 
 #[cfg(test)]
@@ -226,20 +141,20 @@ mod tests {
     fn welch_matches_scipy() {
         let r = welch_t_test(&A, &B);
         assert!((r.statistic - -1.529_386_420_735_912).abs() < 1e-12);
-        assert!((r.p - 0.174_390_870_584_498_06).abs() < 1e-9, "{}", r.p);
+        assert!((r.p - 0.174_390_870_584_498_06).abs() < 1e-12, "{}", r.p);
         let r = welch_t_test(&TIED_A, &TIED_B);
         assert!((r.statistic - -3.438_258_515_821_872).abs() < 1e-12);
-        assert!((r.p - 0.004_426_394_509_831_376).abs() < 1e-9, "{}", r.p);
+        assert!((r.p - 0.004_426_394_509_831_376).abs() < 1e-12, "{}", r.p);
     }
 
     #[test]
     fn mann_whitney_matches_scipy() {
         let r = mann_whitney_u(&A, &B);
         assert_eq!(r.statistic, 6.0);
-        assert!((r.p - 0.120_690_800_527_445_56).abs() < 1e-6, "{}", r.p);
+        assert!((r.p - 0.120_690_800_527_445_56).abs() < 1e-10, "{}", r.p);
         let r = mann_whitney_u(&TIED_A, &TIED_B);
         assert_eq!(r.statistic, 6.0);
-        assert!((r.p - 0.010_760_448_578_596_22).abs() < 1e-6, "{}", r.p);
+        assert!((r.p - 0.010_760_448_578_596_22).abs() < 1e-10, "{}", r.p);
     }
 
     #[test]
