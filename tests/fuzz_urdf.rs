@@ -19,7 +19,8 @@ mod watchdog;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestRng, TestRunner};
 use versatile::robot::{
-    describe, fk_json, AnalyticArm, ArmSimulator, Backend, JointReference, PlanarChain, SimConfig,
+    describe, fk_json, AnalyticArm, ArmPhysics, ArmSimulator, Backend, JointReference, PlanarChain,
+    SimConfig,
 };
 
 /// Inputs per property in the default suite (about a second in the test profile).

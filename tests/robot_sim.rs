@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use versatile::robot::{
-    make_simulator, simulate_csv, write_simulation_csv, AnalyticArm, ArmSimulator, Backend,
-    JointLimits, JointReference, PlanarChain, RapierArm, SimConfig, TrackingGains,
+    make_simulator, simulate_csv, write_simulation_csv, AnalyticArm, ArmPhysics, ArmSimulator,
+    Backend, JointLimits, JointReference, PlanarChain, RapierArm, SimConfig, TrackingGains,
     MAX_SIMULATION_STEPS,
 };
 use versatile::Error;

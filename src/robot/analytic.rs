@@ -11,10 +11,10 @@
 //! soft velocity constraint solved with the motors instead, so the backends differ at a limit.
 //! After construction, steps do not allocate.
 
-use super::controller::{feedforward, pd_torque, JointReference, TrackingGains};
+use super::controller::{pd_torque, JointReference, Tracker, TrackingGains};
 use super::dynamics::ChainDynamics;
 use super::model::PlanarChain;
-use super::simulator::{ArmSimulator, Backend, SimConfig};
+use super::simulator::{ArmPhysics, ArmSimulator, SimConfig};
 use crate::{Error, Result};
 
 /// The most a joint may turn in one step (rad), whatever its URDF velocity limit: the analytic
@@ -29,10 +29,9 @@ pub const MAX_TURN_PER_STEP: f64 = 1.0;
 #[derive(Debug, Clone)]
 pub struct AnalyticArm {
     chain: PlanarChain,
-    dynamics: ChainDynamics,
-    config: SimConfig,
-    gravity: [f64; 2],
-    effort: Vec<f64>,
+    /// The shared tracking law; its implicit solve is this backend's step (see the module doc).
+    tracker: Tracker,
+    dt: f64,
     lower: Vec<f64>,
     /// |q̇| bound per joint: the URDF velocity limit or [`MAX_TURN_PER_STEP`] / dt, whichever is
     /// smaller, a numerical safeguard (see `integrate`).
@@ -41,12 +40,6 @@ pub struct AnalyticArm {
     q: Vec<f64>,
     qd: Vec<f64>,
     tau: Vec<f64>,
-    ff: Vec<f64>,
-    pd_max: Vec<f64>,
-    bias: Vec<f64>,
-    system: Vec<f64>,
-    acc: Vec<f64>,
-    clamp: Vec<Option<f64>>,
     time: f64,
 }
 
@@ -67,10 +60,8 @@ impl AnalyticArm {
         };
         Ok(Self {
             chain: chain.clone(),
-            dynamics: ChainDynamics::new(chain),
-            config: *config,
-            gravity: chain.gravity_in_plane(config.gravity_world),
-            effort: pick(config.enforce_effort_limits, &|l| l.effort, f64::INFINITY),
+            tracker: Tracker::new(chain, config)?,
+            dt: config.dt,
             lower: pick(
                 config.enforce_position_limits,
                 &|l| l.lower,
@@ -85,12 +76,6 @@ impl AnalyticArm {
             q: vec![0.0; n],
             qd: vec![0.0; n],
             tau: vec![0.0; n],
-            ff: vec![0.0; n],
-            pd_max: vec![0.0; n],
-            bias: vec![0.0; n],
-            system: vec![0.0; n * n],
-            acc: vec![0.0; n],
-            clamp: vec![None; n],
             time: 0.0,
         })
     }
@@ -107,65 +92,14 @@ impl AnalyticArm {
         }
     }
 
-    /// Solves one step for the torques `self.ff` plus, on joints where `pd` is given, the implicit
-    /// PD towards `(q_r, q̇_r)`; writes the accelerations into `self.acc`.
+    /// Solves the step from the current state (see [`Tracker`]); accelerations in `tracker.acc`.
     fn solve(&mut self, pd: Option<(&[f64], &[f64])>) -> Result<()> {
-        let n = self.q.len();
-        let dt = self.config.dt;
-        let TrackingGains { kp, kd, .. } = self.config.gains;
-        self.dynamics
-            .bias_raw(&self.q, &self.qd, self.gravity, &mut self.bias);
-        // Same q as the bias pass: reuse its kinematics.
-        self.dynamics.mass_matrix_from_kinematics();
-        self.clamp.iter_mut().for_each(|c| *c = None);
-        // Each pass clamps at least one more joint or stops, so n + 1 passes suffice.
-        for _ in 0..=n {
-            self.system.copy_from_slice(self.dynamics.matrix());
-            let damping = self.dynamics.damping();
-            for i in 0..n {
-                self.system[i * n + i] += dt * damping[i];
-                self.acc[i] = self.ff[i] - self.bias[i] - damping[i] * self.qd[i];
-                match (pd, self.clamp[i]) {
-                    (Some((q_r, qd_r)), None) => {
-                        self.system[i * n + i] += dt * kd + dt * dt * kp;
-                        self.acc[i] += kp * (q_r[i] + dt * qd_r[i] - self.q[i] - dt * self.qd[i])
-                            + kd * (qd_r[i] - self.qd[i]);
-                    }
-                    (Some(_), Some(bound)) => self.acc[i] += bound,
-                    (None, _) => {}
-                }
-            }
-            if !ChainDynamics::solve_spd(n, &mut self.system, &mut self.acc) {
-                return Err(Error::Simulation {
-                    reason: "mass matrix not positive definite".into(),
-                });
-            }
-            let Some((q_r, qd_r)) = pd else {
-                return Ok(());
-            };
-            let mut changed = false;
-            for i in 0..n {
-                if self.clamp[i].is_some() {
-                    continue;
-                }
-                let qd_new = self.qd[i] + dt * self.acc[i];
-                let q_new = self.q[i] + dt * qd_new;
-                let tau = pd_torque(&self.config.gains, dt, q_r[i], qd_r[i], q_new, qd_new);
-                if tau.abs() > self.pd_max[i] {
-                    self.clamp[i] = Some(self.pd_max[i].copysign(tau));
-                    changed = true;
-                }
-            }
-            if !changed {
-                break;
-            }
-        }
-        Ok(())
+        self.tracker.solve(&self.q, &self.qd, pd)
     }
 
-    /// Integrates the accelerations in `self.acc` and applies the position limits.
+    /// Integrates the accelerations in `tracker.acc` and applies the position limits.
     fn integrate(&mut self) -> Result<()> {
-        let dt = self.config.dt;
+        let dt = self.dt;
         let n = self.q.len();
         for i in 0..n {
             // Semi-implicit Euler treats the velocity-product (Coriolis) terms explicitly, which
@@ -173,7 +107,8 @@ impl AnalyticArm {
             // limit, at most MAX_TURN_PER_STEP / dt) keeps absurd actions (DMP weights of ~1e4)
             // finite. Ordinary motions never reach it (at most ~0.5 rad per step measured on the
             // reaching task's first iterations).
-            self.qd[i] = (self.qd[i] + dt * self.acc[i]).clamp(-self.speed[i], self.speed[i]);
+            self.qd[i] =
+                (self.qd[i] + dt * self.tracker.acc[i]).clamp(-self.speed[i], self.speed[i]);
             self.q[i] += dt * self.qd[i];
         }
         for i in 0..n {
@@ -185,15 +120,15 @@ impl AnalyticArm {
             if (below && self.qd[i] < 0.0) || (above && self.qd[i] > 0.0) {
                 // Inelastic stop: the joint-space impulse e_i λ that zeroes q̇_i, applied
                 // through M⁻¹ so that the other joints react as a rigid contact makes them.
-                self.dynamics.mass_matrix_raw(&self.q);
-                self.system.copy_from_slice(self.dynamics.matrix());
-                self.acc.iter_mut().for_each(|a| *a = 0.0);
-                self.acc[i] = 1.0;
-                if ChainDynamics::solve_spd(n, &mut self.system, &mut self.acc) && self.acc[i] > 0.0
-                {
-                    let lambda = -self.qd[i] / self.acc[i];
+                let t = &mut self.tracker;
+                t.dynamics.mass_matrix_raw(&self.q);
+                t.system.copy_from_slice(t.dynamics.matrix());
+                t.acc.iter_mut().for_each(|a| *a = 0.0);
+                t.acc[i] = 1.0;
+                if ChainDynamics::solve_spd(n, &mut t.system, &mut t.acc) && t.acc[i] > 0.0 {
+                    let lambda = -self.qd[i] / t.acc[i];
                     for k in 0..n {
-                        self.qd[k] += lambda * self.acc[k];
+                        self.qd[k] += lambda * t.acc[k];
                     }
                 }
                 self.qd[i] = 0.0;
@@ -204,9 +139,9 @@ impl AnalyticArm {
     }
 }
 
-impl ArmSimulator for AnalyticArm {
-    fn backend(&self) -> Backend {
-        Backend::Analytic
+impl ArmPhysics for AnalyticArm {
+    fn name(&self) -> &str {
+        "analytic"
     }
 
     fn chain(&self) -> &PlanarChain {
@@ -214,17 +149,7 @@ impl ArmSimulator for AnalyticArm {
     }
 
     fn dt(&self) -> f64 {
-        self.config.dt
-    }
-
-    fn gains(&self) -> TrackingGains {
-        self.config.gains
-    }
-
-    fn set_gains(&mut self, gains: TrackingGains) -> Result<()> {
-        gains.validate()?;
-        self.config.gains = gains;
-        Ok(())
+        self.dt
     }
 
     fn reset(&mut self, q0: &[f64], qd0: &[f64]) -> Result<()> {
@@ -237,47 +162,19 @@ impl ArmSimulator for AnalyticArm {
         Ok(())
     }
 
-    fn step_tracking(&mut self, reference: &JointReference<'_>) -> Result<()> {
-        reference.check(self.q.len())?;
-        feedforward(
-            &mut self.dynamics,
-            &self.config.gains,
-            reference,
-            self.gravity,
-            &self.effort,
-            &mut self.ff,
-            &mut self.pd_max,
-        );
-        self.solve(Some((reference.q, reference.qd)))?;
-        self.integrate()?;
-        for i in 0..self.q.len() {
-            let pd = self.clamp[i].unwrap_or_else(|| {
-                pd_torque(
-                    &self.config.gains,
-                    self.config.dt,
-                    reference.q[i],
-                    reference.qd[i],
-                    self.q[i],
-                    self.qd[i],
-                )
-            });
-            self.tau[i] = self.ff[i] + pd;
-        }
-        Ok(())
-    }
-
     fn step_torque(&mut self, tau: &[f64]) -> Result<()> {
         self.check("tau", tau)?;
-        for ((f, &t), &e) in self.ff.iter_mut().zip(tau).zip(&self.effort) {
-            *f = t.clamp(-e, e);
+        let t = &mut self.tracker;
+        for ((f, &x), &e) in t.ff.iter_mut().zip(tau).zip(&t.effort) {
+            *f = x.clamp(-e, e);
         }
         self.solve(None)?;
-        self.tau.copy_from_slice(&self.ff);
+        self.tau.copy_from_slice(&self.tracker.ff);
         self.integrate()
     }
 
     fn step_passive(&mut self) -> Result<()> {
-        self.ff.iter_mut().for_each(|f| *f = 0.0);
+        self.tracker.ff.iter_mut().for_each(|f| *f = 0.0);
         self.solve(None)?;
         self.tau.iter_mut().for_each(|t| *t = 0.0);
         self.integrate()
@@ -291,11 +188,47 @@ impl ArmSimulator for AnalyticArm {
         &self.qd
     }
 
-    fn applied_torque(&self) -> &[f64] {
-        &self.tau
-    }
-
     fn time(&self) -> f64 {
         self.time
+    }
+}
+
+/// Tracking is [`Tracker`]'s law with the solved accelerations integrated directly: the shared
+/// [`Tracker::step`] would hand the torques to [`ArmPhysics::step_torque`], which solves the
+/// dynamics a second time (one more factorisation per step, and results that differ in the last
+/// bits from the published runs).
+impl ArmSimulator for AnalyticArm {
+    fn gains(&self) -> TrackingGains {
+        self.tracker.gains()
+    }
+
+    fn set_gains(&mut self, gains: TrackingGains) -> Result<()> {
+        self.tracker.set_gains(gains)
+    }
+
+    fn step_tracking(&mut self, reference: &JointReference<'_>) -> Result<()> {
+        reference.check(self.q.len())?;
+        self.tracker.feedforward(reference);
+        self.solve(Some((reference.q, reference.qd)))?;
+        self.integrate()?;
+        let gains = self.tracker.gains();
+        for i in 0..self.q.len() {
+            let pd = self.tracker.clamp[i].unwrap_or_else(|| {
+                pd_torque(
+                    &gains,
+                    self.dt,
+                    reference.q[i],
+                    reference.qd[i],
+                    self.q[i],
+                    self.qd[i],
+                )
+            });
+            self.tau[i] = self.tracker.ff[i] + pd;
+        }
+        Ok(())
+    }
+
+    fn applied_torque(&self) -> &[f64] {
+        &self.tau
     }
 }

@@ -4,8 +4,11 @@
 //!   every other part reads; forward kinematics are methods on it.
 //! - [`ChainDynamics`] is recursive Newton–Euler inverse dynamics, the mass matrix and a forward
 //!   integrator in f64.
-//! - [`ArmSimulator`] is the interface of the two backends: [`RapierArm`] (rapier2d multibody,
-//!   the reference) and [`AnalyticArm`] (the fast analytic integrator).
+//! - [`ArmPhysics`] is what a simulator must provide (reset, step with torques, state);
+//!   [`ArmSimulator`] adds PD + feedforward tracking, written once in [`Tracker`] and put on any
+//!   physics by [`TrackedArm`]. The built-in backends are [`RapierArm`] (rapier2d multibody, the
+//!   reference) and [`AnalyticArm`] (the fast analytic integrator); [`SimulatorFactory`] plugs
+//!   any simulator into the reaching task.
 //! - [`report`] renders a chain for people (check_urdf style), FK as JSON and passive
 //!   simulations as CSV.
 
@@ -28,8 +31,11 @@ pub mod simulator;
 mod trig;
 
 pub use analytic::AnalyticArm;
-pub use controller::{JointReference, TrackingGains};
+pub use controller::{JointReference, Tracker, TrackingGains};
 pub use dynamics::ChainDynamics;
 pub use report::{describe, fk_json, simulate_csv, write_simulation_csv, MAX_SIMULATION_STEPS};
 pub use sim::RapierArm;
-pub use simulator::{make_simulator, ArmSimulator, Backend, SimConfig, MAX_SUBSTEPS};
+pub use simulator::{
+    make_simulator, ArmPhysics, ArmSimulator, Backend, BuildSimulator, SimConfig, SimulatorFactory,
+    TrackedArm, MAX_SUBSTEPS,
+};

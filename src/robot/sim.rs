@@ -24,10 +24,9 @@ use rapier2d::prelude::{
     RigidBodySet, SoftBodySet, Vector,
 };
 
-use super::controller::{feedforward, pd_torque, JointReference, TrackingGains};
-use super::dynamics::ChainDynamics;
+use super::controller::{pd_torque, JointReference, Tracker, TrackingGains};
 use super::model::{PlanarChain, PlanarPose};
-use super::simulator::{ArmSimulator, Backend, SimConfig};
+use super::simulator::{ArmPhysics, ArmSimulator, SimConfig};
 use crate::{Error, Result};
 
 /// Everything rapier mutates during a step: cloned as a whole to reset an episode.
@@ -47,8 +46,9 @@ struct World {
 /// The rapier2d multibody simulator.
 pub struct RapierArm {
     chain: PlanarChain,
-    dynamics: ChainDynamics,
-    config: SimConfig,
+    /// The shared law's feedforward and effort split; the PD runs in rapier's motors.
+    tracker: Tracker,
+    dt: f64,
     gravity: [f64; 2],
     pipeline: PhysicsPipeline,
     params: IntegrationParameters,
@@ -57,12 +57,9 @@ pub struct RapierArm {
     links: Vec<RigidBodyHandle>,
     joints: Vec<MultibodyJointHandle>,
     sign: Vec<f64>,
-    effort: Vec<f64>,
     q: Vec<f64>,
     qd: Vec<f64>,
     tau: Vec<f64>,
-    ff: Vec<f64>,
-    pd_max: Vec<f64>,
     /// Displacement buffer in rapier's assembly order.
     disp: Vec<f32>,
     time: f64,
@@ -166,8 +163,8 @@ impl RapierArm {
         params.num_solver_iterations = config.substeps;
         let mut arm = Self {
             chain: chain.clone(),
-            dynamics: ChainDynamics::new(chain),
-            config: *config,
+            tracker: Tracker::new(chain, config)?,
+            dt: config.dt,
             gravity: chain.gravity_in_plane(config.gravity_world),
             pipeline: PhysicsPipeline::new(),
             params,
@@ -176,22 +173,9 @@ impl RapierArm {
             links,
             joints,
             sign: chain.joints().iter().map(|j| j.axis_sign).collect(),
-            effort: chain
-                .joints()
-                .iter()
-                .map(|j| {
-                    if config.enforce_effort_limits {
-                        j.limits.effort
-                    } else {
-                        f64::INFINITY
-                    }
-                })
-                .collect(),
             q: vec![0.0; n],
             qd: vec![0.0; n],
             tau: vec![0.0; n],
-            ff: vec![0.0; n],
-            pd_max: vec![0.0; n],
             disp: Vec::new(),
             time: 0.0,
             profile: false,
@@ -248,17 +232,17 @@ impl RapierArm {
         Ok(out)
     }
 
-    /// Sets motors and body torques for `tau_ff` (plane torques on child and parent bodies) and
-    /// PD towards `target` with bounds `self.pd_max`, or no motor at all.
+    /// Sets motors and body torques for `tracker.ff` (plane torques on child and parent bodies)
+    /// and PD towards `target` with bounds `tracker.pd_max`, or no motor at all.
     fn actuate(&mut self, target: Option<(&[f64], &[f64])>) -> Result<()> {
-        let gains = self.config.gains;
+        let gains = self.tracker.gains();
         for &h in &self.links {
             if let Some(rb) = self.world.bodies.get_mut(h) {
                 rb.reset_torques(false);
             }
         }
         for i in 0..self.links.len() {
-            let torque = (self.sign[i] * self.ff[i]) as f32;
+            let torque = (self.sign[i] * self.tracker.ff[i]) as f32;
             if let Some(rb) = self.world.bodies.get_mut(self.links[i]) {
                 rb.add_torque(torque, false);
             }
@@ -283,7 +267,7 @@ impl RapierArm {
                         gains.kp as f32,
                         gains.kd as f32,
                     );
-                    data.set_motor_max_force(JointAxis::AngX, finite_f32(self.pd_max[i]));
+                    data.set_motor_max_force(JointAxis::AngX, finite_f32(self.tracker.pd_max[i]));
                 }
                 None => {
                     data.set_motor(JointAxis::AngX, 0.0, 0.0, 0.0, 0.0);
@@ -317,7 +301,7 @@ impl RapierArm {
         if let Some(start) = start {
             self.pipeline_time += start.elapsed();
         }
-        self.time += self.config.dt;
+        self.time += self.dt;
         self.read_state()
     }
 
@@ -332,9 +316,9 @@ impl RapierArm {
     }
 }
 
-impl ArmSimulator for RapierArm {
-    fn backend(&self) -> Backend {
-        Backend::Rapier
+impl ArmPhysics for RapierArm {
+    fn name(&self) -> &str {
+        "rapier"
     }
 
     fn chain(&self) -> &PlanarChain {
@@ -342,17 +326,7 @@ impl ArmSimulator for RapierArm {
     }
 
     fn dt(&self) -> f64 {
-        self.config.dt
-    }
-
-    fn gains(&self) -> TrackingGains {
-        self.config.gains
-    }
-
-    fn set_gains(&mut self, gains: TrackingGains) -> Result<()> {
-        gains.validate()?;
-        self.config.gains = gains;
-        Ok(())
+        self.dt
     }
 
     fn reset(&mut self, q0: &[f64], qd0: &[f64]) -> Result<()> {
@@ -396,33 +370,6 @@ impl ArmSimulator for RapierArm {
         self.read_state()
     }
 
-    fn step_tracking(&mut self, reference: &JointReference<'_>) -> Result<()> {
-        reference.check(self.q.len())?;
-        feedforward(
-            &mut self.dynamics,
-            &self.config.gains,
-            reference,
-            self.gravity,
-            &self.effort,
-            &mut self.ff,
-            &mut self.pd_max,
-        );
-        self.actuate(Some((reference.q, reference.qd)))?;
-        self.advance()?;
-        for i in 0..self.q.len() {
-            let pd = pd_torque(
-                &self.config.gains,
-                self.config.dt,
-                reference.q[i],
-                reference.qd[i],
-                self.q[i],
-                self.qd[i],
-            );
-            self.tau[i] = self.ff[i] + pd.clamp(-self.pd_max[i], self.pd_max[i]);
-        }
-        Ok(())
-    }
-
     fn step_torque(&mut self, tau: &[f64]) -> Result<()> {
         if tau.len() != self.q.len() {
             return Err(Error::DimensionMismatch {
@@ -431,17 +378,18 @@ impl ArmSimulator for RapierArm {
                 got: tau.len(),
             });
         }
-        for ((f, &t), &e) in self.ff.iter_mut().zip(tau).zip(&self.effort) {
-            *f = t.clamp(-e, e);
+        let t = &mut self.tracker;
+        for ((f, &x), &e) in t.ff.iter_mut().zip(tau).zip(&t.effort) {
+            *f = x.clamp(-e, e);
         }
         self.actuate(None)?;
         self.advance()?;
-        self.tau.copy_from_slice(&self.ff);
+        self.tau.copy_from_slice(&self.tracker.ff);
         Ok(())
     }
 
     fn step_passive(&mut self) -> Result<()> {
-        self.ff.iter_mut().for_each(|f| *f = 0.0);
+        self.tracker.ff.iter_mut().for_each(|f| *f = 0.0);
         self.actuate(None)?;
         self.advance()?;
         self.tau.iter_mut().for_each(|t| *t = 0.0);
@@ -456,11 +404,48 @@ impl ArmSimulator for RapierArm {
         &self.qd
     }
 
-    fn applied_torque(&self) -> &[f64] {
-        &self.tau
-    }
-
     fn time(&self) -> f64 {
         self.time
+    }
+}
+
+/// Tracking overrides [`Tracker::step`] with rapier's native servo: the PD runs inside the
+/// force-based joint motors, which rapier's solver integrates implicitly together with the
+/// multibody (the law of [`super::controller`] on the end-of-step state, without a model
+/// prediction), and only the feedforward is applied as body torques. Driving this backend through
+/// [`Tracker::step`] instead would turn the PD into a constant torque predicted by the f64 model
+/// and change every published Rapier trajectory.
+impl ArmSimulator for RapierArm {
+    fn gains(&self) -> TrackingGains {
+        self.tracker.gains()
+    }
+
+    fn set_gains(&mut self, gains: TrackingGains) -> Result<()> {
+        self.tracker.set_gains(gains)
+    }
+
+    fn step_tracking(&mut self, reference: &JointReference<'_>) -> Result<()> {
+        reference.check(self.q.len())?;
+        self.tracker.feedforward(reference);
+        self.actuate(Some((reference.q, reference.qd)))?;
+        self.advance()?;
+        let gains = self.tracker.gains();
+        for i in 0..self.q.len() {
+            let pd = pd_torque(
+                &gains,
+                self.dt,
+                reference.q[i],
+                reference.qd[i],
+                self.q[i],
+                self.qd[i],
+            );
+            let bound = self.tracker.pd_max[i];
+            self.tau[i] = self.tracker.ff[i] + pd.clamp(-bound, bound);
+        }
+        Ok(())
+    }
+
+    fn applied_torque(&self) -> &[f64] {
+        &self.tau
     }
 }

@@ -1,9 +1,15 @@
-//! The interface both simulation backends implement, and how to pick one.
+//! The simulator interfaces and how to pick a built-in backend.
+//!
+//! [`ArmPhysics`] is the physics alone (reset, step with torques, state); [`ArmSimulator`] adds
+//! reference tracking. The tracking law is written once, in [`Tracker`]; [`TrackedArm`] puts it
+//! on any [`ArmPhysics`]. The built-in backends fuse the same law into their step instead (see
+//! [`super::RapierArm`] and [`super::AnalyticArm`] for why), [`make_simulator`] builds them, and
+//! [`SimulatorFactory`] tells the reaching task how to build one simulator per worker.
 
 use serde::{Deserialize, Serialize};
 
 use super::analytic::AnalyticArm;
-use super::controller::{JointReference, TrackingGains};
+use super::controller::{check_same_dt, JointReference, Tracker, TrackingGains};
 use super::model::PlanarChain;
 use super::sim::RapierArm;
 use crate::{Error, Result};
@@ -170,18 +176,64 @@ impl SimConfig {
     }
 }
 
-/// A simulated planar arm: state in URDF joint coordinates, one control step at a time.
-pub trait ArmSimulator: Send {
-    /// Which backend this is.
-    fn backend(&self) -> Backend;
-    /// The chain being simulated.
+/// The physics of a simulated planar arm, in URDF joint coordinates: the part a backend must
+/// write. Implement these seven methods for your own simulator and wrap it in [`TrackedArm`] to
+/// get PD + feedforward tracking ([`Tracker`]) and a simulator [`crate::task::ReachTask`] can
+/// drive; see `tests/user_simulator.rs` for one in about 30 lines.
+pub trait ArmPhysics: Send {
+    /// The chain being simulated (it fixes the DoFs, the joint order and the URDF model the
+    /// tracker's feedforward uses).
     fn chain(&self) -> &PlanarChain;
+    /// The step (s).
+    fn dt(&self) -> f64;
+    /// Starts an episode at `(q0, q̇0)`, time 0.
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] unless both have one entry per DoF.
+    fn reset(&mut self, q0: &[f64], qd0: &[f64]) -> Result<()>;
+    /// One step with joint torques `tau` (N·m) held over the step. [`Tracker`] keeps its torques
+    /// within the URDF effort limits; the built-in backends also clamp torques given here.
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] for a `tau` of the wrong size; [`Error::Simulation`] if the
+    /// dynamics cannot be solved or the state is no longer finite.
+    fn step_torque(&mut self, tau: &[f64]) -> Result<()>;
+    /// Joint positions (rad).
+    fn q(&self) -> &[f64];
+    /// Joint velocities (rad/s).
+    fn qd(&self) -> &[f64];
+    /// Simulated time since the last reset (s).
+    fn time(&self) -> f64;
+
+    /// A short name for messages and records (`rapier`, `analytic`); by default the type's name.
+    fn name(&self) -> &str {
+        std::any::type_name::<Self>()
+    }
     /// Number of degrees of freedom.
     fn dof(&self) -> usize {
         self.chain().dof()
     }
-    /// The step (s).
-    fn dt(&self) -> f64;
+    /// One step with zero torque: the arm swings under gravity and URDF damping. The default
+    /// allocates the zero torques; the built-in backends do not.
+    ///
+    /// # Errors
+    /// As [`ArmPhysics::step_torque`].
+    fn step_passive(&mut self) -> Result<()> {
+        let zeros = vec![0.0; self.dof()];
+        self.step_torque(&zeros)
+    }
+    /// Tip position in plane coordinates.
+    fn tip_position(&self) -> [f64; 2] {
+        self.chain()
+            .tip_position(self.q())
+            .unwrap_or([f64::NAN, f64::NAN])
+    }
+}
+
+/// A simulated arm that tracks joint references with PD + feedforward: what the reaching task
+/// drives. [`TrackedArm`] gives it to any [`ArmPhysics`] through the shared [`Tracker`]; a
+/// backend with a native servo implements it directly (as [`super::RapierArm`] does).
+pub trait ArmSimulator: ArmPhysics {
     /// The tracking gains in use.
     fn gains(&self) -> TrackingGains;
     /// Changes the tracking gains (takes effect at the next step).
@@ -189,40 +241,132 @@ pub trait ArmSimulator: Send {
     /// # Errors
     /// [`Error::InvalidParameter`] for negative or non-finite gains.
     fn set_gains(&mut self, gains: TrackingGains) -> Result<()>;
-    /// Starts an episode at `(q0, q̇0)`, time 0.
-    ///
-    /// # Errors
-    /// [`Error::DimensionMismatch`] unless both have one entry per DoF.
-    fn reset(&mut self, q0: &[f64], qd0: &[f64]) -> Result<()>;
     /// One step tracking `reference` (taken at the start of the step) with PD + feedforward.
     ///
     /// # Errors
     /// [`Error::DimensionMismatch`] for a reference of the wrong size; [`Error::Simulation`]
     /// if the dynamics cannot be solved.
     fn step_tracking(&mut self, reference: &JointReference<'_>) -> Result<()>;
-    /// One step with given joint torques held over the step (clamped to the effort limits).
-    ///
-    /// # Errors
-    /// As [`ArmSimulator::step_tracking`].
-    fn step_torque(&mut self, tau: &[f64]) -> Result<()>;
-    /// One step with zero torque: the arm swings under gravity and URDF damping.
-    ///
-    /// # Errors
-    /// [`Error::Simulation`] if the dynamics cannot be solved.
-    fn step_passive(&mut self) -> Result<()>;
-    /// Joint positions (rad).
-    fn q(&self) -> &[f64];
-    /// Joint velocities (rad/s).
-    fn qd(&self) -> &[f64];
-    /// Joint torques of the last step: feedforward plus the PD law on the new state (N·m).
+    /// Joint torques of the last step (N·m): for tracking, feedforward plus PD.
     fn applied_torque(&self) -> &[f64];
-    /// Simulated time since the last reset (s).
-    fn time(&self) -> f64;
-    /// Tip position in plane coordinates.
+}
+
+/// Any [`ArmPhysics`] with the shared PD + feedforward [`Tracker`]: a full [`ArmSimulator`].
+#[derive(Debug, Clone)]
+pub struct TrackedArm<P> {
+    physics: P,
+    tracker: Tracker,
+    /// The torques of the last step, whichever kind it was.
+    applied: Vec<f64>,
+}
+
+impl<P: ArmPhysics> TrackedArm<P> {
+    /// `physics` tracking with the gains, gravity and effort limits of `config` (whose
+    /// `backend` is ignored).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for a bad config or a `config.dt` that is not the simulator's.
+    pub fn new(physics: P, config: &SimConfig) -> Result<Self> {
+        let tracker = Tracker::new(physics.chain(), config)?;
+        check_same_dt(physics.dt(), tracker.dt())?;
+        let applied = vec![0.0; physics.dof()];
+        Ok(Self {
+            physics,
+            tracker,
+            applied,
+        })
+    }
+
+    /// The wrapped simulator.
+    #[must_use]
+    pub fn physics(&self) -> &P {
+        &self.physics
+    }
+
+    /// The wrapped simulator, mutably (for settings of your own; the tracker does not notice).
+    pub fn physics_mut(&mut self) -> &mut P {
+        &mut self.physics
+    }
+
+    /// The tracker.
+    #[must_use]
+    pub fn tracker(&self) -> &Tracker {
+        &self.tracker
+    }
+}
+
+impl<P: ArmPhysics> ArmPhysics for TrackedArm<P> {
+    fn chain(&self) -> &PlanarChain {
+        self.physics.chain()
+    }
+
+    fn dt(&self) -> f64 {
+        self.physics.dt()
+    }
+
+    fn reset(&mut self, q0: &[f64], qd0: &[f64]) -> Result<()> {
+        self.physics.reset(q0, qd0)?;
+        self.tracker.clear();
+        self.applied.iter_mut().for_each(|t| *t = 0.0);
+        Ok(())
+    }
+
+    fn step_torque(&mut self, tau: &[f64]) -> Result<()> {
+        self.physics.step_torque(tau)?;
+        if tau.len() == self.applied.len() {
+            self.applied.copy_from_slice(tau);
+        }
+        Ok(())
+    }
+
+    fn q(&self) -> &[f64] {
+        self.physics.q()
+    }
+
+    fn qd(&self) -> &[f64] {
+        self.physics.qd()
+    }
+
+    fn time(&self) -> f64 {
+        self.physics.time()
+    }
+
+    fn name(&self) -> &str {
+        self.physics.name()
+    }
+
+    fn dof(&self) -> usize {
+        self.physics.dof()
+    }
+
+    fn step_passive(&mut self) -> Result<()> {
+        self.physics.step_passive()?;
+        self.applied.iter_mut().for_each(|t| *t = 0.0);
+        Ok(())
+    }
+
     fn tip_position(&self) -> [f64; 2] {
-        self.chain()
-            .tip_position(self.q())
-            .unwrap_or([f64::NAN, f64::NAN])
+        self.physics.tip_position()
+    }
+}
+
+impl<P: ArmPhysics> ArmSimulator for TrackedArm<P> {
+    fn gains(&self) -> TrackingGains {
+        self.tracker.gains()
+    }
+
+    fn set_gains(&mut self, gains: TrackingGains) -> Result<()> {
+        self.tracker.set_gains(gains)
+    }
+
+    fn step_tracking(&mut self, reference: &JointReference<'_>) -> Result<()> {
+        self.tracker.step(&mut self.physics, reference)?;
+        self.applied.copy_from_slice(self.tracker.applied_torque());
+        Ok(())
+    }
+
+    fn applied_torque(&self) -> &[f64] {
+        &self.applied
     }
 }
 
@@ -248,4 +392,90 @@ pub fn make_simulator(chain: &PlanarChain, config: &SimConfig) -> Result<Box<dyn
         Backend::Rapier => Box::new(RapierArm::new(chain, config)?),
         Backend::Analytic => Box::new(AnalyticArm::new(chain, config)?),
     })
+}
+
+/// How to build a simulator for a chain and settings: the reaching task calls it once per
+/// worker thread (so the closure must be `Send + Sync`). [`SimulatorFactory::built_in`] is
+/// [`make_simulator`], which picks the backend from [`SimConfig::backend`]; plug a backend of your
+/// own in with [`SimulatorFactory::new`].
+#[derive(Clone)]
+pub struct SimulatorFactory {
+    /// `None` for the built-in backends (named by the config's `backend`).
+    name: Option<String>,
+    build: std::sync::Arc<BuildSimulator>,
+}
+
+/// The closure behind a [`SimulatorFactory`].
+pub type BuildSimulator =
+    dyn Fn(&PlanarChain, &SimConfig) -> Result<Box<dyn ArmSimulator>> + Send + Sync;
+
+impl SimulatorFactory {
+    /// A factory of user simulators called `name` (for messages and records).
+    pub fn new(
+        name: impl Into<String>,
+        build: impl Fn(&PlanarChain, &SimConfig) -> Result<Box<dyn ArmSimulator>>
+            + Send
+            + Sync
+            + 'static,
+    ) -> Self {
+        Self {
+            name: Some(name.into()),
+            build: std::sync::Arc::new(build),
+        }
+    }
+
+    /// The built-in backends: [`make_simulator`].
+    #[must_use]
+    pub fn built_in() -> Self {
+        Self {
+            name: None,
+            build: std::sync::Arc::new(make_simulator),
+        }
+    }
+
+    /// The simulator's name for `config`: the user's name, or the built-in backend's.
+    #[must_use]
+    pub fn name(&self, config: &SimConfig) -> String {
+        self.name
+            .clone()
+            .unwrap_or_else(|| config.backend.to_string())
+    }
+
+    /// Whether this is [`SimulatorFactory::built_in`].
+    #[must_use]
+    pub fn is_built_in(&self) -> bool {
+        self.name.is_none()
+    }
+
+    /// A simulator of `chain` for `config`, checked to simulate that chain's DoFs at `config.dt`.
+    ///
+    /// # Errors
+    /// Whatever the closure reports; [`Error::DimensionMismatch`] or [`Error::InvalidParameter`]
+    /// (`dt`) if the simulator it built does not match `chain` and `config`.
+    pub fn build(&self, chain: &PlanarChain, config: &SimConfig) -> Result<Box<dyn ArmSimulator>> {
+        let sim = (self.build)(chain, config)?;
+        if sim.dof() != chain.dof() {
+            return Err(Error::DimensionMismatch {
+                what: "simulator degrees of freedom",
+                expected: chain.dof(),
+                got: sim.dof(),
+            });
+        }
+        check_same_dt(sim.dt(), config.dt)?;
+        Ok(sim)
+    }
+}
+
+impl Default for SimulatorFactory {
+    fn default() -> Self {
+        Self::built_in()
+    }
+}
+
+impl std::fmt::Debug for SimulatorFactory {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SimulatorFactory")
+            .field("name", &self.name.as_deref().unwrap_or("built-in"))
+            .finish_non_exhaustive()
+    }
 }

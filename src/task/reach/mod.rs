@@ -2,7 +2,8 @@
 //! pointing right and must pass near one of several reaching points at given times.
 //!
 //! An action is the joint-major weight vector of a [`Dmp`]; the DMP's reference is tracked by a
-//! simulated arm ([`ArmSimulator`], rapier or analytic) and the reward is
+//! simulated arm ([`ArmSimulator`]: the built-in rapier or analytic backend, or any simulator a
+//! [`SimulatorFactory`] builds, see [`ReachTask::with_simulator`]) and the reward is
 //!
 //! R = −w_via · Σ_k min_{p∈P_k} ‖tip_k − p‖² − w_acc · Σ_t ‖q̈_ref,t‖² dt,
 //!
@@ -17,7 +18,7 @@ use serde::Serialize;
 use super::{Evaluation, Metric, RewardTerm, Task};
 use crate::dmp::{Dmp, Trajectory};
 use crate::policy::{LinearGaussian, MixedOptions};
-use crate::robot::{make_simulator, ArmSimulator, JointReference, PlanarChain};
+use crate::robot::{ArmSimulator, JointReference, PlanarChain, SimulatorFactory};
 use crate::{Error, Result};
 
 mod config;
@@ -60,6 +61,7 @@ pub struct ReachTask {
     goal: Vec<f64>,
     term_names: Vec<&'static str>,
     warnings: Vec<String>,
+    simulators: SimulatorFactory,
 }
 
 /// Per-thread state: the simulator, the DMP and a reusable reference buffer.
@@ -77,7 +79,7 @@ pub struct ReachWorker {
 impl std::fmt::Debug for ReachWorker {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ReachWorker")
-            .field("backend", &self.simulator.backend())
+            .field("simulator", &self.simulator.name())
             .field("dof", &self.simulator.dof())
             .finish_non_exhaustive()
     }
@@ -107,6 +109,17 @@ impl ReachTask {
     /// setting, [`Error::StartOutsideLimits`] naming the joint whose start angle can leave its
     /// limits, or a simulator that cannot be built for the arm.
     pub fn new(config: ReachTaskConfig) -> Result<Self> {
+        Self::with_simulator(config, SimulatorFactory::built_in())
+    }
+
+    /// As [`Self::new`], with the simulators built by `simulators` (one per worker thread, from
+    /// the loaded chain and `config.sim`) instead of the built-in backend `config.sim.backend`.
+    /// Records of a run should name the simulator: [`Self::simulator_name`].
+    ///
+    /// # Errors
+    /// As [`Self::new`]; whatever the factory reports for the arm, or a simulator whose DoFs or
+    /// step do not match the arm and `config.sim.dt`.
+    pub fn with_simulator(config: ReachTaskConfig, simulators: SimulatorFactory) -> Result<Self> {
         config.validate()?;
         let chain = PlanarChain::from_urdf_file(resolve_urdf(&config.urdf))?;
         let dof = chain.dof();
@@ -137,6 +150,7 @@ impl ReachTask {
             goal,
             term_names,
             warnings,
+            simulators,
         };
         // Build one worker now so that a simulator or DMP problem shows up here, not in a thread.
         task.worker()?;
@@ -153,6 +167,18 @@ impl ReachTask {
     #[must_use]
     pub fn chain(&self) -> &PlanarChain {
         &self.chain
+    }
+
+    /// The name of the simulator the workers run: `rapier`, `analytic` or the factory's name.
+    #[must_use]
+    pub fn simulator_name(&self) -> String {
+        self.simulators.name(&self.config.sim)
+    }
+
+    /// The factory that builds the workers' simulators.
+    #[must_use]
+    pub fn simulators(&self) -> &SimulatorFactory {
+        &self.simulators
     }
 
     /// The same arm and settings with other via points (no URDF reload).
@@ -180,6 +206,7 @@ impl ReachTask {
             goal: self.goal.clone(),
             term_names,
             warnings: self.warnings.clone(),
+            simulators: self.simulators.clone(),
         })
     }
 
@@ -468,7 +495,7 @@ impl Task for ReachTask {
 
     fn worker(&self) -> Result<ReachWorker> {
         Ok(ReachWorker {
-            simulator: make_simulator(&self.chain, &self.config.sim)?,
+            simulator: self.simulators.build(&self.chain, &self.config.sim)?,
             trajectory: Trajectory::new(),
             dmp: Dmp::new(self.chain.dof(), self.config.dmp)?,
             tips: Vec::with_capacity(self.config.via_points.len()),
