@@ -16,6 +16,7 @@ pub mod fk;
 pub mod model;
 pub mod report;
 pub mod urdf;
+mod urdf_chain;
 pub mod urdf_checks;
 
 pub use fk::NamedPose;

@@ -1,4 +1,11 @@
-//! Loading a URDF into a [`PlanarChain`]. This is the only module that touches `urdf_rs`.
+//! Loading a URDF into a [`PlanarChain`]. This module and its siblings `urdf_checks` and
+//! `urdf_chain` are the only ones that touch `urdf_rs`.
+//!
+//! The loader runs in passes, each a function, in the order their errors are reported: `parse`
+//! (the raw XML's omissions, urdf-rs, the numbers' ranges), `Tree::new` (one tree: links, a
+//! single root, no loops), `moving_axes` (joint types and axes), the plane from the first
+//! moving axis, `check_planarity` (tilts, parallel axes), then in `urdf_chain` the bodies and
+//! joints (`build_chain`), the frames and the tip, and the notes about the whole robot.
 //!
 //! # What is mapped
 //! - `revolute` and `continuous` joints whose axes (in the root frame at q = 0) are all parallel
@@ -66,10 +73,8 @@ use std::path::Path;
 
 use nalgebra::{Rotation3, Vector3};
 
-use super::model::{
-    check_limits, dot3, JointKind, JointLimits, PlanarBody, PlanarChain, PlanarFrame,
-    PlanarInertia, PlanarJoint, PlanarPose, Plane,
-};
+use super::model::{PlanarChain, Plane};
+use super::urdf_chain::{build_chain, frames_and_tip, whole_robot_notes};
 use super::urdf_checks::{check_numbers, raw_joints, RawJoint};
 use crate::{Error, Result};
 
@@ -79,8 +84,6 @@ pub const MAX_URDF_BYTES: u64 = 64 << 20;
 
 /// Two unit vectors closer than this (in cross-product norm) are parallel.
 const PARALLEL_TOL: f64 = 1e-6;
-/// Lengths below this (m) count as zero when reporting dropped offsets.
-const OFFSET_TOL: f64 = 1e-12;
 
 impl PlanarChain {
     /// Loads a planar chain from a URDF file.
@@ -118,12 +121,12 @@ impl PlanarChain {
     }
 }
 
-fn rotation(rpy: [f64; 3]) -> Rotation3<f64> {
+pub(super) fn rotation(rpy: [f64; 3]) -> Rotation3<f64> {
     // URDF: R = Rz(yaw) · Ry(pitch) · Rx(roll), which is nalgebra's convention too.
     Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2])
 }
 
-fn v3(a: [f64; 3]) -> Vector3<f64> {
+pub(super) fn v3(a: [f64; 3]) -> Vector3<f64> {
     Vector3::new(a[0], a[1], a[2])
 }
 
@@ -160,38 +163,6 @@ fn plane_for_axis(a: Vector3<f64>) -> Plane {
     }
 }
 
-/// Mass properties of one URDF link in its own frame, reduced to the plane.
-fn planar_inertia(link: &urdf_rs::Link, plane: &Plane) -> Result<PlanarInertia> {
-    let i = &link.inertial;
-    let inertia = nalgebra::Matrix3::new(
-        i.inertia.ixx,
-        i.inertia.ixy,
-        i.inertia.ixz,
-        i.inertia.ixy,
-        i.inertia.iyy,
-        i.inertia.iyz,
-        i.inertia.ixz,
-        i.inertia.iyz,
-        i.inertia.izz,
-    );
-    let r = rotation(i.origin.rpy.0);
-    let n = v3(plane.normal);
-    // The normal in the inertial frame is Rᵀ n; the inertia about it is nᵀ R I Rᵀ n.
-    let n_in = r.inverse() * n;
-    let i_n = n_in.dot(&(inertia * n_in));
-    if i_n < -1e-12 {
-        return Err(Error::InvalidInertial {
-            link: link.name.clone(),
-            reason: format!("inertia about the plane normal is negative ({i_n})"),
-        });
-    }
-    Ok(PlanarInertia {
-        mass: i.mass.value,
-        com: plane.project(i.origin.xyz.0),
-        inertia: i_n.max(0.0),
-    })
-}
-
 fn joint_kind_name(kind: &urdf_rs::JointType) -> &'static str {
     use urdf_rs::JointType as J;
     match kind {
@@ -203,71 +174,6 @@ fn joint_kind_name(kind: &urdf_rs::JointType) -> &'static str {
         J::Planar => "planar",
         J::Spherical => "spherical",
     }
-}
-
-/// Limits in the chain's convention; see the module's "Limitations".
-fn joint_limits(
-    joint: &urdf_rs::Joint,
-    kind: JointKind,
-    raw: RawJoint,
-    notes: &mut Vec<String>,
-) -> Result<JointLimits> {
-    let l = &joint.limit;
-    let mut limits = match kind {
-        JointKind::Revolute => {
-            if !raw.has_limit {
-                return Err(Error::MissingLimit {
-                    joint: joint.name.clone(),
-                });
-            }
-            // urdf-rs reads an omitted bound as 0: a silently frozen joint.
-            for (attribute, present) in [("lower", raw.has_lower), ("upper", raw.has_upper)] {
-                if !present {
-                    return Err(Error::InvalidLimit {
-                        joint: joint.name.clone(),
-                        reason: format!(
-                            "<limit> has no `{attribute}` attribute (URDF would read it as 0); \
-                             give both bounds, or use type=\"continuous\""
-                        ),
-                    });
-                }
-            }
-            JointLimits {
-                lower: l.lower,
-                upper: l.upper,
-                effort: l.effort,
-                velocity: l.velocity,
-            }
-        }
-        JointKind::Continuous => {
-            if raw.has_limit && (l.lower != 0.0 || l.upper != 0.0) && l.lower.is_finite() {
-                notes.push(format!(
-                    "joint `{}`: continuous, position limits [{}, {}] ignored",
-                    joint.name, l.lower, l.upper
-                ));
-            }
-            JointLimits {
-                lower: f64::NEG_INFINITY,
-                upper: f64::INFINITY,
-                effort: if raw.has_limit { l.effort } else { 0.0 },
-                velocity: if raw.has_limit { l.velocity } else { 0.0 },
-            }
-        }
-    };
-    if limits.effort == 0.0 {
-        limits.effort = f64::INFINITY;
-        if raw.has_limit {
-            notes.push(format!(
-                "joint `{}`: effort 0 read as unlimited",
-                joint.name
-            ));
-        }
-    }
-    if limits.velocity == 0.0 {
-        limits.velocity = f64::INFINITY;
-    }
-    check_limits(&joint.name, &limits)?;
-    Ok(limits)
 }
 
 /// The topology: every link's parent joint, and the single root.
@@ -307,53 +213,134 @@ fn topology(robot: &urdf_rs::Robot) -> Result<(usize, Vec<Option<usize>>)> {
     Ok((roots[0], parent_joint))
 }
 
+/// The loader's passes, in the order their errors are reported.
 fn load(text: &str, path: &str) -> Result<PlanarChain> {
+    let (raw, robot) = parse(text, path)?;
+    let tree = Tree::new(&robot)?;
+    let (moving, frame_rot) = moving_axes(&tree, &raw)?;
+    let Some(&(_, common)) = moving.first() else {
+        return Err(Error::NoMovingJoint {
+            robot: robot.name.clone(),
+        });
+    };
+    let plane = plane_for_axis(common);
+    check_planarity(&tree, &plane, &moving, common)?;
+    let mut notes = Vec::new();
+    let chain = build_chain(&tree, &raw, &plane, &frame_rot, &mut notes)?;
+    let (frames, tip) = frames_and_tip(&tree, &chain);
+    whole_robot_notes(&robot, &mut notes);
+    PlanarChain::new(
+        robot.name.clone(),
+        plane,
+        chain.bodies,
+        chain.joints,
+        frames,
+        tip,
+        notes,
+    )
+}
+
+/// The raw XML's omissions (what urdf-rs would default silently), then urdf-rs's parse, then
+/// the numbers' ranges.
+fn parse(text: &str, path: &str) -> Result<(HashMap<String, RawJoint>, urdf_rs::Robot)> {
     let raw = raw_joints(text, path)?;
     let robot = urdf_rs::read_from_string(text).map_err(|e| Error::Urdf {
         path: path.to_owned(),
         reason: e.to_string(),
     })?;
     check_numbers(&robot)?;
-    let mut notes = Vec::new();
-    let (root, parent_joint) = topology(&robot)?;
-    let link_index: HashMap<&str, usize> = robot
-        .links
-        .iter()
-        .enumerate()
-        .map(|(i, l)| (l.name.as_str(), i))
-        .collect();
-    let mut children: Vec<Vec<usize>> = vec![Vec::new(); robot.links.len()];
-    for (j, joint) in robot.joints.iter().enumerate() {
-        children[link_index[joint.parent.link.as_str()]].push(j);
-    }
+    Ok((raw, robot))
+}
 
-    // Breadth-first order from the root; links never reached lie on a loop.
-    let mut order = vec![root];
-    let mut k = 0;
-    while k < order.len() {
-        for &j in &children[order[k]] {
-            order.push(link_index[robot.joints[j].child.link.as_str()]);
+/// The kinematic tree of a URDF, checked to be one tree: the indices every later pass reads.
+pub(super) struct Tree<'a> {
+    pub(super) robot: &'a urdf_rs::Robot,
+    /// Link index by name.
+    pub(super) link_index: HashMap<&'a str, usize>,
+    /// Each link's child joints.
+    pub(super) children: Vec<Vec<usize>>,
+    /// Each link's parent joint (`None` for the root only).
+    parent_joint: Vec<Option<usize>>,
+    pub(super) root: usize,
+    /// Every link, breadth-first from the root.
+    order: Vec<usize>,
+}
+
+impl<'a> Tree<'a> {
+    /// The tree of `robot`.
+    ///
+    /// # Errors
+    /// As [`topology`]; [`Error::KinematicLoop`] naming a link the root does not reach.
+    fn new(robot: &'a urdf_rs::Robot) -> Result<Self> {
+        let (root, parent_joint) = topology(robot)?;
+        let link_index: HashMap<&str, usize> = robot
+            .links
+            .iter()
+            .enumerate()
+            .map(|(i, l)| (l.name.as_str(), i))
+            .collect();
+        let mut children: Vec<Vec<usize>> = vec![Vec::new(); robot.links.len()];
+        for (j, joint) in robot.joints.iter().enumerate() {
+            children[link_index[joint.parent.link.as_str()]].push(j);
         }
-        k += 1;
-    }
-    if order.len() != robot.links.len() {
-        let lost = (0..robot.links.len())
-            .find(|i| !order.contains(i))
-            .unwrap_or(0);
-        return Err(Error::KinematicLoop {
-            link: robot.links[lost].name.clone(),
-        });
+        // Breadth-first order from the root; links never reached lie on a loop.
+        let mut order = vec![root];
+        let mut k = 0;
+        while k < order.len() {
+            for &j in &children[order[k]] {
+                order.push(link_index[robot.joints[j].child.link.as_str()]);
+            }
+            k += 1;
+        }
+        if order.len() != robot.links.len() {
+            let lost = (0..robot.links.len())
+                .find(|i| !order.contains(i))
+                .unwrap_or(0);
+            return Err(Error::KinematicLoop {
+                link: robot.links[lost].name.clone(),
+            });
+        }
+        Ok(Self {
+            robot,
+            link_index,
+            children,
+            parent_joint,
+            root,
+            order,
+        })
     }
 
-    // Joint types, and the link frames' rotations in the root frame at q = 0.
+    /// The child link of `joint`.
+    pub(super) fn child(&self, joint: &urdf_rs::Joint) -> usize {
+        self.link_index[joint.child.link.as_str()]
+    }
+
+    /// Every joint below the root in breadth-first order, with its child link.
+    pub(super) fn joints_from_root(
+        &self,
+    ) -> impl Iterator<Item = (usize, &'a urdf_rs::Joint, usize)> + '_ {
+        self.order[1..]
+            .iter()
+            .filter_map(|&link| self.parent_joint[link].map(|j| (link, &self.robot.joints[j], j)))
+    }
+}
+
+/// A moving joint's index and its unit axis in the root frame at q = 0.
+type MovingAxis = (usize, Vector3<f64>);
+
+/// The moving joints (index and unit axis in the root frame at q = 0, root to tip) and every
+/// link frame's rotation in the root frame at q = 0.
+///
+/// # Errors
+/// [`Error::UnsupportedJoint`], [`Error::MissingAxis`], [`Error::InvalidAxis`].
+fn moving_axes(
+    tree: &Tree<'_>,
+    raw: &HashMap<String, RawJoint>,
+) -> Result<(Vec<MovingAxis>, Vec<Rotation3<f64>>)> {
     let mut moving = Vec::new();
-    let mut frame_rot = vec![Rotation3::identity(); robot.links.len()];
-    for &link in &order[1..] {
-        let Some(j) = parent_joint[link] else {
-            continue;
-        };
-        let joint = &robot.joints[j];
-        let parent = link_index[joint.parent.link.as_str()];
+    let mut frame_rot = vec![Rotation3::identity(); tree.robot.links.len()];
+    for (link, joint, j) in tree.joints_from_root() {
+        let parent = tree.link_index[joint.parent.link.as_str()];
         frame_rot[link] = frame_rot[parent] * rotation(joint.origin.rpy.0);
         let raw_joint = raw.get(&joint.name).copied().unwrap_or_default();
         use urdf_rs::JointType as J;
@@ -387,24 +374,24 @@ fn load(text: &str, path: &str) -> Result<PlanarChain> {
         }
         moving.push((j, frame_rot[link] * axis.normalize()));
     }
-    let Some(&(_, common)) = moving.first() else {
-        return Err(Error::NoMovingJoint {
-            robot: robot.name.clone(),
-        });
-    };
-    let plane = plane_for_axis(common);
-    let n = v3(plane.normal);
-    let u = v3(plane.u);
+    Ok((moving, frame_rot))
+}
 
-    // In root-to-tip order, so that a tilt is reported where it happens rather than as the
-    // non-parallel axes it causes downstream: every origin must turn about n (so that n has the
-    // same coordinates in every link frame), and every moving axis must be parallel to it.
+/// In root-to-tip order, so that a tilt is reported where it happens rather than as the
+/// non-parallel axes it causes downstream: every origin must turn about n (so that n has the
+/// same coordinates in every link frame), and every moving axis must be parallel to `common`.
+///
+/// # Errors
+/// [`Error::TiltedOrigin`], [`Error::NonParallelAxis`].
+fn check_planarity(
+    tree: &Tree<'_>,
+    plane: &Plane,
+    moving: &[MovingAxis],
+    common: Vector3<f64>,
+) -> Result<()> {
+    let n = v3(plane.normal);
     let moving_axis: HashMap<usize, Vector3<f64>> = moving.iter().copied().collect();
-    for &link in &order[1..] {
-        let Some(j) = parent_joint[link] else {
-            continue;
-        };
-        let joint = &robot.joints[j];
+    for (_, joint, j) in tree.joints_from_root() {
         let r = rotation(joint.origin.rpy.0);
         if (r * n - n).norm() > PARALLEL_TOL {
             return Err(Error::TiltedOrigin {
@@ -422,159 +409,5 @@ fn load(text: &str, path: &str) -> Result<PlanarChain> {
             }
         }
     }
-
-    // Group links into bodies: the root and its fixed descendants are body 0; each moving joint
-    // starts a new body. `place[link] = (body, pose of the link frame in the body frame)`.
-    let planar_origin = |joint: &urdf_rs::Joint| {
-        let r = rotation(joint.origin.rpy.0);
-        let ru = r * u;
-        let yaw = ru.dot(&v3(plane.v)).atan2(ru.dot(&u));
-        let [x, y] = plane.project(joint.origin.xyz.0);
-        PlanarPose::new(x, y, yaw)
-    };
-    let mut place: Vec<Option<(usize, PlanarPose)>> = vec![None; robot.links.len()];
-    let mut bodies: Vec<PlanarBody> = Vec::new();
-    let mut joints: Vec<PlanarJoint> = Vec::new();
-    let mut head = root;
-    loop {
-        let body = bodies.len();
-        place[head] = Some((body, PlanarPose::IDENTITY));
-        let mut members = vec![head];
-        let mut leaving = Vec::new();
-        let mut k = 0;
-        while k < members.len() {
-            let link = members[k];
-            let (_, pose) = place[link].unwrap_or((body, PlanarPose::IDENTITY));
-            for &j in &children[link] {
-                let joint = &robot.joints[j];
-                let child = link_index[joint.child.link.as_str()];
-                if joint.joint_type == urdf_rs::JointType::Fixed {
-                    place[child] = Some((body, pose.compose(&planar_origin(joint))));
-                    members.push(child);
-                    notes.push(format!(
-                        "link `{}` merged into `{}` (fixed joint `{}`)",
-                        joint.child.link, robot.links[head].name, joint.name
-                    ));
-                } else {
-                    leaving.push((j, pose));
-                }
-            }
-            k += 1;
-        }
-        let mut inertia = PlanarInertia::default();
-        for &m in &members {
-            let (_, pose) = place[m].unwrap_or((body, PlanarPose::IDENTITY));
-            let part = planar_inertia(&robot.links[m], &plane)?.transformed(&pose);
-            inertia = inertia.combined(&part);
-        }
-        bodies.push(PlanarBody {
-            link: robot.links[head].name.clone(),
-            merged_links: members[1..]
-                .iter()
-                .map(|&m| robot.links[m].name.clone())
-                .collect(),
-            inertia,
-        });
-        match leaving.len() {
-            0 => break,
-            1 => {}
-            _ => {
-                return Err(Error::BranchedChain {
-                    link: robot.links[head].name.clone(),
-                    joints: leaving
-                        .iter()
-                        .map(|&(j, _)| robot.joints[j].name.clone())
-                        .collect(),
-                })
-            }
-        }
-        let (j, parent_pose) = leaving[0];
-        let joint = &robot.joints[j];
-        let kind = if joint.joint_type == urdf_rs::JointType::Revolute {
-            JointKind::Revolute
-        } else {
-            JointKind::Continuous
-        };
-        let raw_joint = raw.get(&joint.name).copied().unwrap_or_default();
-        let limits = joint_limits(joint, kind, raw_joint, &mut notes)?;
-        let (damping, friction) = joint
-            .dynamics
-            .as_ref()
-            .map_or((0.0, 0.0), |d| (d.damping, d.friction));
-        if !(damping.is_finite() && damping >= 0.0) {
-            return Err(Error::InvalidLimit {
-                joint: joint.name.clone(),
-                reason: format!("damping {damping} is negative or not finite"),
-            });
-        }
-        if friction != 0.0 {
-            notes.push(format!(
-                "joint `{}`: friction {friction} recorded, not simulated",
-                joint.name
-            ));
-        }
-        let along = dot3(joint.origin.xyz.0, plane.normal);
-        if along.abs() > OFFSET_TOL {
-            notes.push(format!(
-                "joint `{}`: origin offset {along} m along the plane normal dropped",
-                joint.name
-            ));
-        }
-        let axis_world =
-            frame_rot[link_index[joint.child.link.as_str()]] * v3(joint.axis.xyz.0).normalize();
-        joints.push(PlanarJoint {
-            name: joint.name.clone(),
-            kind,
-            parent_link: joint.parent.link.clone(),
-            child_link: joint.child.link.clone(),
-            origin: parent_pose.compose(&planar_origin(joint)),
-            axis_sign: if axis_world.dot(&n) >= 0.0 { 1.0 } else { -1.0 },
-            limits,
-            damping,
-            friction,
-        });
-        head = link_index[joint.child.link.as_str()];
-    }
-
-    // One frame per URDF link, in URDF order; the tip is the deepest link of the last body.
-    let mut frames = Vec::with_capacity(robot.links.len());
-    let mut depth = vec![0usize; robot.links.len()];
-    for &link in &order[1..] {
-        if let Some(j) = parent_joint[link] {
-            depth[link] = depth[link_index[robot.joints[j].parent.link.as_str()]] + 1;
-        }
-    }
-    let last_body = bodies.len() - 1;
-    let mut tip: Option<usize> = None;
-    for (i, link) in robot.links.iter().enumerate() {
-        let (body, pose) = place[i].unwrap_or((0, PlanarPose::IDENTITY));
-        if body == last_body && tip.is_none_or(|t| depth[i] > depth[t]) {
-            tip = Some(i);
-        }
-        frames.push(PlanarFrame {
-            name: link.name.clone(),
-            body,
-            pose,
-        });
-    }
-    let tip = tip.unwrap_or(head);
-    if robot.links.iter().any(|l| l.inertial.mass.value == 0.0) {
-        let massless: Vec<&str> = robot
-            .links
-            .iter()
-            .filter(|l| l.inertial.mass.value == 0.0)
-            .map(|l| l.name.as_str())
-            .collect();
-        notes.push(format!("massless links: {}", massless.join(", ")));
-    }
-    notes.push("visual and collision geometry, transmissions and gazebo tags ignored".into());
-    PlanarChain::new(
-        robot.name.clone(),
-        plane,
-        bodies,
-        joints,
-        frames,
-        tip,
-        notes,
-    )
+    Ok(())
 }
