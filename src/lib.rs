@@ -19,7 +19,8 @@ pub mod prelude {
         run_experiment, run_trial, NoObserver, Observer, Output, RunConfig,
     };
     pub use crate::learner::{
-        Algorithm, Batch, HiRepsConfig, LHiRepsConfig, LHiRepsVariant, Learner, RepsConfig, Update,
+        Algorithm, Batch, HiRepsConfig, LHiRepsConfig, LHiRepsVariant, Learner, RepsConfig,
+        RunShape, Update,
     };
     pub use crate::policy::{Features, LinearGaussian, MixedOptions, SoftmaxGating};
     pub use crate::task::{

@@ -2,16 +2,21 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::learner::Algorithm;
+use crate::learner::{Algorithm, Learner, RunShape};
 use crate::{Error, Result};
 
-/// How many trials of how many iterations, with how many samples. Defaults: thesis §5.1 (the
-/// Gaussian Task's 70 iterations; the reaching task uses 100).
+/// How many trials of how many iterations, with how many samples, and the learner `L`.
+/// Defaults: thesis §5.1 (the Gaussian Task's 70 iterations; the reaching task uses 100).
+///
+/// `L` is any [`Learner`]; the built-in ones are the serialisable [`Algorithm`] (the default).
+/// A run writes `L`'s settings into `run.json` (so `L: Serialize`) and reads them back to
+/// refuse a `resume` with other settings (so `L: Deserialize`). Build a configuration for your
+/// own learner with [`RunConfig::with_learner`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RunConfig {
-    /// The learner and its hyperparameters.
-    pub algorithm: Algorithm,
+pub struct RunConfig<L = Algorithm> {
+    /// The learner and its hyperparameters (the name is kept for `run.json`'s sake).
+    pub algorithm: L,
     /// Number of options K.
     pub options: usize,
     /// Independent trials. Default 20.
@@ -54,19 +59,35 @@ impl Default for RunConfig {
     }
 }
 
-impl RunConfig {
-    /// Checks every setting once, before any trial runs.
+impl<L> RunConfig<L> {
+    /// The same run with another learner (e.g. `RunConfig::default().with_learner(mine)`).
+    #[must_use]
+    pub fn with_learner<M>(self, learner: M) -> RunConfig<M> {
+        RunConfig {
+            algorithm: learner,
+            options: self.options,
+            trials: self.trials,
+            iterations: self.iterations,
+            samples: self.samples,
+            reuse_previous: self.reuse_previous,
+            seed: self.seed,
+            strict: self.strict,
+        }
+    }
+
+    /// The shape of the run the learner is checked against ([`Learner::check`]).
+    #[must_use]
+    pub fn shape(&self) -> RunShape {
+        RunShape::new(self.options, self.samples)
+    }
+}
+
+impl<L: Learner> RunConfig<L> {
+    /// Checks every setting once, before any trial runs: the loop's own (options, trials,
+    /// iterations, samples), then the learner's ([`Learner::check`]).
     pub fn validate(&self) -> Result<()> {
-        self.algorithm.validate()?;
         if self.options == 0 {
             return Err(Error::invalid("options", 0, "at least one option"));
-        }
-        if matches!(self.algorithm, Algorithm::Reps(_)) && self.options != 1 {
-            return Err(Error::invalid(
-                "options",
-                self.options,
-                "REPS learns exactly one option",
-            ));
         }
         if self.options > MAX_OPTIONS {
             return Err(Error::invalid(
@@ -106,30 +127,6 @@ impl RunConfig {
                 ),
             ));
         }
-        // A KL bound must stay below log N on the smallest batch (the first iteration's).
-        for (name, epsilon) in self.algorithm.kl_bounds() {
-            let limit = (self.samples as f64).ln();
-            if epsilon >= limit {
-                return Err(Error::invalid(
-                    name,
-                    epsilon,
-                    format!(
-                        "a KL bound must be below log N = {limit:.4} for N = {} samples",
-                        self.samples
-                    ),
-                ));
-            }
-        }
-        if let Algorithm::Lhireps(c) = &self.algorithm {
-            let alpha = c.alpha_for(self.options);
-            if self.options > 1 && alpha >= (self.options as f64).ln() {
-                return Err(Error::invalid(
-                    "alpha",
-                    alpha,
-                    format!("must be below log K = {:.4}", (self.options as f64).ln()),
-                ));
-            }
-        }
-        Ok(())
+        self.algorithm.check(&self.shape())
     }
 }

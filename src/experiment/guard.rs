@@ -3,6 +3,8 @@
 
 use std::path::Path;
 
+use serde::de::DeserializeOwned;
+use serde::Serialize;
 use serde_json::Value;
 
 use super::RunConfig;
@@ -19,7 +21,10 @@ const QUOTE_LIMIT: usize = 80;
 /// decides whether a failed update stops the run). A directory with trial files or results but
 /// no `run.json` is refused too: nothing says which settings made them. An empty or new
 /// directory is accepted.
-pub(crate) fn check_results_dir(dir: &Path, record: &Value) -> Result<()> {
+pub(crate) fn check_results_dir<L: Serialize + DeserializeOwned>(
+    dir: &Path,
+    record: &Value,
+) -> Result<()> {
     let path = dir.join("run.json");
     let bytes = match std::fs::read(&path) {
         Ok(bytes) => bytes,
@@ -42,11 +47,17 @@ pub(crate) fn check_results_dir(dir: &Path, record: &Value) -> Result<()> {
     };
     let mut old: Value = serde_json::from_slice(&bytes).map_err(|e| unreadable(e.to_string()))?;
     // Read the old configuration through `RunConfig`, so that settings added since (with their
-    // serde defaults) compare equal to the defaults they stand for.
+    // serde defaults) compare equal to the defaults they stand for. A configuration this
+    // learner cannot read (another learner's, a renamed setting) is compared as written: the
+    // first difference names what changed.
+    let mut unparsed = None;
     if let Some(config) = old.get_mut("config") {
-        let parsed: RunConfig =
-            serde_json::from_value(config.clone()).map_err(|e| unreadable(e.to_string()))?;
-        *config = serde_json::to_value(parsed).map_err(|e| unreadable(e.to_string()))?;
+        match serde_json::from_value::<RunConfig<L>>(config.clone()) {
+            Ok(parsed) => {
+                *config = serde_json::to_value(parsed).map_err(|e| unreadable(e.to_string()))?;
+            }
+            Err(e) => unparsed = Some(e.to_string()),
+        }
     }
     let mut new = record.clone();
     for value in [&mut old, &mut new] {
@@ -76,7 +87,8 @@ pub(crate) fn check_results_dir(dir: &Path, record: &Value) -> Result<()> {
             old,
             new,
         }),
-        None => Ok(()),
+        // Equal as written, yet unreadable by this run: say so rather than accept it.
+        None => unparsed.map_or(Ok(()), |reason| Err(unreadable(reason))),
     }
 }
 
@@ -194,7 +206,7 @@ mod tests {
             ..RunConfig::default()
         };
         let new = json!({"task": "reach", "task_config": {"b": 2}, "config": other});
-        let err = check_results_dir(dir.path(), &new).unwrap_err();
+        let err = check_results_dir::<crate::learner::Algorithm>(dir.path(), &new).unwrap_err();
         assert!(
             matches!(&err, Error::ResultsMismatch { setting, .. } if setting == "task"),
             "{err}"
@@ -211,9 +223,17 @@ mod tests {
             strict: true,
             ..RunConfig::default()
         };
-        check_results_dir(dir.path(), &json!({"task": "t", "config": more})).unwrap();
+        check_results_dir::<crate::learner::Algorithm>(
+            dir.path(),
+            &json!({"task": "t", "config": more}),
+        )
+        .unwrap();
         more.seed = 9;
-        let err = check_results_dir(dir.path(), &json!({"task": "t", "config": more})).unwrap_err();
+        let err = check_results_dir::<crate::learner::Algorithm>(
+            dir.path(),
+            &json!({"task": "t", "config": more}),
+        )
+        .unwrap_err();
         assert!(
             err.to_string().contains("`config.seed` was 1, now 9"),
             "{err}"
@@ -232,7 +252,7 @@ mod tests {
             .remove("kappa_retries")
             .expect("the default learner has kappa_retries");
         std::fs::write(dir.path().join("run.json"), old.to_string()).unwrap();
-        check_results_dir(
+        check_results_dir::<crate::learner::Algorithm>(
             dir.path(),
             &json!({"task": "t", "config": RunConfig::default()}),
         )
@@ -242,11 +262,12 @@ mod tests {
     #[test]
     fn trial_files_without_run_json_are_refused() {
         let dir = tempfile::tempdir().unwrap();
-        check_results_dir(dir.path(), &json!({})).unwrap();
+        check_results_dir::<crate::learner::Algorithm>(dir.path(), &json!({})).unwrap();
         std::fs::create_dir_all(dir.path().join("trials")).unwrap();
-        check_results_dir(dir.path(), &json!({})).unwrap();
+        check_results_dir::<crate::learner::Algorithm>(dir.path(), &json!({})).unwrap();
         std::fs::write(dir.path().join("trials/trial-000.json"), "{}").unwrap();
-        let err = check_results_dir(dir.path(), &json!({})).unwrap_err();
+        let err =
+            check_results_dir::<crate::learner::Algorithm>(dir.path(), &json!({})).unwrap_err();
         assert!(
             matches!(&err, Error::ResultsMismatch { setting, .. } if setting == "run.json"),
             "{err}"

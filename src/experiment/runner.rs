@@ -7,6 +7,7 @@ use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use super::guard::check_results_dir;
@@ -220,9 +221,9 @@ fn kept_policy(policy: &MixedOptions, error: &Error) -> Update {
 /// # Errors
 /// An invalid `config` ([`RunConfig::validate`]), a task that fails, or (with
 /// [`RunConfig::strict`]) an update that fails.
-pub fn run_trial<T: Task>(
+pub fn run_trial<T: Task, L: Learner>(
     task: &T,
-    config: &RunConfig,
+    config: &RunConfig<L>,
     trial: usize,
     observer: &dyn Observer,
 ) -> Result<TrialResult> {
@@ -230,7 +231,7 @@ pub fn run_trial<T: Task>(
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     rng.set_stream(trial as u64);
     let mut policy = task.initial_policy(config.options, &mut rng)?;
-    let algo = config.algorithm.label().to_string();
+    let algo = config.algorithm.name().to_string();
     let scale = task.reward_normaliser().unwrap_or(1.0);
     let k = config.options;
     let pool = WorkerPool::new(rayon::current_num_threads());
@@ -395,13 +396,20 @@ const MAX_LOGGED_WARNINGS: usize = 10;
 
 /// Runs every trial (in parallel, one task worker per thread), writing each trial's results as
 /// it finishes, then `metrics.csv`, `options.csv`, `policies.json` and `summary.json`.
-pub fn run_experiment<T: Task>(
+///
+/// Any [`Learner`] runs here; with a results directory its settings go into `run.json`, and a
+/// `resume` with other settings is refused ([`Error::ResultsMismatch`] naming the setting).
+pub fn run_experiment<T, L>(
     task: &T,
     task_config: &serde_json::Value,
-    config: &RunConfig,
+    config: &RunConfig<L>,
     output: &Output,
     observer: &dyn Observer,
-) -> Result<ExperimentResult> {
+) -> Result<ExperimentResult>
+where
+    T: Task,
+    L: Learner + Serialize + DeserializeOwned,
+{
     config.validate()?;
     if let Some(dir) = &output.dir {
         if dir.exists() && !dir.is_dir() {
@@ -412,7 +420,7 @@ pub fn run_experiment<T: Task>(
             ));
         }
         let record = run_record(task.name(), task_config, config)?;
-        check_results_dir(dir, &record)?;
+        check_results_dir::<L>(dir, &record)?;
         std::fs::create_dir_all(dir.join("trials")).map_err(|e| Error::io(dir, e))?;
         // What an interrupted run left half-written; the files it stood for are rewritten.
         remove_stale_temp_files(dir)?;
@@ -429,7 +437,7 @@ pub fn run_experiment<T: Task>(
         bar.set_message(format!(
             "{} {} K={}",
             task.name(),
-            config.algorithm.label(),
+            config.algorithm.name(),
             config.options
         ));
         bar
@@ -483,7 +491,7 @@ pub fn run_experiment<T: Task>(
         label: format!(
             "{} {} K={}",
             task.name(),
-            config.algorithm.label(),
+            config.algorithm.name(),
             config.options
         ),
         warnings_seen: std::sync::atomic::AtomicUsize::new(0),

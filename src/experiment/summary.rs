@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use super::runner::metric;
 use super::{RunConfig, TrialResult};
+use crate::learner::Learner;
 use crate::math::mean_std;
 use crate::task::MetricKind;
 
@@ -42,7 +43,7 @@ pub struct Summary {
 
 /// Summarises trials: mean ± std of each final metric.
 #[must_use]
-pub fn summarize(task: &str, config: &RunConfig, trials: &[TrialResult]) -> Summary {
+pub fn summarize<L: Learner>(task: &str, config: &RunConfig<L>, trials: &[TrialResult]) -> Summary {
     let mut names: Vec<String> = Vec::new();
     let mut index_names: Vec<String> = Vec::new();
     for t in trials {
@@ -85,7 +86,7 @@ pub fn summarize(task: &str, config: &RunConfig, trials: &[TrialResult]) -> Summ
         .collect();
     Summary {
         task: task.to_string(),
-        algo: config.algorithm.label().to_string(),
+        algo: config.algorithm.name().to_string(),
         options: config.options,
         trials: config.trials,
         iterations: config.iterations,

@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use super::guard::check_results_dir;
@@ -13,19 +14,19 @@ use crate::task::Metric;
 use crate::{Error, Result};
 
 #[derive(Serialize)]
-struct RunRecord<'a> {
+struct RunRecord<'a, L> {
     task: &'a str,
     task_config: &'a serde_json::Value,
-    config: &'a RunConfig,
+    config: &'a RunConfig<L>,
     seed: u64,
     crate_version: &'static str,
 }
 
 /// The `run.json` a run of `config` on a task writes.
-pub(crate) fn run_record(
+pub(crate) fn run_record<L: Serialize>(
     task: &str,
     task_config: &serde_json::Value,
-    config: &RunConfig,
+    config: &RunConfig<L>,
 ) -> Result<serde_json::Value> {
     let record = RunRecord {
         task,
@@ -44,13 +45,13 @@ pub(crate) fn run_record(
 ///
 /// # Errors
 /// [`Error::ResultsMismatch`] naming the first setting that differs; nothing is written.
-pub fn check_output_dir(
+pub fn check_output_dir<L: Serialize + DeserializeOwned>(
     dir: &Path,
     task: &str,
     task_config: &serde_json::Value,
-    config: &RunConfig,
+    config: &RunConfig<L>,
 ) -> Result<()> {
-    check_results_dir(dir, &run_record(task, task_config, config)?)
+    check_results_dir::<L>(dir, &run_record(task, task_config, config)?)
 }
 
 pub(super) fn trial_path(dir: &Path, trial: usize, suffix: &str) -> PathBuf {

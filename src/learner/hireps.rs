@@ -165,6 +165,8 @@ impl Learner for HiReps {
     }
 
     fn update(&self, policy: &MixedOptions, batch: &Batch) -> Result<Update> {
+        // Construction does not check the settings: no invalid one may reach a dual.
+        self.config.validate()?;
         let prepared = PreparedBatch::new(policy, batch)?;
         let (n, k) = (prepared.n, prepared.k);
         let (weights, x, kappa, bounds) = self.weights(&prepared)?;

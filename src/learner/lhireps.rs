@@ -153,6 +153,8 @@ impl Learner for LHiReps {
     }
 
     fn update(&self, policy: &MixedOptions, batch: &Batch) -> Result<Update> {
+        // Construction does not check the settings: no invalid one may reach a dual.
+        self.config.validate()?;
         let k = policy.len();
         let alpha = self.config.alpha_for(k);
         check_alpha(alpha, k)?; // before the option steps: fail fast

@@ -1,7 +1,9 @@
 //! Learners: episodic contextual REPS, HiREPS and LHiREPS (EM and non-EM).
 //!
 //! Each learner is a pure update `fit(old policy, batch) -> new policy` with a report of what
-//! the duals did; hyperparameters are validated once by [`Algorithm::validate`].
+//! the duals did; hyperparameters are validated by [`Algorithm::validate`], against the run's
+//! shape by [`Learner::check`], and again by each learner's `update`, so that an invalid
+//! configuration never reaches a dual.
 
 mod batch;
 mod gating_step;
@@ -83,10 +85,41 @@ pub struct UpdateReport {
     pub warnings: Vec<String>,
 }
 
-/// A policy-search learner.
+/// What a run asks of a learner, for [`Learner::check`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub struct RunShape {
+    /// Options K of the policy.
+    pub options: usize,
+    /// New samples per iteration: the size of the smallest batch an update sees (the first
+    /// iteration's, before any samples are reused).
+    pub samples: usize,
+}
+
+impl RunShape {
+    /// A run of `options` options with `samples` new samples per iteration.
+    #[must_use]
+    pub fn new(options: usize, samples: usize) -> Self {
+        Self { options, samples }
+    }
+}
+
+/// A policy-search learner: anything the run loop can ask for an update.
+///
+/// To run your own learner through [`crate::experiment::run_experiment`] (results directory,
+/// resume, progress), make it `Serialize + Deserialize` too: its settings are written to
+/// `run.json` and compared on resume.
 pub trait Learner: Send + Sync {
-    /// Short name used in results.
+    /// Short name used in results (the `algo` column of `metrics.csv`, `summary.json`).
     fn name(&self) -> &'static str;
+    /// Refuses settings that cannot work in a run of this shape (e.g. a KL bound no batch of
+    /// `shape.samples` samples can meet), before any trial runs. Default: everything is fine.
+    ///
+    /// # Errors
+    /// An [`crate::Error::InvalidParameter`] naming the setting.
+    fn check(&self, _shape: &RunShape) -> Result<()> {
+        Ok(())
+    }
     /// One update from a batch drawn from `policy`.
     fn update(&self, policy: &MixedOptions, batch: &Batch) -> Result<Update>;
 }
@@ -177,6 +210,45 @@ impl Algorithm {
 impl Learner for Algorithm {
     fn name(&self) -> &'static str {
         self.label()
+    }
+
+    /// The hyperparameters ([`Algorithm::validate`]); REPS learns one option; every KL bound
+    /// below log N on the smallest batch (weights on N samples are at most log N away, in KL,
+    /// from the uniform ones); LHiREPS's α below log K (the gating's largest entropy).
+    fn check(&self, shape: &RunShape) -> Result<()> {
+        self.validate()?;
+        if matches!(self, Self::Reps(_)) && shape.options != 1 {
+            return Err(crate::Error::invalid(
+                "options",
+                shape.options,
+                "REPS learns exactly one option",
+            ));
+        }
+        let limit = (shape.samples as f64).ln();
+        for (name, epsilon) in self.kl_bounds() {
+            if epsilon >= limit {
+                return Err(crate::Error::invalid(
+                    name,
+                    epsilon,
+                    format!(
+                        "a KL bound must be below log N = {limit:.4} for N = {} samples",
+                        shape.samples
+                    ),
+                ));
+            }
+        }
+        if let Self::Lhireps(c) = self {
+            let alpha = c.alpha_for(shape.options);
+            let log_k = (shape.options as f64).ln();
+            if shape.options > 1 && alpha >= log_k {
+                return Err(crate::Error::invalid(
+                    "alpha",
+                    alpha,
+                    format!("must be below log K = {log_k:.4}"),
+                ));
+            }
+        }
+        Ok(())
     }
 
     fn update(&self, policy: &MixedOptions, batch: &Batch) -> Result<Update> {

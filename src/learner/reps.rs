@@ -159,6 +159,8 @@ impl Learner for Reps {
     }
 
     fn update(&self, policy: &MixedOptions, batch: &Batch) -> Result<Update> {
+        // Construction does not check the settings: no invalid one may reach a dual.
+        self.config.validate()?;
         if policy.len() != 1 {
             return Err(Error::UnsupportedPolicy {
                 learner: "reps",
