@@ -37,7 +37,12 @@ fn set_final_diversity(cells: &mut [CellData], k: usize, values: &[f64]) {
         .expect("cell");
     let last = cell.config.iterations - 1;
     for row in cell.rows.iter_mut().filter(|r| r.iteration == last) {
-        row.diversity = values[row.trial];
+        let diversity = row
+            .task_metrics
+            .iter_mut()
+            .find(|(name, _)| name == "diversity")
+            .expect("the Gaussian Task's diversity column");
+        diversity.1 = values[row.trial];
     }
 }
 

@@ -340,3 +340,134 @@ fn an_invalid_config_cannot_reach_an_update_through_a_learners_constructor() {
         "baseline_ridge",
     );
 }
+
+/// A 1-D task of our own: reward −(a − 2)², no context, and a metric of its own, the mean of
+/// the first option (plus one that is an index, to show it is written as a number too).
+struct TargetTask;
+
+impl Task for TargetTask {
+    type Worker = ();
+
+    fn name(&self) -> &'static str {
+        "target"
+    }
+    fn context_dim(&self) -> usize {
+        0
+    }
+    fn action_dim(&self) -> usize {
+        1
+    }
+    fn worker(&self) -> Result<()> {
+        Ok(())
+    }
+    fn sample_context<R: rand::Rng + ?Sized>(&self, _rng: &mut R) -> DVector<f64> {
+        DVector::zeros(0)
+    }
+    fn evaluate(
+        &self,
+        _worker: &mut (),
+        _context: &DVector<f64>,
+        action: &DVector<f64>,
+    ) -> Result<versatile::task::Evaluation> {
+        Ok(versatile::task::Evaluation::from_terms(vec![
+            versatile::task::RewardTerm {
+                name: "distance",
+                value: -(action[0] - 2.0).powi(2),
+            },
+        ]))
+    }
+    fn initial_policy<R: rand::Rng + ?Sized>(
+        &self,
+        options: usize,
+        _rng: &mut R,
+    ) -> Result<MixedOptions> {
+        let opts = (0..options)
+            .map(|o| LinearGaussian::isotropic(DVector::from_element(1, o as f64), 1.0, 0))
+            .collect::<Result<Vec<_>>>()?;
+        MixedOptions::new(
+            versatile::policy::Features::None,
+            versatile::policy::Features::Bias,
+            opts,
+            0,
+        )
+    }
+    fn policy_metrics(&self, policy: &MixedOptions, live: &[bool]) -> Vec<versatile::task::Metric> {
+        vec![
+            versatile::task::Metric::new("my_metric", policy.options[0].bias()[0]),
+            versatile::task::Metric::index("live_count", live.iter().filter(|l| **l).count()),
+        ]
+    }
+}
+
+#[test]
+fn a_user_tasks_metrics_are_columns_of_metrics_csv_with_their_values() {
+    let config = RunConfig {
+        options: 2,
+        trials: 2,
+        iterations: 4,
+        samples: 50,
+        ..RunConfig::default()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let result = run_experiment(
+        &TargetTask,
+        &serde_json::json!({}),
+        &config,
+        &output(dir.path(), false),
+        &NoObserver,
+    )
+    .unwrap();
+    let path = dir.path().join("metrics.csv");
+    let text = String::from_utf8(read(path.clone())).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    assert_eq!(
+        header[header.len() - 2..],
+        ["my_metric", "live_count"],
+        "{text}"
+    );
+    let mut csv = csv::Reader::from_path(&path).unwrap();
+    let column = csv
+        .headers()
+        .unwrap()
+        .iter()
+        .position(|h| h == "my_metric")
+        .unwrap();
+    let written: Vec<f64> = csv
+        .records()
+        .map(|r| r.unwrap()[column].parse().unwrap())
+        .collect();
+    // Iteration i's value is the first option's mean before update i: the initial policy's,
+    // then each update's.
+    let mut expected = Vec::new();
+    for t in &result.trials {
+        for r in &t.rows {
+            expected.push(r.task_metric("my_metric").unwrap());
+        }
+        assert_eq!(t.rows[0].task_metric("my_metric"), Some(0.0));
+        assert_eq!(t.rows[0].task_metric("live_count"), Some(2.0));
+    }
+    assert_eq!(written.len(), config.trials * config.iterations);
+    assert_eq!(written, expected);
+    assert!(written.iter().any(|v| *v != 0.0), "the option never moved");
+    // The trial files keep them too, and a resumed run reads them back.
+    let trial = String::from_utf8(read(dir.path().join("trials/trial-001.metrics.csv"))).unwrap();
+    assert!(trial
+        .lines()
+        .next()
+        .unwrap()
+        .ends_with(",my_metric,live_count"));
+    let again = run_experiment(
+        &TargetTask,
+        &serde_json::json!({}),
+        &config,
+        &output(dir.path(), true),
+        &NoObserver,
+    )
+    .unwrap();
+    assert_eq!(again.resumed_trials, config.trials);
+    assert_eq!(
+        format!("{:?}", again.trials[1].rows),
+        format!("{:?}", result.trials[1].rows)
+    );
+    assert_eq!(read(path), text.into_bytes());
+}

@@ -239,11 +239,8 @@ fn a_failed_update_keeps_the_policy_and_records_why_unless_strict() {
         "{warnings}"
     );
     // Each row counts its iteration's warning.
-    let metrics = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
-    assert!(
-        metrics.lines().skip(1).all(|l| l.ends_with(",1")),
-        "{metrics}"
-    );
+    let metrics = versatile::experiment::read_metrics_csv(&dir.path().join("metrics.csv")).unwrap();
+    assert!(metrics.iter().all(|r| r.warnings == 1), "{metrics:?}");
     // Every kept step leaves the policy as the task's initial one.
     let policies: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("policies.json")).unwrap()).unwrap();

@@ -6,6 +6,7 @@ use std::fmt::Write as _;
 use super::figures::{algo_name, curve, find, CellData};
 use super::records::MetricsRow;
 use super::reproduce::ALGOS;
+use super::results::task_value;
 use super::verdict::{above, enough_for_spread, Check, Stat};
 pub use super::verdict::{Verdict, MIN_TRIALS_FOR_SPREAD};
 
@@ -64,13 +65,13 @@ fn best(r: &MetricsRow) -> f64 {
     r.best_option_reward
 }
 fn without1(r: &MetricsRow) -> f64 {
-    r.best_option_reward_without_best_mode
+    task_value(r, "best_option_reward_without_best_mode")
 }
 fn without2(r: &MetricsRow) -> f64 {
-    r.best_option_reward_without_two_best_modes
+    task_value(r, "best_option_reward_without_two_best_modes")
 }
 fn diversity(r: &MetricsRow) -> f64 {
-    r.diversity
+    task_value(r, "diversity")
 }
 fn active(r: &MetricsRow) -> f64 {
     r.active_options as f64

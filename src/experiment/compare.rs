@@ -13,6 +13,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use super::records::LOOP_COLUMNS;
 use super::results::{load_results, CellData};
 use crate::math::mean_std;
 use crate::math::stats::{holm_adjusted, mann_whitney_u, welch_t_test};
@@ -119,19 +120,45 @@ impl Comparison {
     }
 }
 
-/// Final-iteration values per trial of a `metrics.csv` column.
+/// Final-iteration values per trial of a `metrics.csv` column (a task's column: none when
+/// the task does not report it).
 fn final_row_values(cell: &CellData, metric: &str) -> Vec<f64> {
     let last = cell.rows.iter().map(|r| r.iteration).max().unwrap_or(0);
     cell.rows
         .iter()
         .filter(|r| r.iteration == last)
-        .map(|r| match metric {
-            "best_option_reward" => r.best_option_reward,
-            "active_options" => r.active_options as f64,
-            _ => r.diversity,
+        .filter_map(|r| match metric {
+            "best_option_reward" => Some(r.best_option_reward),
+            "active_options" => Some(r.active_options as f64),
+            _ => r.task_metric(metric),
         })
         .filter(|v| v.is_finite())
         .collect()
+}
+
+/// A task column that one configuration's `metrics.csv` has and the other's lacks cannot be
+/// compared: the error names the column and the file without it.
+fn check_same_task_column(a: &CellData, b: &CellData, metric: &str) -> Result<()> {
+    if LOOP_COLUMNS.contains(&metric) {
+        return Ok(());
+    }
+    let has = |c: &CellData| {
+        c.rows
+            .first()
+            .is_some_and(|r| r.task_metric(metric).is_some())
+    };
+    let (lacking, having) = match (has(a), has(b)) {
+        (true, false) => (b, a),
+        (false, true) => (a, b),
+        _ => return Ok(()),
+    };
+    Err(Error::ResultsFile {
+        path: lacking.dir.join("metrics.csv").display().to_string(),
+        reason: format!(
+            "no column `{metric}`, which {} has: the two cannot be compared",
+            having.dir.join("metrics.csv").display()
+        ),
+    })
 }
 
 #[derive(serde::Deserialize)]
@@ -284,6 +311,7 @@ pub fn compare(first: &Path, second: &Path, options: &CompareOptions) -> Result<
         }
         let mut pairs = Vec::new();
         for metric in ROW_METRICS {
+            check_same_task_column(cell, other, metric)?;
             pairs.push((
                 metric,
                 final_row_values(cell, metric),

@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use super::plot::{BarPlot, BarSeries, Color, Legend, LinePlot, LineSeries, Scale};
 use super::plot::{MarkerShape, Markers, Polyline, TrajectoryPlot};
 use super::records::{MetricsRow, OptionRow};
-pub use super::results::{algo_name, curve, find, load_cells, CellData};
+pub use super::results::{algo_name, curve, find, load_cells, task_value, CellData};
 use super::RunConfig;
 use crate::math::mean_std;
 use crate::policy::MixedOptions;
@@ -201,7 +201,7 @@ fn gaussian_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         "K=10: best live option without the highest mode",
         "normalised reward",
         &k10,
-        |r| r.best_option_reward_without_best_mode,
+        |r| task_value(r, "best_option_reward_without_best_mode"),
         by_algo,
         Scale::Linear,
     )?;
@@ -211,7 +211,7 @@ fn gaussian_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         "K=10: best live option without the two highest modes",
         "normalised reward",
         &k10,
-        |r| r.best_option_reward_without_two_best_modes,
+        |r| task_value(r, "best_option_reward_without_two_best_modes"),
         by_algo,
         Scale::Linear,
     )?;
@@ -231,7 +231,7 @@ fn gaussian_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         "Diversity: LHiREPS non-EM and HiREPS K=20",
         "diversity",
         &non_em,
-        |r| r.diversity,
+        |r| task_value(r, "diversity"),
         by_k,
         Scale::Linear,
     )?;
@@ -246,7 +246,7 @@ fn gaussian_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         "Diversity: LHiREPS EM",
         "diversity",
         &em,
-        |r| r.diversity,
+        |r| task_value(r, "diversity"),
         by_k,
         Scale::Linear,
     )

@@ -18,7 +18,7 @@ mod verdict;
 
 pub use arm_figure::write_arm_figure;
 pub use config::{RunConfig, MAX_OPTIONS, MAX_SAMPLES};
-pub use records::{MetricsRow, OptionRow};
+pub use records::{metrics_csv, read_metrics_csv, MetricsRow, OptionRow, LOOP_COLUMNS};
 pub use runner::{
     check_output_dir, run_experiment, run_trial, summarize, ExperimentResult, NoObserver, Observer,
     Output, RunWarning, Stat, Summary, TrialResult,

@@ -9,7 +9,13 @@ use serde::{Deserialize, Serialize};
 
 use crate::{Error, Result};
 
-/// One trial × iteration (`metrics.csv`). The first eleven columns are the documented interface.
+/// One trial × iteration (`metrics.csv`): the run loop's columns ([`LOOP_COLUMNS`]), then the
+/// task's metrics of the iteration's policy ([`crate::task::Task::policy_metrics`]), one column
+/// each, named by the task, in the task's order.
+///
+/// Write and read rows with [`metrics_csv`] and [`read_metrics_csv`]: the task's columns have
+/// names only the rows know, so the generic [`to_csv`] refuses these rows (with an error, never
+/// by dropping the columns), and a plain CSV deserialiser would leave `task_metrics` empty.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct MetricsRow {
     /// Learner label.
@@ -26,8 +32,6 @@ pub struct MetricsRow {
     pub best_option_reward: f64,
     /// Options with p(o) > 1e-10, p(o) averaged over the batch's states.
     pub active_options: usize,
-    /// The task's diversity score (NaN when the task has none).
-    pub diversity: f64,
     /// Σ_o samples with q(o|s,a) > 1e-10.
     pub effective_samples: usize,
     /// Mean (normalised) reward of the iteration's new samples.
@@ -36,10 +40,6 @@ pub struct MetricsRow {
     pub kl_weights: f64,
     /// KL between the new and the old parametric policy.
     pub kl_policy: f64,
-    /// The best live option's normalised reward without the best mode (Gaussian Task).
-    pub best_option_reward_without_best_mode: f64,
-    /// … without the two best modes (Gaussian Task).
-    pub best_option_reward_without_two_best_modes: f64,
     /// κ used by the update.
     pub kappa: f64,
     /// Mean η over live options (reward units).
@@ -60,6 +60,165 @@ pub struct MetricsRow {
     pub at_bound: String,
     /// Number of warnings the update raised.
     pub warnings: usize,
+    /// The task's metrics, name → value, in the task's order (the Gaussian Task: `diversity`,
+    /// `best_option_reward_without_best_mode`, `best_option_reward_without_two_best_modes`).
+    /// Serialised as bare values after the loop's columns (see [`metrics_csv`]).
+    #[serde(serialize_with = "values_only", skip_deserializing)]
+    pub task_metrics: Vec<(String, f64)>,
+}
+
+/// The run loop's columns of `metrics.csv`, in order (the fields of [`MetricsRow`] before
+/// `task_metrics`); the task's columns follow them.
+pub const LOOP_COLUMNS: [&str; 20] = [
+    "algo",
+    "options",
+    "trial",
+    "iteration",
+    "best_option_reward",
+    "active_options",
+    "effective_samples",
+    "mean_reward",
+    "kl_weights",
+    "kl_policy",
+    "kappa",
+    "eta",
+    "xi",
+    "gating_eta",
+    "gating_beta",
+    "gating_kl",
+    "gating_entropy",
+    "dead_options",
+    "at_bound",
+    "warnings",
+];
+
+impl MetricsRow {
+    /// The task's metric `name` in this row, if the task reports one of that name.
+    #[must_use]
+    pub fn task_metric(&self, name: &str) -> Option<f64> {
+        self.task_metrics
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, v)| *v)
+    }
+}
+
+fn values_only<S: serde::Serializer>(metrics: &[(String, f64)], s: S) -> Result<S::Ok, S::Error> {
+    s.collect_seq(metrics.iter().map(|(_, v)| v))
+}
+
+/// Refuses task metric names a `metrics.csv` cannot hold: a name of the loop's columns, the
+/// same name twice, or an empty name.
+pub(crate) fn check_task_columns<'a>(names: impl IntoIterator<Item = &'a str>) -> Result<()> {
+    let mut seen: Vec<&str> = Vec::new();
+    for name in names {
+        let reason = if name.is_empty() {
+            Some("a metric needs a name: it is a column of metrics.csv")
+        } else if LOOP_COLUMNS.contains(&name) {
+            Some("the run loop has a metrics.csv column of this name; rename the task's metric")
+        } else if seen.contains(&name) {
+            Some("the task reports two metrics of this name in one iteration")
+        } else {
+            None
+        };
+        if let Some(reason) = reason {
+            return Err(Error::invalid("task metric", format!("`{name}`"), reason));
+        }
+        seen.push(name);
+    }
+    Ok(())
+}
+
+/// `metrics.csv` (or a trial's `trial-NNN.metrics.csv`): the loop's columns, then the task's,
+/// named after the first row's task metrics. Every row must report the same task metrics in
+/// the same order (one task, one run).
+///
+/// # Errors
+/// [`Error::Serialization`] when a row's task metrics differ from the first row's, or
+/// [`Error::InvalidParameter`] for a name that is not a valid column ([`check_task_columns`]).
+pub fn metrics_csv(rows: &[&MetricsRow]) -> Result<Vec<u8>> {
+    let serialization = |reason: String| Error::Serialization {
+        what: "metrics.csv".into(),
+        reason,
+    };
+    let names: Vec<&str> = rows.first().map_or_else(Vec::new, |r| {
+        r.task_metrics.iter().map(|(n, _)| n.as_str()).collect()
+    });
+    check_task_columns(names.iter().copied())?;
+    let mut w = csv::WriterBuilder::new()
+        .has_headers(false)
+        .from_writer(Vec::new());
+    w.write_record(LOOP_COLUMNS.iter().copied().chain(names.iter().copied()))
+        .map_err(|e| serialization(e.to_string()))?;
+    for r in rows {
+        if !r
+            .task_metrics
+            .iter()
+            .map(|(n, _)| n.as_str())
+            .eq(names.iter().copied())
+        {
+            return Err(serialization(format!(
+                "trial {} iteration {} reports the task metrics {:?}, the first row {:?}: one \
+                 file holds one task's columns",
+                r.trial,
+                r.iteration,
+                r.task_metrics.iter().map(|(n, _)| n).collect::<Vec<_>>(),
+                names
+            )));
+        }
+        w.serialize(r).map_err(|e| serialization(e.to_string()))?;
+    }
+    w.into_inner().map_err(|e| serialization(e.to_string()))
+}
+
+/// Rows of a `metrics.csv` written by [`metrics_csv`]: every column that is not one of
+/// [`LOOP_COLUMNS`] is a task metric, read back by its name, in the file's order.
+///
+/// # Errors
+/// [`Error::Io`] when the file cannot be read, [`Error::ResultsFile`] naming the file and what
+/// is wrong (a missing loop column, a value that is not a number).
+pub fn read_metrics_csv(path: &Path) -> Result<Vec<MetricsRow>> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let damaged = |reason: String| Error::ResultsFile {
+        path: path.display().to_string(),
+        reason,
+    };
+    let mut r = csv::Reader::from_reader(bytes.as_slice());
+    let headers = r.headers().map_err(|e| damaged(e.to_string()))?.clone();
+    if let Some(missing) = LOOP_COLUMNS
+        .iter()
+        .find(|c| !headers.iter().any(|h| h == **c))
+    {
+        return Err(damaged(format!("no column `{missing}`")));
+    }
+    let task_columns: Vec<(usize, &str)> = headers
+        .iter()
+        .enumerate()
+        .filter(|(_, h)| !LOOP_COLUMNS.contains(h))
+        .collect();
+    let mut rows = Vec::new();
+    for (line, record) in r.records().enumerate() {
+        let record = record.map_err(|e| damaged(e.to_string()))?;
+        let mut row: MetricsRow = record
+            .deserialize(Some(&headers))
+            .map_err(|e| damaged(e.to_string()))?;
+        row.task_metrics = task_columns
+            .iter()
+            .map(|(i, name)| {
+                let text = record.get(*i).unwrap_or_default();
+                text.parse::<f64>()
+                    .map(|v| ((*name).to_string(), v))
+                    .map_err(|_| {
+                        damaged(format!(
+                            "row {}: column `{name}` holds `{text}`, not a number",
+                            line + 1
+                        ))
+                    })
+            })
+            .collect::<Result<_>>()?;
+        rows.push(row);
+    }
+    Ok(rows)
 }
 
 /// One trial × iteration × option (`options.csv`).
@@ -222,6 +381,95 @@ mod tests {
             .collect();
         names.sort();
         names
+    }
+
+    fn row(task_metrics: Vec<(String, f64)>) -> MetricsRow {
+        MetricsRow {
+            algo: "lhireps".into(),
+            options: 3,
+            trial: 1,
+            iteration: 2,
+            best_option_reward: 0.1 + 0.2,
+            active_options: 3,
+            effective_samples: 17,
+            mean_reward: -1e-300,
+            kl_weights: f64::NAN,
+            kl_policy: f64::INFINITY,
+            kappa: 0.5,
+            eta: 1.0 / 3.0,
+            xi: -0.0,
+            gating_eta: 2.0,
+            gating_beta: 3.0,
+            gating_kl: 4.0,
+            gating_entropy: 5.0,
+            dead_options: 0,
+            at_bound: "eta[0];xi[1]".into(),
+            warnings: 1,
+            task_metrics,
+        }
+    }
+
+    #[test]
+    fn metrics_csv_writes_the_task_columns_after_the_loops_and_reads_them_back_bit_for_bit() {
+        let metrics = vec![
+            ("my_metric".to_string(), 0.1 + 0.7),
+            ("nothing".to_string(), f64::NAN),
+        ];
+        let rows = [row(metrics.clone()), row(metrics)];
+        let bytes = metrics_csv(&rows.iter().collect::<Vec<_>>()).unwrap();
+        let text = String::from_utf8(bytes.clone()).unwrap();
+        let header = text.lines().next().unwrap();
+        assert_eq!(
+            header,
+            format!("{},my_metric,nothing", LOOP_COLUMNS.join(","))
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.csv");
+        std::fs::write(&path, &bytes).unwrap();
+        let back = read_metrics_csv(&path).unwrap();
+        // Debug prints every f64 exactly (and NaN, which `==` would not accept).
+        assert_eq!(format!("{back:?}"), format!("{rows:?}"));
+        assert_eq!(back[0].task_metric("my_metric"), Some(0.1 + 0.7));
+        assert_eq!(back[0].task_metric("diversity"), None);
+    }
+
+    #[test]
+    fn the_generic_csv_writer_refuses_metrics_rows_instead_of_dropping_their_task_columns() {
+        assert!(to_csv(&[row(vec![("my_metric".into(), 1.0)])]).is_err());
+    }
+
+    #[test]
+    fn a_task_column_that_clashes_or_changes_is_refused() {
+        let clash = row(vec![("mean_reward".into(), 1.0)]);
+        let err = metrics_csv(&[&clash]).unwrap_err();
+        assert!(
+            matches!(&err, Error::InvalidParameter { value, .. } if value == "`mean_reward`"),
+            "{err}"
+        );
+        let twice = row(vec![("a".into(), 1.0), ("a".into(), 2.0)]);
+        assert!(metrics_csv(&[&twice]).is_err());
+        let (first, other) = (row(vec![("a".into(), 1.0)]), row(vec![("b".into(), 1.0)]));
+        let err = metrics_csv(&[&first, &other]).unwrap_err();
+        assert!(matches!(&err, Error::Serialization { .. }), "{err}");
+    }
+
+    #[test]
+    fn a_metrics_file_without_a_loop_column_or_with_a_bad_value_names_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.csv");
+        let good =
+            String::from_utf8(metrics_csv(&[&row(vec![("m".into(), 1.0)])]).unwrap()).unwrap();
+        std::fs::write(&path, good.replacen("mean_reward", "mean", 1)).unwrap();
+        let err = read_metrics_csv(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("`mean_reward`") && err.contains("metrics.csv"),
+            "{err}"
+        );
+        let (head, body) = good.split_once('\n').unwrap();
+        let body = body.trim_end().rsplit_once(',').unwrap().0.to_string() + ",high\n";
+        std::fs::write(&path, format!("{head}\n{body}")).unwrap();
+        let err = read_metrics_csv(&path).unwrap_err().to_string();
+        assert!(err.contains("`m`") && err.contains("high"), "{err}");
     }
 
     #[test]

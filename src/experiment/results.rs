@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::records::{MetricsRow, OptionRow};
+use super::records::{read_metrics_csv, MetricsRow, OptionRow};
 use super::{RunConfig, Summary};
 use crate::math::mean_std;
 use crate::policy::MixedOptions;
@@ -67,6 +67,47 @@ fn read_csv<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>> {
         .map_err(|e| damaged(path, e))
 }
 
+/// The task columns of a `reproduce` configuration's `metrics.csv` that the figures and claims
+/// read (the reaching task's results are in `summary.json` and the trial files).
+#[must_use]
+pub fn task_columns(task: &str) -> &'static [&'static str] {
+    match task {
+        "gaussian" => &[
+            "diversity",
+            "best_option_reward_without_best_mode",
+            "best_option_reward_without_two_best_modes",
+        ],
+        _ => &[],
+    }
+}
+
+/// `metrics.csv`, with every column of [`task_columns`] present.
+fn read_rows(path: &Path, task: &str) -> Result<Vec<MetricsRow>> {
+    let rows = read_metrics_csv(path).map_err(|e| match e {
+        Error::ResultsFile { reason, .. } => damaged(path, reason),
+        other => other,
+    })?;
+    if let Some(first) = rows.first() {
+        if let Some(missing) = task_columns(task)
+            .iter()
+            .find(|c| first.task_metric(c).is_none())
+        {
+            return Err(damaged(
+                path,
+                format!("no column `{missing}`, which the {task} figures and claims read"),
+            ));
+        }
+    }
+    Ok(rows)
+}
+
+/// A task column's value in a row of [`load_cells`]; NaN where the task has no such metric
+/// (never for a column of [`task_columns`]: [`load_cells`] refuses a file without it).
+#[must_use]
+pub fn task_value(row: &MetricsRow, name: &str) -> f64 {
+    row.task_metric(name).unwrap_or(f64::NAN)
+}
+
 /// Every finished configuration under `out/gaussian/` and `out/reach/` (those with a
 /// `summary.json`), sorted by task, learner and K. An empty list when there is none; see
 /// [`load_results`] for a loader that says why.
@@ -85,13 +126,14 @@ pub fn load_cells(out: &Path) -> Result<Vec<CellData>> {
             .map_err(|e| damaged(&dir.join("run.json"), e))?;
         let summary: Summary = read(&dir.join("summary.json"))?;
         check_name(out, &dir, &task, &summary)?;
+        let rows = read_rows(&dir.join("metrics.csv"), &task)?;
         cells.push(CellData {
             task,
             algo: summary.algo.clone(),
             options: summary.options,
             config,
             task_config: run["task_config"].clone(),
-            rows: read_csv(&dir.join("metrics.csv"))?,
+            rows,
             option_rows: read_csv(&dir.join("options.csv"))?,
             policies: read(&dir.join("policies.json"))?,
             summary,

@@ -12,7 +12,8 @@ use serde::{Deserialize, Serialize};
 
 use super::guard::check_results_dir;
 use super::records::{
-    remove_stale_temp_files, to_csv, to_json, write_atomic, MetricsRow, OptionRow,
+    check_task_columns, metrics_csv, remove_stale_temp_files, to_csv, to_json, write_atomic,
+    MetricsRow, OptionRow,
 };
 pub use super::summary::{summarize, Stat, Summary};
 pub use super::trial_files::check_output_dir;
@@ -179,6 +180,44 @@ pub(super) fn metric(metrics: &[Metric], name: &str) -> f64 {
         .map_or(f64::NAN, |m| m.value)
 }
 
+/// The task's metrics of `policy` as `metrics.csv` columns; the names must be valid columns
+/// and the same, in the same order, as in the trial's earlier rows.
+fn task_columns<T: Task>(
+    task: &T,
+    policy: &MixedOptions,
+    live: &[bool],
+    rows: &[MetricsRow],
+) -> Result<Vec<(String, f64)>> {
+    let columns: Vec<(String, f64)> = task
+        .policy_metrics(policy, live)
+        .into_iter()
+        .map(|m| (m.name.into_owned(), m.value))
+        .collect();
+    let names = || columns.iter().map(|(n, _)| n.as_str());
+    match rows.first() {
+        None => check_task_columns(names())?,
+        Some(first) if !names().eq(first.task_metrics.iter().map(|(n, _)| n.as_str())) => {
+            return Err(Error::invalid(
+                "task metrics",
+                format!("{:?}", names().collect::<Vec<_>>()),
+                format!(
+                    "the {} task reported {:?} in iteration 0 of this trial: a task must \
+                     report the same metrics, in the same order, every iteration (they are \
+                     the columns of metrics.csv)",
+                    task.name(),
+                    first
+                        .task_metrics
+                        .iter()
+                        .map(|(n, _)| n)
+                        .collect::<Vec<_>>()
+                ),
+            ))
+        }
+        Some(_) => {}
+    }
+    Ok(columns)
+}
+
 /// p(o) over `contexts` and which options are live (p(o) > 1e-10).
 fn live_options(policy: &MixedOptions, batch: &Batch) -> (Vec<f64>, Vec<bool>) {
     let contexts: Vec<Vec<f64>> = (0..batch.len()).map(|i| batch.context(i)).collect();
@@ -247,7 +286,7 @@ pub fn run_trial<T: Task, L: Learner>(
             _ => to_batch(&[&fresh], task.context_dim(), task.action_dim()),
         };
         let (probabilities, live) = live_options(&policy, &batch);
-        let task_metrics = task.policy_metrics(&policy, &live);
+        let task_metrics = task_columns(task, &policy, &live, &rows)?;
         let update = match config.algorithm.update(&policy, &batch) {
             Ok(update) => update,
             Err(e) if e.is_update_failure() && !config.strict => kept_policy(&policy, &e),
@@ -298,19 +337,10 @@ pub fn run_trial<T: Task, L: Learner>(
             iteration,
             best_option_reward: f64::NAN, // filled in once the last iteration names the best option
             active_options: live.iter().filter(|l| **l).count(),
-            diversity: metric(&task_metrics, "diversity"),
             effective_samples: report.options.iter().map(|o| o.effective_samples).sum(),
             mean_reward: mean_of(fresh.rewards.iter().map(|r| r / scale)),
             kl_weights: report.kl_weights,
             kl_policy: report.kl_policy,
-            best_option_reward_without_best_mode: metric(
-                &task_metrics,
-                "best_option_reward_without_best_mode",
-            ),
-            best_option_reward_without_two_best_modes: metric(
-                &task_metrics,
-                "best_option_reward_without_two_best_modes",
-            ),
             kappa: report.kappa,
             eta: mean_of(live_reports.iter().map(|o| o.eta)),
             xi: mean_of(live_reports.iter().map(|o| o.xi)),
@@ -321,6 +351,7 @@ pub fn run_trial<T: Task, L: Learner>(
             dead_options: report.dead_options,
             at_bound: report.at_bound.join(";"),
             warnings: report.warnings.len(),
+            task_metrics,
         };
         observer.iteration_options(&option_rows[iteration * k..]);
         observer.iteration(&row);
@@ -534,7 +565,7 @@ where
     if let Some(dir) = &output.dir {
         let rows: Vec<&MetricsRow> = trials.iter().flat_map(|t| &t.rows).collect();
         let option_rows: Vec<&OptionRow> = trials.iter().flat_map(|t| &t.option_rows).collect();
-        write_atomic(&dir.join("metrics.csv"), &to_csv(&rows)?)?;
+        write_atomic(&dir.join("metrics.csv"), &metrics_csv(&rows)?)?;
         write_atomic(&dir.join("options.csv"), &to_csv(&option_rows)?)?;
         let warnings: Vec<&RunWarning> = trials.iter().flat_map(|t| &t.warnings).collect();
         write_atomic(&dir.join("warnings.csv"), &warnings_csv(&warnings)?)?;

@@ -7,7 +7,9 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use super::guard::check_results_dir;
-use super::records::{to_csv, to_json, write_atomic, MetricsRow, OptionRow};
+use super::records::{
+    metrics_csv, read_metrics_csv, to_csv, to_json, write_atomic, MetricsRow, OptionRow,
+};
 use super::{RunConfig, RunWarning, TrialResult};
 use crate::policy::MixedOptions;
 use crate::task::Metric;
@@ -73,7 +75,8 @@ struct TrialRecord {
 /// complete trial.
 pub(super) fn save_trial(dir: &Path, result: &TrialResult) -> Result<()> {
     let t = result.trial;
-    write_atomic(&trial_path(dir, t, ".metrics.csv"), &to_csv(&result.rows)?)?;
+    let rows: Vec<&MetricsRow> = result.rows.iter().collect();
+    write_atomic(&trial_path(dir, t, ".metrics.csv"), &metrics_csv(&rows)?)?;
     write_atomic(
         &trial_path(dir, t, ".options.csv"),
         &to_csv(&result.option_rows)?,
@@ -107,7 +110,7 @@ pub(super) fn load_trial(dir: &Path, trial: usize, shape: &TrialShape) -> Option
             .collect::<std::result::Result<Vec<T>, _>>()
             .ok()
     }
-    let rows: Vec<MetricsRow> = read_csv(trial_path(dir, trial, ".metrics.csv"))?;
+    let rows = read_metrics_csv(&trial_path(dir, trial, ".metrics.csv")).ok()?;
     let option_rows: Vec<OptionRow> = read_csv(trial_path(dir, trial, ".options.csv"))?;
     let k = shape.options;
     let complete = record.trial == trial

@@ -74,6 +74,11 @@ pub trait Task: Sync {
 
     /// Cheap per-iteration metrics of a policy; `live[o]` says whether option o has non-zero
     /// probability. Default: none.
+    ///
+    /// Each metric is a column of `metrics.csv`, after the run loop's own, in this order; the
+    /// names must be the same every iteration and differ from the loop's columns
+    /// ([`crate::experiment::LOOP_COLUMNS`]). The same metrics of the trained policy are also
+    /// final metrics (`summary.json`).
     fn policy_metrics(&self, _policy: &MixedOptions, _live: &[bool]) -> Vec<Metric> {
         Vec::new()
     }
