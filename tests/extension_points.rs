@@ -471,3 +471,96 @@ fn a_user_tasks_metrics_are_columns_of_metrics_csv_with_their_values() {
     );
     assert_eq!(read(path), text.into_bytes());
 }
+
+/// Contexts s ~ U(−1, 1), reward −(a − |s|)²: the best action is |s|, which no policy linear
+/// in s can follow (its best linear fit is the constant ½, a loss of Var|s| = 1/12). With
+/// `fold` the task gives the policy |s| instead of s ([`Task::policy_context`]).
+struct FoldTask {
+    fold: bool,
+}
+
+impl Task for FoldTask {
+    type Worker = ();
+
+    fn name(&self) -> &'static str {
+        "fold"
+    }
+    fn context_dim(&self) -> usize {
+        1
+    }
+    fn action_dim(&self) -> usize {
+        1
+    }
+    fn worker(&self) -> Result<()> {
+        Ok(())
+    }
+    fn sample_context<R: rand::Rng + ?Sized>(&self, rng: &mut R) -> DVector<f64> {
+        DVector::from_element(1, rand::RngExt::random_range(rng, -1.0..1.0))
+    }
+    fn evaluate(
+        &self,
+        _worker: &mut (),
+        context: &DVector<f64>,
+        action: &DVector<f64>,
+    ) -> Result<versatile::task::Evaluation> {
+        assert!(context[0] >= -1.0 && context[0] < 1.0, "the raw context");
+        Ok(versatile::task::Evaluation::from_terms(vec![
+            versatile::task::RewardTerm {
+                name: "distance",
+                value: -(action[0] - context[0].abs()).powi(2),
+            },
+        ]))
+    }
+    fn policy_context(&self, context: &DVector<f64>) -> DVector<f64> {
+        if self.fold {
+            context.map(f64::abs)
+        } else {
+            context.clone()
+        }
+    }
+    fn initial_policy<R: rand::Rng + ?Sized>(
+        &self,
+        options: usize,
+        _rng: &mut R,
+    ) -> Result<MixedOptions> {
+        let opts = (0..options)
+            .map(|_| LinearGaussian::isotropic(DVector::from_element(1, 0.0), 0.25, 1))
+            .collect::<Result<Vec<_>>>()?;
+        MixedOptions::new(
+            versatile::policy::Features::Linear,
+            versatile::policy::Features::Bias,
+            opts,
+            1,
+        )
+    }
+}
+
+/// The final mean reward of one REPS trial on the task, and the trained option's gain.
+fn fold_run(fold: bool) -> (f64, f64) {
+    let config = RunConfig {
+        algorithm: versatile::learner::Algorithm::from_label("reps").unwrap(),
+        options: 1,
+        trials: 1,
+        iterations: 25,
+        samples: 200,
+        seed: 7,
+        ..RunConfig::default()
+    };
+    let result = run_trial(&FoldTask { fold }, &config, 0, &NoObserver).unwrap();
+    let last = result.rows.last().unwrap().mean_reward;
+    (last, result.policy.options[0].gain()[(0, 0)])
+}
+
+#[test]
+fn a_tasks_featuriser_lets_a_linear_policy_learn_a_nonlinear_reward() {
+    let (with, gain_with) = fold_run(true);
+    let (without, _) = fold_run(false);
+    eprintln!("final mean reward: with |s| {with:.4} (gain {gain_with:.3}), with s {without:.4}");
+    // Without the featuriser the loss stays above Var|s| = 1/12 ≈ 0.083; with it, only the
+    // exploration noise is left.
+    assert!(without < -0.083, "with s: {without}");
+    // Seed 7 measured: −0.0000 with |s|, −0.127 with s.
+    assert!(with > -0.01, "with |s|: {with}");
+    // The policy learnt a ≈ |s|: a gain near 1 on |s|.
+    assert!((gain_with - 1.0).abs() < 0.3, "gain {gain_with}");
+}

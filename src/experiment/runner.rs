@@ -76,6 +76,7 @@ pub struct TrialResult {
 
 /// One iteration's new samples.
 struct Samples {
+    /// What the policy saw ([`Task::policy_context`]); the batch's contexts.
     contexts: Vec<DVector<f64>>,
     actions: Vec<DVector<f64>>,
     options: Vec<usize>,
@@ -105,20 +106,36 @@ fn draw<T: Task>(
     rng: &mut ChaCha8Rng,
     pool: &WorkerPool<T::Worker>,
 ) -> Result<Samples> {
-    let mut contexts = Vec::with_capacity(n);
+    let mut raw = Vec::with_capacity(n);
+    let mut contexts: Vec<DVector<f64>> = Vec::with_capacity(n);
     let mut actions = Vec::with_capacity(n);
     let mut options = Vec::with_capacity(n);
     for _ in 0..n {
         let s = task.sample_context(rng);
-        let (o, a) = policy.sample(s.as_slice(), rng);
-        contexts.push(s);
+        let x = task.policy_context(&s);
+        if let Some(first) = contexts.first().filter(|f| f.len() != x.len()) {
+            return Err(Error::invalid(
+                "policy context",
+                format!("{} values", x.len()),
+                format!(
+                    "the {} task's policy_context must return as many values for every \
+                     context (it returned {} before)",
+                    task.name(),
+                    first.len()
+                ),
+            ));
+        }
+        let (o, a) = policy.sample(x.as_slice(), rng);
+        raw.push(s);
+        contexts.push(x);
         actions.push(a);
         options.push(o);
     }
     // Episodes are deterministic given (s, a), so evaluating them in parallel keeps the bits.
     // One contiguous chunk per pooled worker; each chunk locks its own worker.
     let chunk = n.div_ceil(pool.workers.len()).max(1);
-    let rewards = contexts
+    // The task evaluates the context it drew, not the policy's view of it.
+    let rewards = raw
         .par_chunks(chunk)
         .zip(actions.par_chunks(chunk))
         .zip(pool.workers.par_iter())
@@ -145,8 +162,13 @@ fn draw<T: Task>(
     })
 }
 
-fn to_batch(parts: &[&Samples], context_dim: usize, action_dim: usize) -> Batch {
+fn to_batch(parts: &[&Samples], action_dim: usize) -> Batch {
     let n: usize = parts.iter().map(|p| p.rewards.len()).sum();
+    // The policy's context dimension (the task's featurisation of its contexts).
+    let context_dim = parts
+        .iter()
+        .find_map(|p| p.contexts.first())
+        .map_or(0, DVector::len);
     let mut batch = Batch {
         contexts: DMatrix::zeros(n, context_dim),
         actions: DMatrix::zeros(n, action_dim),
@@ -282,8 +304,8 @@ pub fn run_trial<T: Task, L: Learner>(
     for iteration in 0..config.iterations {
         let fresh = draw(task, &policy, config.samples, &mut rng, &pool)?;
         let batch = match (&previous, config.reuse_previous) {
-            (Some(prev), true) => to_batch(&[prev, &fresh], task.context_dim(), task.action_dim()),
-            _ => to_batch(&[&fresh], task.context_dim(), task.action_dim()),
+            (Some(prev), true) => to_batch(&[prev, &fresh], task.action_dim()),
+            _ => to_batch(&[&fresh], task.action_dim()),
         };
         let (probabilities, live) = live_options(&policy, &batch);
         let task_metrics = task_columns(task, &policy, &live, &rows)?;

@@ -64,6 +64,19 @@ pub trait Task: Sync {
         action: &DVector<f64>,
     ) -> Result<Evaluation>;
 
+    /// What the policy sees of a context: its own features of it. Default: the context itself.
+    ///
+    /// The run loop draws a context s, gives the policy `policy_context(s)` to sample an action
+    /// from (and the learner the same values as the batch's contexts), and evaluates the
+    /// episode on s. So a task can give a policy with, say, [`crate::policy::Features::Linear`]
+    /// features of its own (radial basis functions, |s|, a normalisation) while the policy
+    /// stays serialisable: `policy.json` holds the policy of these values, and whoever uses it
+    /// applies the task's `policy_context` first. [`Task::initial_policy`] must build the
+    /// policy for the dimension of these values; every call must return the same dimension.
+    fn policy_context(&self, context: &DVector<f64>) -> DVector<f64> {
+        context.clone()
+    }
+
     /// The policy learning starts from (the task's initial options, docs/defaults.md).
     fn initial_policy<R: Rng + ?Sized>(&self, options: usize, rng: &mut R) -> Result<MixedOptions>;
 
