@@ -15,10 +15,10 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 use clap::Parser;
-use indicatif::{ProgressBar, ProgressStyle};
 use versatile::experiment::records::{to_json, write_atomic};
 use versatile::experiment::{
-    run_experiment, write_arm_figure, MetricsRow, Observer, OptionRow, Output, RunConfig,
+    run_experiment, write_arm_figure, MetricsRow, Observer, Observers, OptionRow, Output,
+    ProgressBarObserver, RunConfig,
 };
 use versatile::learner::Algorithm;
 use versatile::robot::Backend;
@@ -64,16 +64,16 @@ struct Args {
     out: PathBuf,
 }
 
-/// A progress bar and one line per iteration.
-struct Progress {
-    bar: ProgressBar,
+/// One line per iteration, printed above the progress bar it is composed with.
+struct Progress<'a> {
+    bar: &'a ProgressBarObserver,
     best: Mutex<f64>,
     /// The bound the sample weights' KL is held to (the KL between the new and the old
     /// parametric policy is the weighted fit's, which no bound constrains).
     epsilon: f64,
 }
 
-impl Observer for Progress {
+impl Observer for Progress<'_> {
     fn iteration_options(&self, rows: &[OptionRow]) {
         let best = rows
             .iter()
@@ -99,13 +99,7 @@ impl Observer for Progress {
             self.epsilon,
             row.kl_policy
         );
-        // A hidden bar (stderr not a terminal) swallows `println`: print plainly then.
-        if self.bar.is_hidden() {
-            println!("{line}");
-        } else {
-            self.bar.println(line);
-        }
-        self.bar.inc(1);
+        self.bar.println(&line);
     }
 }
 
@@ -139,24 +133,17 @@ fn run(args: &Args) -> Result<()> {
         seed: args.seed,
         strict: false,
     };
-    let bar = ProgressBar::new((config.trials * config.iterations) as u64);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "[{elapsed_precise}] {wide_bar} {pos}/{len} iterations, ETA {eta}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let bar = ProgressBarObserver::new();
     // REPS's and HiREPS's ε, LHiREPS's option bound ε_o: what `kl_weights` is held to.
     let epsilon = config.algorithm.kl_bounds()[0].1;
     let progress = Progress {
-        bar,
+        bar: &bar,
         best: Mutex::new(f64::NAN),
         epsilon,
     };
     let output = Output {
         dir: Some(args.out.clone()),
         resume: false,
-        progress: false,
         log_warnings: true,
     };
     let task_json =
@@ -165,9 +152,10 @@ fn run(args: &Args) -> Result<()> {
             reason: e.to_string(),
         })?;
     let start = Instant::now();
-    let result = run_experiment(&task, &task_json, &config, &output, &progress)?;
+    // The bar first: it prints the loop's messages above itself.
+    let observer = Observers(&[&bar, &progress]);
+    let result = run_experiment(&task, &task_json, &config, &output, &observer)?;
     let seconds = start.elapsed().as_secs_f64();
-    progress.bar.finish_and_clear();
     let episodes = config.trials * config.iterations * config.samples;
     println!(
         "{} trial(s) × {} iterations in {seconds:.1} s: {episodes} training episodes, {:.0} episodes/s \

@@ -5,7 +5,9 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 use versatile::experiment::reproduce::{GridTask, ReproduceConfig};
-use versatile::experiment::{run_experiment, NoObserver, Output, RunConfig};
+use versatile::experiment::{
+    run_experiment, NoObserver, Observer, Output, ProgressBarObserver, RunConfig,
+};
 use versatile::learner::Algorithm;
 use versatile::robot::{describe, fk_json, write_simulation_csv, Backend, PlanarChain};
 use versatile::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig};
@@ -349,10 +351,14 @@ fn train<T: versatile::task::Task>(
     let output = Output {
         dir: Some(out.clone()),
         resume: args.resume,
-        progress: !args.quiet,
         log_warnings: true,
     };
-    let result = run_experiment(task, &task_json, &config, &output, &NoObserver)?;
+    let observer: Box<dyn Observer> = if args.quiet {
+        Box::new(NoObserver)
+    } else {
+        Box::new(ProgressBarObserver::new())
+    };
+    let result = run_experiment(task, &task_json, &config, &output, observer.as_ref())?;
     if result.resumed_trials > 0 {
         eprintln!(
             "resumed: {} of {} trials were already finished in {} and were not run again",

@@ -29,7 +29,6 @@ fn run_counting(
     let output = Output {
         dir: Some(dir.to_path_buf()),
         resume,
-        progress: false,
         log_warnings: false,
     };
     let pool = rayon::ThreadPoolBuilder::new()

@@ -564,3 +564,63 @@ fn a_tasks_featuriser_lets_a_linear_policy_learn_a_nonlinear_reward() {
     // The policy learnt a ≈ |s|: a gain near 1 on |s|.
     assert!((gain_with - 1.0).abs() < 0.3, "gain {gain_with}");
 }
+
+/// Records what the loop tells an observer about the run's size.
+#[derive(Default)]
+struct Sizes {
+    started: std::sync::Mutex<Vec<(usize, String)>>,
+    iterations: std::sync::atomic::AtomicUsize,
+    finished: std::sync::atomic::AtomicUsize,
+}
+
+impl versatile::experiment::Observer for Sizes {
+    fn run_started(&self, total: usize, label: &str) {
+        self.started
+            .lock()
+            .unwrap()
+            .push((total, label.to_string()));
+    }
+    fn iteration(&self, _row: &versatile::experiment::MetricsRow) {
+        self.iterations
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    }
+    fn run_finished(&self) {
+        self.finished
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
+#[test]
+fn progress_is_an_observer_that_composes_and_counts_resumed_trials() {
+    use versatile::experiment::{Observers, ProgressBarObserver};
+    let (task, json) = gaussian();
+    let config = elite_config(0.2);
+    let total = (config.trials * config.iterations) as u64;
+    let dir = tempfile::tempdir().unwrap();
+    let (bar, sizes) = (ProgressBarObserver::new(), Sizes::default());
+    run_experiment(
+        &task,
+        &json,
+        &config,
+        &output(dir.path(), false),
+        &Observers(&[&bar, &sizes]),
+    )
+    .unwrap();
+    assert_eq!(
+        *sizes.started.lock().unwrap(),
+        [(
+            config.trials * config.iterations,
+            "gaussian elite-mean K=1".to_string()
+        )]
+    );
+    assert_eq!(
+        sizes.iterations.load(std::sync::atomic::Ordering::Relaxed) as u64,
+        total
+    );
+    assert_eq!(sizes.finished.load(std::sync::atomic::Ordering::Relaxed), 1);
+    assert_eq!((bar.position(), bar.length()), (total, Some(total)));
+    // On resume no iteration runs, yet the bar reaches the end.
+    let resumed = ProgressBarObserver::new();
+    run_experiment(&task, &json, &config, &output(dir.path(), true), &resumed).unwrap();
+    assert_eq!((resumed.position(), resumed.length()), (total, Some(total)));
+}

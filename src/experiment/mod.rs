@@ -7,6 +7,7 @@ mod config;
 pub mod figures;
 mod guard;
 pub mod plot;
+mod progress;
 pub mod records;
 pub mod report;
 pub mod reproduce;
@@ -18,8 +19,9 @@ mod verdict;
 
 pub use arm_figure::write_arm_figure;
 pub use config::{RunConfig, MAX_OPTIONS, MAX_SAMPLES};
+pub use progress::ProgressBarObserver;
 pub use records::{metrics_csv, read_metrics_csv, MetricsRow, OptionRow, LOOP_COLUMNS};
 pub use runner::{
     check_output_dir, run_experiment, run_trial, summarize, ExperimentResult, NoObserver, Observer,
-    Output, RunWarning, Stat, Summary, TrialResult,
+    Observers, Output, RunWarning, Stat, Summary, TrialResult,
 };

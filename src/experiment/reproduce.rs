@@ -316,7 +316,6 @@ fn run_cells<T: Task>(
             let output = Output {
                 dir: Some(dir),
                 resume: config.resume,
-                progress: false,
                 log_warnings: true,
             };
             let result = run_experiment(task, task_json, &run, &output, &observer)?;

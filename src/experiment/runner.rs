@@ -2,7 +2,6 @@
 
 use std::path::PathBuf;
 
-use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -26,8 +25,17 @@ use crate::policy::MixedOptions;
 use crate::task::{Metric, Task};
 use crate::{Error, Result};
 
-/// Hooks into the loop; every method defaults to doing nothing.
+/// Hooks into the loop; every method but [`Observer::message`] defaults to doing nothing.
+/// Several observers compose with [`Observers`].
 pub trait Observer: Sync {
+    /// Before any trial of [`run_experiment`] runs: how many iterations the run reports in all
+    /// (trials × iterations; those of trials loaded on resume come with
+    /// [`Observer::trial_done`] alone) and a label (`task learner K=…`), e.g. to size a
+    /// progress bar.
+    fn run_started(&self, _total_iterations: usize, _label: &str) {}
+    /// When every trial of [`run_experiment`] has finished or failed, before its files are
+    /// written.
+    fn run_finished(&self) {}
     /// After each iteration of a trial.
     fn iteration(&self, _row: &MetricsRow) {}
     /// After each iteration, before [`Observer::iteration`]: that iteration's per-option rows
@@ -38,6 +46,57 @@ pub trait Observer: Sync {
     fn trial_done(&self, _trial: &TrialResult) {}
     /// When an update raised a warning (also recorded in the trial's results).
     fn warning(&self, _warning: &RunWarning) {}
+    /// A line for the user ([`Output::log_warnings`]: the first warnings, a trial that runs
+    /// again on resume). Default: printed to stderr; a display that draws on the terminal
+    /// (a progress bar) prints it without tearing its drawing.
+    fn message(&self, line: &str) {
+        eprintln!("{line}");
+    }
+}
+
+/// Several observers as one: every hook goes to each, in order, except
+/// [`Observer::message`], which goes to the first alone (put the one that draws on the
+/// terminal, e.g. a progress bar, first), so that a line is printed once.
+#[derive(Clone, Copy)]
+pub struct Observers<'a>(pub &'a [&'a dyn Observer]);
+
+impl Observer for Observers<'_> {
+    fn run_started(&self, total_iterations: usize, label: &str) {
+        for o in self.0 {
+            o.run_started(total_iterations, label);
+        }
+    }
+    fn run_finished(&self) {
+        for o in self.0 {
+            o.run_finished();
+        }
+    }
+    fn iteration(&self, row: &MetricsRow) {
+        for o in self.0 {
+            o.iteration(row);
+        }
+    }
+    fn iteration_options(&self, rows: &[OptionRow]) {
+        for o in self.0 {
+            o.iteration_options(rows);
+        }
+    }
+    fn trial_done(&self, trial: &TrialResult) {
+        for o in self.0 {
+            o.trial_done(trial);
+        }
+    }
+    fn warning(&self, warning: &RunWarning) {
+        for o in self.0 {
+            o.warning(warning);
+        }
+    }
+    fn message(&self, line: &str) {
+        match self.0.first() {
+            Some(first) => first.message(line),
+            None => eprintln!("{line}"),
+        }
+    }
 }
 
 /// A warning an update raised (`warnings.csv`): a dual that needed κ raised, a gating kept, an
@@ -436,8 +495,6 @@ pub struct Output {
     pub dir: Option<PathBuf>,
     /// Reuse trials already finished in `dir/trials/` instead of running them again.
     pub resume: bool,
-    /// Show a progress bar on stderr.
-    pub progress: bool,
     /// Print the first warnings an update raises to stderr as they happen (every warning is
     /// recorded in the results either way).
     pub log_warnings: bool,
@@ -479,34 +536,21 @@ where
         remove_stale_temp_files(dir)?;
         write_atomic(&dir.join("run.json"), &to_json(&record, "run.json")?)?;
     }
-    let bar = if output.progress {
-        let bar = ProgressBar::new((config.trials * config.iterations) as u64);
-        bar.set_style(
-            ProgressStyle::with_template(
-                "{msg} [{elapsed_precise}] {wide_bar} {pos}/{len} iterations, ETA {eta}",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-        );
-        bar.set_message(format!(
-            "{} {} K={}",
-            task.name(),
-            config.algorithm.name(),
-            config.options
-        ));
-        bar
-    } else {
-        ProgressBar::hidden()
-    };
+    let label = format!(
+        "{} {} K={}",
+        task.name(),
+        config.algorithm.name(),
+        config.options
+    );
+    /// Counts warnings so that only the first ones are printed, through the observer.
     struct Counting<'a> {
-        bar: &'a ProgressBar,
         inner: &'a dyn Observer,
         log_warnings: bool,
-        label: String,
+        label: &'a str,
         warnings_seen: std::sync::atomic::AtomicUsize,
     }
     impl Observer for Counting<'_> {
         fn iteration(&self, row: &MetricsRow) {
-            self.bar.inc(1);
             self.inner.iteration(row);
         }
         fn iteration_options(&self, rows: &[OptionRow]) {
@@ -519,60 +563,51 @@ where
             let seen = self
                 .warnings_seen
                 .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            if self.log_warnings && seen <= MAX_LOGGED_WARNINGS {
-                self.bar.suspend(|| {
-                    if seen < MAX_LOGGED_WARNINGS {
-                        eprintln!(
-                            "warning: {} trial {} iteration {}: {}",
-                            self.label, w.trial, w.iteration, w.message
-                        );
-                    } else {
-                        eprintln!(
-                            "warning: {}: more warnings follow; they are listed in warnings.csv",
-                            self.label
-                        );
-                    }
-                });
+            if self.log_warnings && seen < MAX_LOGGED_WARNINGS {
+                self.inner.message(&format!(
+                    "warning: {} trial {} iteration {}: {}",
+                    self.label, w.trial, w.iteration, w.message
+                ));
+            } else if self.log_warnings && seen == MAX_LOGGED_WARNINGS {
+                self.inner.message(&format!(
+                    "warning: {}: more warnings follow; they are listed in warnings.csv",
+                    self.label
+                ));
             }
             self.inner.warning(w);
         }
+        fn message(&self, line: &str) {
+            self.inner.message(line);
+        }
     }
     let counting = Counting {
-        bar: &bar,
         inner: observer,
         log_warnings: output.log_warnings,
-        label: format!(
-            "{} {} K={}",
-            task.name(),
-            config.algorithm.name(),
-            config.options
-        ),
+        label: &label,
         warnings_seen: std::sync::atomic::AtomicUsize::new(0),
     };
+    observer.run_started(config.trials * config.iterations, &label);
     let resumed = std::sync::atomic::AtomicUsize::new(0);
     let shape = TrialShape {
         iterations: config.iterations,
         options: config.options,
         action_dim: task.action_dim(),
     };
-    let trials: Vec<TrialResult> = (0..config.trials)
+    let trials: Result<Vec<TrialResult>> = (0..config.trials)
         .into_par_iter()
         .map(|t| {
             if let (Some(dir), true) = (&output.dir, output.resume) {
                 if let Some(done) = load_trial(dir, t, &shape) {
                     resumed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    bar.inc(config.iterations as u64);
                     observer.trial_done(&done);
                     return Ok(done);
                 }
                 if trial_path(dir, t, ".json").exists() && output.log_warnings {
-                    bar.suspend(|| {
-                        eprintln!(
-                            "warning: {}: trial {t}'s files are incomplete or unreadable; \
-                             running it again",
-                            dir.display()
-                        );
-                    });
+                    observer.message(&format!(
+                        "warning: {}: trial {t}'s files are incomplete or unreadable; \
+                         running it again",
+                        dir.display()
+                    ));
                 }
             }
             let result = run_trial(task, config, t, &counting)?;
@@ -581,8 +616,9 @@ where
             }
             Ok(result)
         })
-        .collect::<Result<_>>()?;
-    bar.finish_and_clear();
+        .collect::<Result<_>>();
+    observer.run_finished();
+    let trials: Vec<TrialResult> = trials?;
     let summary = summarize(task.name(), config, &trials);
     if let Some(dir) = &output.dir {
         let rows: Vec<&MetricsRow> = trials.iter().flat_map(|t| &t.rows).collect();
