@@ -12,6 +12,7 @@ pub mod figures;
 pub mod grid;
 pub mod merge;
 pub mod plot;
+pub mod progress;
 pub mod report;
 pub mod reproduce;
 pub mod results;

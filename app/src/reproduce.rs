@@ -225,7 +225,6 @@ fn run_cells<T: Task>(
             let output = Output {
                 dir: Some(dir),
                 resume: config.resume,
-                progress: false,
                 log_warnings: true,
             };
             let loaded = if config.shard.is_some() {

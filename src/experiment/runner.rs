@@ -2,14 +2,16 @@
 
 use std::path::PathBuf;
 
-use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use super::records::{to_csv, to_json, write_atomic, MetricsRow, OptionRow};
+use super::records::{
+    check_task_columns, metrics_csv, to_csv, to_json, write_atomic, MetricsRow, OptionRow,
+};
 pub use super::summary::{summarize, Stat, Summary};
 pub use super::trial_files::check_output_dir;
 use super::trial_files::{
@@ -21,8 +23,17 @@ use crate::policy::MixedOptions;
 use crate::task::{Metric, Task};
 use crate::{Error, Result};
 
-/// Hooks into the loop; every method defaults to doing nothing.
+/// Hooks into the loop; every method but [`Observer::message`] defaults to doing nothing.
+/// Several observers compose with [`Observers`].
 pub trait Observer: Sync {
+    /// Before any trial of [`run_experiment`] runs: how many iterations the run reports in all
+    /// (trials × iterations; those of trials loaded on resume come with
+    /// [`Observer::trial_done`] alone) and a label (`task learner K=…`), e.g. to size a
+    /// progress bar.
+    fn run_started(&self, _total_iterations: usize, _label: &str) {}
+    /// When every trial of [`run_experiment`] has finished or failed, before its files are
+    /// written.
+    fn run_finished(&self) {}
     /// After each iteration of a trial.
     fn iteration(&self, _row: &MetricsRow) {}
     /// After each iteration, before [`Observer::iteration`]: that iteration's per-option rows
@@ -33,6 +44,57 @@ pub trait Observer: Sync {
     fn trial_done(&self, _trial: &TrialResult) {}
     /// When an update raised a warning (also recorded in the trial's results).
     fn warning(&self, _warning: &RunWarning) {}
+    /// A line for the user ([`Output::log_warnings`]: the first warnings, a trial that runs
+    /// again on resume). Default: printed to stderr; a display that draws on the terminal
+    /// (a progress bar) prints it without tearing its drawing.
+    fn message(&self, line: &str) {
+        eprintln!("{line}");
+    }
+}
+
+/// Several observers as one: every hook goes to each, in order, except
+/// [`Observer::message`], which goes to the first alone (put the one that draws on the
+/// terminal, e.g. a progress bar, first), so that a line is printed once.
+#[derive(Clone, Copy)]
+pub struct Observers<'a>(pub &'a [&'a dyn Observer]);
+
+impl Observer for Observers<'_> {
+    fn run_started(&self, total_iterations: usize, label: &str) {
+        for o in self.0 {
+            o.run_started(total_iterations, label);
+        }
+    }
+    fn run_finished(&self) {
+        for o in self.0 {
+            o.run_finished();
+        }
+    }
+    fn iteration(&self, row: &MetricsRow) {
+        for o in self.0 {
+            o.iteration(row);
+        }
+    }
+    fn iteration_options(&self, rows: &[OptionRow]) {
+        for o in self.0 {
+            o.iteration_options(rows);
+        }
+    }
+    fn trial_done(&self, trial: &TrialResult) {
+        for o in self.0 {
+            o.trial_done(trial);
+        }
+    }
+    fn warning(&self, warning: &RunWarning) {
+        for o in self.0 {
+            o.warning(warning);
+        }
+    }
+    fn message(&self, line: &str) {
+        match self.0.first() {
+            Some(first) => first.message(line),
+            None => eprintln!("{line}"),
+        }
+    }
 }
 
 /// A warning an update raised (`warnings.csv`): a dual that needed κ raised, a gating kept, an
@@ -71,6 +133,7 @@ pub struct TrialResult {
 
 /// One iteration's new samples.
 struct Samples {
+    /// What the policy saw ([`Task::policy_context`]); the batch's contexts.
     contexts: Vec<DVector<f64>>,
     actions: Vec<DVector<f64>>,
     options: Vec<usize>,
@@ -100,20 +163,36 @@ fn draw<T: Task>(
     rng: &mut ChaCha8Rng,
     pool: &WorkerPool<T::Worker>,
 ) -> Result<Samples> {
-    let mut contexts = Vec::with_capacity(n);
+    let mut raw = Vec::with_capacity(n);
+    let mut contexts: Vec<DVector<f64>> = Vec::with_capacity(n);
     let mut actions = Vec::with_capacity(n);
     let mut options = Vec::with_capacity(n);
     for _ in 0..n {
         let s = task.sample_context(rng);
-        let (o, a) = policy.sample(s.as_slice(), rng);
-        contexts.push(s);
+        let x = task.policy_context(&s);
+        if let Some(first) = contexts.first().filter(|f| f.len() != x.len()) {
+            return Err(Error::invalid(
+                "policy context",
+                format!("{} values", x.len()),
+                format!(
+                    "the {} task's policy_context must return as many values for every \
+                     context (it returned {} before)",
+                    task.name(),
+                    first.len()
+                ),
+            ));
+        }
+        let (o, a) = policy.sample(x.as_slice(), rng);
+        raw.push(s);
+        contexts.push(x);
         actions.push(a);
         options.push(o);
     }
     // Episodes are deterministic given (s, a), so evaluating them in parallel keeps the bits.
     // One contiguous chunk per pooled worker; each chunk locks its own worker.
     let chunk = n.div_ceil(pool.workers.len()).max(1);
-    let rewards = contexts
+    // The task evaluates the context it drew, not the policy's view of it.
+    let rewards = raw
         .par_chunks(chunk)
         .zip(actions.par_chunks(chunk))
         .zip(pool.workers.par_iter())
@@ -140,8 +219,13 @@ fn draw<T: Task>(
     })
 }
 
-fn to_batch(parts: &[&Samples], context_dim: usize, action_dim: usize) -> Batch {
+fn to_batch(parts: &[&Samples], action_dim: usize) -> Batch {
     let n: usize = parts.iter().map(|p| p.rewards.len()).sum();
+    // The policy's context dimension (the task's featurisation of its contexts).
+    let context_dim = parts
+        .iter()
+        .find_map(|p| p.contexts.first())
+        .map_or(0, DVector::len);
     let mut batch = Batch {
         contexts: DMatrix::zeros(n, context_dim),
         actions: DMatrix::zeros(n, action_dim),
@@ -173,6 +257,44 @@ pub(super) fn metric(metrics: &[Metric], name: &str) -> f64 {
         .iter()
         .find(|m| m.name == name)
         .map_or(f64::NAN, |m| m.value)
+}
+
+/// The task's metrics of `policy` as `metrics.csv` columns; the names must be valid columns
+/// and the same, in the same order, as in the trial's earlier rows.
+fn task_columns<T: Task>(
+    task: &T,
+    policy: &MixedOptions,
+    live: &[bool],
+    rows: &[MetricsRow],
+) -> Result<Vec<(String, f64)>> {
+    let columns: Vec<(String, f64)> = task
+        .policy_metrics(policy, live)
+        .into_iter()
+        .map(|m| (m.name.into_owned(), m.value))
+        .collect();
+    let names = || columns.iter().map(|(n, _)| n.as_str());
+    match rows.first() {
+        None => check_task_columns(names())?,
+        Some(first) if !names().eq(first.task_metrics.iter().map(|(n, _)| n.as_str())) => {
+            return Err(Error::invalid(
+                "task metrics",
+                format!("{:?}", names().collect::<Vec<_>>()),
+                format!(
+                    "the {} task reported {:?} in iteration 0 of this trial: a task must \
+                     report the same metrics, in the same order, every iteration (they are \
+                     the columns of metrics.csv)",
+                    task.name(),
+                    first
+                        .task_metrics
+                        .iter()
+                        .map(|(n, _)| n)
+                        .collect::<Vec<_>>()
+                ),
+            ))
+        }
+        Some(_) => {}
+    }
+    Ok(columns)
 }
 
 /// p(o) over `contexts` and which options are live (p(o) > 1e-10).
@@ -217,9 +339,9 @@ fn kept_policy(policy: &MixedOptions, error: &Error) -> Update {
 /// # Errors
 /// An invalid `config` ([`RunConfig::validate`]), a task that fails, or (with
 /// [`RunConfig::strict`]) an update that fails.
-pub fn run_trial<T: Task>(
+pub fn run_trial<T: Task, L: Learner>(
     task: &T,
-    config: &RunConfig,
+    config: &RunConfig<L>,
     trial: usize,
     observer: &dyn Observer,
 ) -> Result<TrialResult> {
@@ -227,7 +349,7 @@ pub fn run_trial<T: Task>(
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     rng.set_stream(trial as u64);
     let mut policy = task.initial_policy(config.options, &mut rng)?;
-    let algo = config.algorithm.label().to_string();
+    let algo = config.algorithm.name().to_string();
     let scale = task.reward_normaliser().unwrap_or(1.0);
     let k = config.options;
     let pool = WorkerPool::new(rayon::current_num_threads());
@@ -239,11 +361,11 @@ pub fn run_trial<T: Task>(
     for iteration in 0..config.iterations {
         let fresh = draw(task, &policy, config.samples, &mut rng, &pool)?;
         let batch = match (&previous, config.reuse_previous) {
-            (Some(prev), true) => to_batch(&[prev, &fresh], task.context_dim(), task.action_dim()),
-            _ => to_batch(&[&fresh], task.context_dim(), task.action_dim()),
+            (Some(prev), true) => to_batch(&[prev, &fresh], task.action_dim()),
+            _ => to_batch(&[&fresh], task.action_dim()),
         };
         let (probabilities, live) = live_options(&policy, &batch);
-        let task_metrics = task.policy_metrics(&policy, &live);
+        let task_metrics = task_columns(task, &policy, &live, &rows)?;
         let update = match config.algorithm.update(&policy, &batch) {
             Ok(update) => update,
             Err(e) if e.is_update_failure() && !config.strict => kept_policy(&policy, &e),
@@ -294,19 +416,10 @@ pub fn run_trial<T: Task>(
             iteration,
             best_option_reward: f64::NAN, // filled in once the last iteration names the best option
             active_options: live.iter().filter(|l| **l).count(),
-            diversity: metric(&task_metrics, "diversity"),
             effective_samples: report.options.iter().map(|o| o.effective_samples).sum(),
             mean_reward: mean_of(fresh.rewards.iter().map(|r| r / scale)),
             kl_weights: report.kl_weights,
             kl_policy: report.kl_policy,
-            best_option_reward_without_best_mode: metric(
-                &task_metrics,
-                "best_option_reward_without_best_mode",
-            ),
-            best_option_reward_without_two_best_modes: metric(
-                &task_metrics,
-                "best_option_reward_without_two_best_modes",
-            ),
             kappa: report.kappa,
             eta: mean_of(live_reports.iter().map(|o| o.eta)),
             xi: mean_of(live_reports.iter().map(|o| o.xi)),
@@ -317,6 +430,7 @@ pub fn run_trial<T: Task>(
             dead_options: report.dead_options,
             at_bound: report.at_bound.join(";"),
             warnings: report.warnings.len(),
+            task_metrics,
         };
         observer.iteration_options(&option_rows[iteration * k..]);
         observer.iteration(&row);
@@ -379,8 +493,6 @@ pub struct Output {
     pub dir: Option<PathBuf>,
     /// Reuse trials already finished in `dir/trials/` instead of running them again.
     pub resume: bool,
-    /// Show a progress bar on stderr.
-    pub progress: bool,
     /// Print the first warnings an update raises to stderr as they happen (every warning is
     /// recorded in the results either way).
     pub log_warnings: bool,
@@ -392,45 +504,39 @@ const MAX_LOGGED_WARNINGS: usize = 10;
 
 /// Runs every trial (in parallel, one task worker per thread), writing each trial's results as
 /// it finishes, then `metrics.csv`, `options.csv`, `policies.json` and `summary.json`.
-pub fn run_experiment<T: Task>(
+///
+/// Any [`Learner`] runs here; with a results directory its settings go into `run.json`, and a
+/// `resume` with other settings is refused ([`Error::ResultsMismatch`] naming the setting).
+pub fn run_experiment<T, L>(
     task: &T,
     task_config: &serde_json::Value,
-    config: &RunConfig,
+    config: &RunConfig<L>,
     output: &Output,
     observer: &dyn Observer,
-) -> Result<ExperimentResult> {
+) -> Result<ExperimentResult>
+where
+    T: Task,
+    L: Learner + Serialize + DeserializeOwned,
+{
     config.validate()?;
     if let Some(dir) = &output.dir {
         prepare_results_dir(dir, task.name(), task_config, config)?;
     }
-    let bar = if output.progress {
-        let bar = ProgressBar::new((config.trials * config.iterations) as u64);
-        bar.set_style(
-            ProgressStyle::with_template(
-                "{msg} [{elapsed_precise}] {wide_bar} {pos}/{len} iterations, ETA {eta}",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-        );
-        bar.set_message(format!(
-            "{} {} K={}",
-            task.name(),
-            config.algorithm.label(),
-            config.options
-        ));
-        bar
-    } else {
-        ProgressBar::hidden()
-    };
+    let label = format!(
+        "{} {} K={}",
+        task.name(),
+        config.algorithm.name(),
+        config.options
+    );
+    /// Counts warnings so that only the first ones are printed, through the observer.
     struct Counting<'a> {
-        bar: &'a ProgressBar,
         inner: &'a dyn Observer,
         log_warnings: bool,
-        label: String,
+        label: &'a str,
         warnings_seen: std::sync::atomic::AtomicUsize,
     }
     impl Observer for Counting<'_> {
         fn iteration(&self, row: &MetricsRow) {
-            self.bar.inc(1);
             self.inner.iteration(row);
         }
         fn iteration_options(&self, rows: &[OptionRow]) {
@@ -443,60 +549,51 @@ pub fn run_experiment<T: Task>(
             let seen = self
                 .warnings_seen
                 .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            if self.log_warnings && seen <= MAX_LOGGED_WARNINGS {
-                self.bar.suspend(|| {
-                    if seen < MAX_LOGGED_WARNINGS {
-                        eprintln!(
-                            "warning: {} trial {} iteration {}: {}",
-                            self.label, w.trial, w.iteration, w.message
-                        );
-                    } else {
-                        eprintln!(
-                            "warning: {}: more warnings follow; they are listed in warnings.csv",
-                            self.label
-                        );
-                    }
-                });
+            if self.log_warnings && seen < MAX_LOGGED_WARNINGS {
+                self.inner.message(&format!(
+                    "warning: {} trial {} iteration {}: {}",
+                    self.label, w.trial, w.iteration, w.message
+                ));
+            } else if self.log_warnings && seen == MAX_LOGGED_WARNINGS {
+                self.inner.message(&format!(
+                    "warning: {}: more warnings follow; they are listed in warnings.csv",
+                    self.label
+                ));
             }
             self.inner.warning(w);
         }
+        fn message(&self, line: &str) {
+            self.inner.message(line);
+        }
     }
     let counting = Counting {
-        bar: &bar,
         inner: observer,
         log_warnings: output.log_warnings,
-        label: format!(
-            "{} {} K={}",
-            task.name(),
-            config.algorithm.label(),
-            config.options
-        ),
+        label: &label,
         warnings_seen: std::sync::atomic::AtomicUsize::new(0),
     };
+    observer.run_started(config.trials * config.iterations, &label);
     let resumed = std::sync::atomic::AtomicUsize::new(0);
     let shape = TrialShape {
         iterations: config.iterations,
         options: config.options,
         action_dim: task.action_dim(),
     };
-    let trials: Vec<TrialResult> = (0..config.trials)
+    let trials: Result<Vec<TrialResult>> = (0..config.trials)
         .into_par_iter()
         .map(|t| {
             if let (Some(dir), true) = (&output.dir, output.resume) {
                 if let Some(done) = load_trial(dir, t, &shape) {
                     resumed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    bar.inc(config.iterations as u64);
                     observer.trial_done(&done);
                     return Ok(done);
                 }
                 if trial_path(dir, t, ".json").exists() && output.log_warnings {
-                    bar.suspend(|| {
-                        eprintln!(
-                            "warning: {}: trial {t}'s files are incomplete or unreadable; \
-                             running it again",
-                            dir.display()
-                        );
-                    });
+                    observer.message(&format!(
+                        "warning: {}: trial {t}'s files are incomplete or unreadable; \
+                         running it again",
+                        dir.display()
+                    ));
                 }
             }
             let result = run_trial(task, config, t, &counting)?;
@@ -505,13 +602,14 @@ pub fn run_experiment<T: Task>(
             }
             Ok(result)
         })
-        .collect::<Result<_>>()?;
-    bar.finish_and_clear();
+        .collect::<Result<_>>();
+    observer.run_finished();
+    let trials: Vec<TrialResult> = trials?;
     let summary = summarize(task.name(), config, &trials);
     if let Some(dir) = &output.dir {
         let rows: Vec<&MetricsRow> = trials.iter().flat_map(|t| &t.rows).collect();
         let option_rows: Vec<&OptionRow> = trials.iter().flat_map(|t| &t.option_rows).collect();
-        write_atomic(&dir.join("metrics.csv"), &to_csv(&rows)?)?;
+        write_atomic(&dir.join("metrics.csv"), &metrics_csv(&rows)?)?;
         write_atomic(&dir.join("options.csv"), &to_csv(&option_rows)?)?;
         let warnings: Vec<&RunWarning> = trials.iter().flat_map(|t| &t.warnings).collect();
         write_atomic(&dir.join("warnings.csv"), &warnings_csv(&warnings)?)?;

@@ -8,9 +8,12 @@
 //! [`Output::resume`] writes the same `metrics.csv` and `summary.json` as one unsharded run.
 
 use rayon::prelude::*;
+use serde::de::DeserializeOwned;
+use serde::Serialize;
 
 use super::trial_files::{load_trial, prepare_results_dir, save_trial, TrialShape};
 use super::{run_trial, Observer, Output, RunConfig};
+use crate::learner::Learner;
 use crate::task::Task;
 use crate::{Error, Result};
 
@@ -26,14 +29,18 @@ use crate::{Error, Result};
 /// An invalid `config`, no `output.dir`, a trial index out of range, a directory of other
 /// settings, a task or (with [`RunConfig::strict`]) an update that fails, or a file that
 /// cannot be written.
-pub fn run_trials<T: Task>(
+pub fn run_trials<T, L>(
     task: &T,
     task_config: &serde_json::Value,
-    config: &RunConfig,
+    config: &RunConfig<L>,
     trials: &[usize],
     output: &Output,
     observer: &dyn Observer,
-) -> Result<usize> {
+) -> Result<usize>
+where
+    T: Task,
+    L: Learner + Serialize + DeserializeOwned,
+{
     config.validate()?;
     let dir = output.dir.as_ref().ok_or_else(|| {
         Error::invalid(
@@ -76,9 +83,9 @@ pub fn run_trials<T: Task>(
 /// missing, incomplete or unreadable, in order: the trials [`super::run_experiment`] with
 /// [`Output::resume`] would run rather than load.
 #[must_use]
-pub fn unfinished_trials(
+pub fn unfinished_trials<L>(
     dir: &std::path::Path,
-    config: &RunConfig,
+    config: &RunConfig<L>,
     action_dim: usize,
 ) -> Vec<usize> {
     let shape = TrialShape {

@@ -3,11 +3,13 @@
 
 use std::path::{Path, PathBuf};
 
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use super::guard::check_results_dir;
 use super::records::{
-    remove_stale_temp_files, to_csv, to_json, write_atomic, MetricsRow, OptionRow,
+    metrics_csv, read_metrics_csv, remove_stale_temp_files, to_csv, to_json, write_atomic,
+    MetricsRow, OptionRow,
 };
 use super::{RunConfig, RunWarning, TrialResult};
 use crate::policy::MixedOptions;
@@ -15,19 +17,19 @@ use crate::task::Metric;
 use crate::{Error, Result};
 
 #[derive(Serialize)]
-struct RunRecord<'a> {
+struct RunRecord<'a, L> {
     task: &'a str,
     task_config: &'a serde_json::Value,
-    config: &'a RunConfig,
+    config: &'a RunConfig<L>,
     seed: u64,
     crate_version: &'static str,
 }
 
 /// The `run.json` a run of `config` on a task writes.
-pub(crate) fn run_record(
+pub(crate) fn run_record<L: Serialize>(
     task: &str,
     task_config: &serde_json::Value,
-    config: &RunConfig,
+    config: &RunConfig<L>,
 ) -> Result<serde_json::Value> {
     let record = RunRecord {
         task,
@@ -46,23 +48,23 @@ pub(crate) fn run_record(
 ///
 /// # Errors
 /// [`Error::ResultsMismatch`] naming the first setting that differs; nothing is written.
-pub fn check_output_dir(
+pub fn check_output_dir<L: Serialize + DeserializeOwned>(
     dir: &Path,
     task: &str,
     task_config: &serde_json::Value,
-    config: &RunConfig,
+    config: &RunConfig<L>,
 ) -> Result<()> {
-    check_results_dir(dir, &run_record(task, task_config, config)?)
+    check_results_dir::<L>(dir, &run_record(task, task_config, config)?)
 }
 
 /// Makes `dir` ready for a run of `config` on the task: refuses a file or a directory of other
 /// settings ([`check_output_dir`]), creates `dir/trials/`, removes what an interrupted run left
 /// half-written (the files it stood for are rewritten) and writes `run.json`.
-pub(super) fn prepare_results_dir(
+pub(super) fn prepare_results_dir<L: Serialize + DeserializeOwned>(
     dir: &Path,
     task: &str,
     task_config: &serde_json::Value,
-    config: &RunConfig,
+    config: &RunConfig<L>,
 ) -> Result<()> {
     if dir.exists() && !dir.is_dir() {
         return Err(Error::invalid(
@@ -72,7 +74,7 @@ pub(super) fn prepare_results_dir(
         ));
     }
     let record = run_record(task, task_config, config)?;
-    check_results_dir(dir, &record)?;
+    check_results_dir::<L>(dir, &record)?;
     std::fs::create_dir_all(dir.join("trials")).map_err(|e| Error::io(dir, e))?;
     remove_stale_temp_files(dir)?;
     write_atomic(&dir.join("run.json"), &to_json(&record, "run.json")?)
@@ -97,7 +99,8 @@ struct TrialRecord {
 /// complete trial.
 pub(super) fn save_trial(dir: &Path, result: &TrialResult) -> Result<()> {
     let t = result.trial;
-    write_atomic(&trial_path(dir, t, ".metrics.csv"), &to_csv(&result.rows)?)?;
+    let rows: Vec<&MetricsRow> = result.rows.iter().collect();
+    write_atomic(&trial_path(dir, t, ".metrics.csv"), &metrics_csv(&rows)?)?;
     write_atomic(
         &trial_path(dir, t, ".options.csv"),
         &to_csv(&result.option_rows)?,
@@ -131,7 +134,7 @@ pub(super) fn load_trial(dir: &Path, trial: usize, shape: &TrialShape) -> Option
             .collect::<std::result::Result<Vec<T>, _>>()
             .ok()
     }
-    let rows: Vec<MetricsRow> = read_csv(trial_path(dir, trial, ".metrics.csv"))?;
+    let rows = read_metrics_csv(&trial_path(dir, trial, ".metrics.csv")).ok()?;
     let option_rows: Vec<OptionRow> = read_csv(trial_path(dir, trial, ".options.csv"))?;
     let k = shape.options;
     let complete = record.trial == trial
