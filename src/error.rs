@@ -1,6 +1,8 @@
 //! The crate's one error type.
 use thiserror::Error;
 
+use crate::math::StopReason;
+
 /// Every fallible operation of the crate returns this error.
 #[derive(Debug, Error)]
 #[non_exhaustive]
@@ -62,8 +64,8 @@ pub enum Error {
     DualFailed {
         /// Which dual (`reps`, `hireps`, `lhireps option 3`, `gating`).
         dual: String,
-        /// What went wrong.
-        reason: String,
+        /// Why: the solver's stop reason and where it stopped, or the bound that stayed out of reach.
+        reason: DualFailure,
     },
     /// A learner applied to a policy it does not handle.
     #[error("{learner} cannot update this policy: {reason}")]
@@ -391,6 +393,45 @@ impl Error {
         Self::Io {
             path: path.as_ref().display().to_string(),
             source,
+        }
+    }
+}
+
+/// Why a dual solve gave no usable solution ([`Error::DualFailed`]).
+#[derive(Debug, Clone, Copy, PartialEq, Error)]
+#[non_exhaustive]
+pub enum DualFailure {
+    /// The dual is not finite where the solve starts.
+    #[error("it is not finite at the starting point")]
+    NotFiniteAtStart,
+    /// The solver stopped short of the tolerance with a gradient too large to accept.
+    #[error("{stop}, gradient {gradient_norm:.3e} after {iterations} iterations")]
+    Unconverged {
+        /// Why the solver stopped.
+        stop: StopReason,
+        /// The largest free gradient entry where it stopped.
+        gradient_norm: f64,
+        /// Newton iterations used.
+        iterations: usize,
+    },
+    /// The entropy bound stayed out of reach within the KL bound however often κ was raised.
+    #[error("the entropy bound could not be met after raising κ {raises} times (κ = {kappa:.4})")]
+    EntropyBoundUnreachable {
+        /// How often κ was raised.
+        raises: usize,
+        /// The last κ tried.
+        kappa: f64,
+    },
+}
+
+impl DualFailure {
+    /// The failure of a solve that ended as `outcome` says.
+    #[must_use]
+    pub fn unconverged(outcome: &crate::math::NewtonOutcome) -> Self {
+        Self::Unconverged {
+            stop: outcome.stop,
+            gradient_norm: outcome.gradient_norm,
+            iterations: outcome.iterations,
         }
     }
 }

@@ -15,9 +15,9 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use crate::math::{minimize, DualProblem, Group, NewtonOptions};
+use crate::math::{minimize, DualProblem, Group, NewtonOptions, NewtonOutcome, NotFiniteAtStart};
 use crate::policy::SoftmaxGating;
-use crate::{Error, Result};
+use crate::{DualFailure, Error, Result};
 
 /// Which gating dual to minimise.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -154,7 +154,7 @@ fn solve(
     eta0: f64,
     beta0: f64,
     beta_free: bool,
-) -> Option<crate::math::NewtonOutcome> {
+) -> std::result::Result<NewtonOutcome, NotFiniteAtStart> {
     let objective = |x: &[f64]| {
         let (eta, beta) = (x[0], if beta_free { x[1] } else { 0.0 });
         let e = problem.evaluate(eta + beta, &[beta])?;
@@ -202,8 +202,9 @@ fn solve_beta_only(problem: &DualProblem) -> Option<f64> {
         &[1.0],
         &[true],
         NewtonOptions::default(),
-    )?;
-    (out.converged && !out.at_bound[0]).then_some(out.x[0])
+    )
+    .ok()?;
+    (out.converged() && !out.at_bound[0]).then_some(out.x[0])
 }
 
 /// The gating after the direct update, and its expected KL to `old` and expected entropy.
@@ -299,9 +300,9 @@ pub fn gating_update(
         return Ok((old.clone(), report));
     }
     let problem = build(step);
-    let first = solve(&problem, 1.0, 0.0, false).ok_or_else(|| Error::DualFailed {
+    let first = solve(&problem, 1.0, 0.0, false).map_err(|_| Error::DualFailed {
         dual: "gating".into(),
-        reason: "not finite at the start".into(),
+        reason: DualFailure::NotFiniteAtStart,
     })?;
     let eta = first.x[0];
     let (gating, kl, h) = directly_updated(old, option_reward, features, log_gating, eta, 0.0);
@@ -319,7 +320,7 @@ pub fn gating_update(
         (kl <= epsilon).then_some((0.0, beta, true))
     });
     let solution = beta_only.or_else(|| match solve(&problem, eta, 0.1 * eta, true) {
-        Some(out) if out.converged && !out.at_bound[1] => {
+        Ok(out) if out.converged() && !out.at_bound[1] => {
             Some((out.x[0], out.x[1], out.at_bound[0]))
         }
         _ => None,

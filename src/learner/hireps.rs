@@ -16,7 +16,7 @@ use super::{
 };
 use crate::math::DualProblem;
 use crate::policy::MixedOptions;
-use crate::{Error, Result};
+use crate::Result;
 use nalgebra::DMatrix;
 
 /// Joint weights (N × K), multipliers (η, θ…, ξ), κ, and whether η and ξ ended at a bound.
@@ -140,15 +140,7 @@ impl HiReps {
             x = x2;
             outcome = o2;
         }
-        if !outcome.converged && outcome.gradient_norm > super::solve::ACCEPTABLE_GRADIENT {
-            return Err(Error::DualFailed {
-                dual: "hireps".into(),
-                reason: format!(
-                    "gradient {:.3e} after {} iterations",
-                    outcome.gradient_norm, outcome.iterations
-                ),
-            });
-        }
+        super::solve::check_converged(&outcome, "hireps")?;
         let w = problem.weights(x[0], &x[1..]);
         Ok((
             DMatrix::from_row_slice(n, k, &w),

@@ -19,10 +19,10 @@
 use serde::Serialize;
 
 use super::non_em::{zeta_and_hat_update, Hat, OptionContext, Zeta};
-use super::solve::{solve_dual, solve_dual_with};
+use super::solve::{check_converged, solve_dual, solve_dual_with};
 use super::{LHiRepsConfig, LHiRepsVariant, PreparedBatch};
 use crate::math::{log_sum_exp, simd, DualProblem, NewtonOptions, NewtonOutcome};
-use crate::{Error, Result};
+use crate::{DualFailure, Error, Result};
 
 /// What one option's dual did.
 #[derive(Debug, Clone, Default, Serialize)]
@@ -136,7 +136,7 @@ fn solve(
     // with ξ strictly inside its box satisfies the KKT conditions, so the ξ = 0 solve is skipped.
     if start[m] > 0.0 {
         let (x, outcome, _) = solve_with_xi(problem, start, &positive, name)?;
-        if outcome.converged && !outcome.at_bound[m] {
+        if outcome.converged() && !outcome.at_bound[m] {
             return Ok(Solved {
                 eta_at_bound: outcome.at_bound[0],
                 x,
@@ -162,7 +162,7 @@ fn solve(
         let mut with_xi = x.clone();
         with_xi[m] = if start[m] > 0.0 { start[m] } else { 0.1 * x[0] };
         let (x2, outcome, _) = solve_with_xi(problem, &with_xi, &positive, name)?;
-        if outcome.converged && !outcome.at_bound[m] {
+        if outcome.converged() && !outcome.at_bound[m] {
             return Ok(Solved {
                 eta_at_bound: outcome.at_bound[0],
                 x: x2,
@@ -178,9 +178,10 @@ fn solve(
     }
     Err(Error::DualFailed {
         dual: name.to_string(),
-        reason: format!(
-            "the entropy bound could not be met after raising κ {retries} times (κ = {kappa:.4})"
-        ),
+        reason: DualFailure::EntropyBoundUnreachable {
+            raises: retries,
+            kappa: *kappa,
+        },
     })
 }
 
@@ -204,19 +205,6 @@ fn solve_with_xi(
         name,
         options,
     )
-}
-
-fn check_converged(outcome: &crate::math::NewtonOutcome, name: &str) -> Result<()> {
-    if !outcome.converged && outcome.gradient_norm > super::solve::ACCEPTABLE_GRADIENT {
-        return Err(Error::DualFailed {
-            dual: name.to_string(),
-            reason: format!(
-                "gradient {:.3e} after {} iterations",
-                outcome.gradient_norm, outcome.iterations
-            ),
-        });
-    }
-    Ok(())
 }
 
 /// Runs the option step for option `j`.

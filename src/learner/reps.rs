@@ -114,15 +114,7 @@ impl Reps {
         let mut positive = vec![false; 1 + db];
         positive[0] = true;
         let (x, outcome, _) = solve_dual(&problem, &start, &vec![true; 1 + db], &positive, "reps")?;
-        if !outcome.converged && outcome.gradient_norm > super::solve::ACCEPTABLE_GRADIENT {
-            return Err(Error::DualFailed {
-                dual: "reps".into(),
-                reason: format!(
-                    "gradient {:.3e} after {} iterations",
-                    outcome.gradient_norm, outcome.iterations
-                ),
-            });
-        }
+        super::solve::check_converged(&outcome, "reps")?;
         // KL(w ‖ uniform) = Σ w (log w + log N), from the log-weights (no logarithm per sample).
         let log_weights = problem.log_weights(x[0], &x[1..]);
         let mut weights = log_weights.clone();

@@ -3,7 +3,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::math::{minimize, DualProblem, NewtonOptions, NewtonOutcome};
-use crate::{Error, Result};
+use crate::{DualFailure, Error, Result};
 
 /// A solve that stalled with every gradient entry below this is used: ∂g/∂η = ε − KL, so the
 /// realised KL is then within 1e-4 of its bound and the feature constraints within 1e-4.
@@ -61,9 +61,9 @@ pub(crate) fn solve_dual_with(
         &pos,
         options,
     )
-    .ok_or_else(|| Error::DualFailed {
+    .map_err(|_| Error::DualFailed {
         dual: name.to_string(),
-        reason: "the dual is not finite at the starting point".into(),
+        reason: DualFailure::NotFiniteAtStart,
     })?;
     for (k, &i) in idx.iter().enumerate() {
         full[i] = outcome.x[k];
@@ -76,4 +76,71 @@ pub(crate) fn solve_dual_with(
         ),
     };
     Ok((full, outcome, gradient))
+}
+
+/// Errors unless `outcome` converged or stalled with every gradient entry below
+/// [`ACCEPTABLE_GRADIENT`]; the error carries the solver's stop reason.
+pub(crate) fn check_converged(outcome: &NewtonOutcome, name: &str) -> Result<()> {
+    if !outcome.converged() && outcome.gradient_norm > ACCEPTABLE_GRADIENT {
+        return Err(Error::DualFailed {
+            dual: name.to_string(),
+            reason: DualFailure::unconverged(outcome),
+        });
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A solve capped before it converges is a `DualFailed` that says the cap stopped it.
+    #[test]
+    fn an_unconverged_solve_reports_why_it_stopped() {
+        // One atom per reward, no multiplier besides η: g(η) = ηε + η log mean exp(r/η).
+        let problem =
+            DualProblem::single_group(0.1, vec![], vec![0.0; 3], vec![0.0, 1.0, 5.0], vec![]);
+        let options = NewtonOptions {
+            max_iterations: 1,
+            ..NewtonOptions::default()
+        };
+        let (_, outcome, _) =
+            solve_dual_with(&problem, &[1e3], &[true], &[true], "reps", options).unwrap();
+        let err = check_converged(&outcome, "reps").unwrap_err();
+        match &err {
+            Error::DualFailed {
+                dual,
+                reason:
+                    DualFailure::Unconverged {
+                        stop, iterations, ..
+                    },
+            } => {
+                assert_eq!(dual, "reps");
+                assert_eq!(
+                    (*stop, *iterations),
+                    (crate::math::StopReason::IterationCap, 1)
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(err.to_string().contains("iteration cap"), "{err}");
+    }
+
+    #[test]
+    fn a_dual_not_finite_at_the_start_is_a_typed_failure() {
+        // At η = e⁻⁴⁰ (the bottom of the box) a reward of 1e300 overflows exp(r/η).
+        let problem =
+            DualProblem::single_group(0.1, vec![], vec![0.0; 2], vec![0.0, 1e300], vec![]);
+        let err = solve_dual(&problem, &[0.0], &[true], &[true], "reps").unwrap_err();
+        assert!(
+            matches!(
+                err,
+                Error::DualFailed {
+                    reason: DualFailure::NotFiniteAtStart,
+                    ..
+                }
+            ),
+            "{err:?}"
+        );
+    }
 }

@@ -936,7 +936,7 @@ mod tests {
             crate::math::NewtonOptions::default(),
         )
         .unwrap();
-        assert!(solved.converged);
+        assert!(solved.converged());
         assert!(
             (solved.x[0] / start - 1.0).abs() < 0.15,
             "{:?} vs {start}",

@@ -10,7 +10,7 @@ pub mod stats;
 
 pub use dual::{DualEvaluation, DualProblem, Group};
 pub use exp::{exp, exp_in_place, EXP_OVERFLOW, EXP_UNDERFLOW};
-pub use newton::{minimize, NewtonOptions, NewtonOutcome};
+pub use newton::{minimize, NewtonOptions, NewtonOutcome, NotFiniteAtStart, StopReason};
 pub use regression::{weighted_gaussian_fit, weighted_least_squares, GaussianFit};
 
 /// `log Σ exp(xᵢ)`, computed with the maximum subtracted. `-inf` for an empty slice or all `-inf`.

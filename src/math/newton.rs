@@ -2,12 +2,67 @@
 //!
 //! Positive multipliers (η, ξ, β) are optimised as `u = log x`, so they stay positive without a
 //! bounded solver (argmin has no bounded L-BFGS). A log-coordinate that reaches
-//! its box is reported in [`NewtonOutcome::at_bound`], not hidden.
+//! its box is reported in [`NewtonOutcome::at_bound`], not hidden; why the solve ended is
+//! [`NewtonOutcome::stop`].
+//!
+//! Each iteration has three passes: a Levenberg–Marquardt damped Newton direction
+//! ([`damped_direction`]), a jump of a variable walking to zero to the bottom of its box
+//! ([`jump_to_floor`]), and a backtracking line search ([`backtrack`]).
+//!
+//! The tolerances below are our choices, each for the reason given; they are fixed (not
+//! options) because the published results depend on them bit for bit.
 
 use nalgebra::{DMatrix, DVector};
 
-/// How many e-folds a positive variable falls between two tries of the bottom of its box.
+/// How many e-folds a positive variable falls between two tries of the bottom of its box:
+/// our choice, because it bounds the extra evaluations of a slow walk to zero to one per 7
+/// iterations while reaching the box from `x ≈ 1` within a few tries.
 const JUMP_EVERY: f64 = 7.0;
+/// A log-coordinate within this of its box counts as at the box: the clamp puts it exactly
+/// there, so the slack only absorbs the rounding of `ln` at the start.
+const BOX_SLACK: f64 = 1e-12;
+/// Floor of the Hessian's diagonal scale, so that an all-zero Hessian still damps.
+const DIAGONAL_SCALE_FLOOR: f64 = 1e-300;
+/// Dampings tried for a factorisable `H + λI` before the iteration gives up: with ×10 each, 30
+/// tries span 30 orders of magnitude above [`FIRST_DAMPING`], far past any Hessian of ours.
+const DAMPING_TRIES: usize = 30;
+/// Growth of λ between the factorisation tries.
+const DAMPING_GROWTH: f64 = 10.0;
+/// The first non-zero λ, relative to the diagonal scale (at least 1): about where `H + λI` of a
+/// semidefinite `H` becomes factorisable in double precision.
+const FIRST_DAMPING: f64 = 1e-12;
+/// A Newton decrement `−gᵀd` below this times `1 + |f|` is four orders of magnitude below f's
+/// rounding: no step can be verified any more, so the solve has converged.
+const DECREMENT_TOLERANCE: f64 = 1e-20;
+/// A jump to the floor is tried only for a log-coordinate whose Newton step is below this: a
+/// step near −1 (one e-fold per iteration) is the signature of f nearly linear in x near 0.
+const JUMP_STEP: f64 = -0.5;
+/// Backtracking halvings at most: 2⁻⁶⁰ ≈ 1e-18, below [`STEP_RESOLUTION`] for unit steps.
+const BACKTRACKS: usize = 60;
+/// Backtracking shrink factor.
+const BACKTRACK_FACTOR: f64 = 0.5;
+/// The line search stops once a step is below this relative to the largest coordinate (at least
+/// 1): about 5 ulps, beyond what `u` can resolve.
+const STEP_RESOLUTION: f64 = 1e-15;
+/// Armijo's sufficient-decrease constant (the customary value, Nocedal & Wright §3.1).
+const ARMIJO: f64 = 1e-4;
+/// Below this step length any decrease of f is accepted: the Armijo line through the slope is
+/// then within f's rounding of the current value.
+const SMALL_STEP: f64 = 1e-3;
+/// Two values of f within this times `1 + |f|` are the same up to rounding (about 500 ulps of
+/// a dual with a large constant part): then a step that shrinks the gradient is accepted.
+const VALUE_NOISE: f64 = 1e-13;
+/// A step that changes f by less than this times `1 + |f|` (an ulp) made no progress.
+const STALL_TOLERANCE: f64 = 1e-16;
+/// λ shrinks by this after a full Newton step (the model is good: trust it more).
+const DAMPING_RELIEF: f64 = 0.1;
+/// λ grows by this after a failed line search.
+const DAMPING_PENALTY: f64 = 100.0;
+/// The first λ after a failed line search, relative to the diagonal scale (at least 1).
+const FIRST_PENALTY_DAMPING: f64 = 1e-8;
+/// With λ above this times the diagonal scale (at least 1) the step is a gradient step
+/// shorter than any the line search can resolve: the line search has failed.
+const MAX_DAMPING: f64 = 1e12;
 
 /// Solver settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -25,6 +80,9 @@ pub struct NewtonOptions {
 }
 
 impl Default for NewtonOptions {
+    /// 200 iterations (our choice: the duals converge in under 60, the cap only ends a
+    /// runaway), gradient 1e-10 (our choice: a KL bound met to 1e-10), log-box ±40 (our choice:
+    /// e⁴⁰ ≈ 2e17 spans the multipliers of normalised rewards with room to spare).
     fn default() -> Self {
         Self {
             max_iterations: 200,
@@ -34,6 +92,66 @@ impl Default for NewtonOptions {
         }
     }
 }
+
+/// Why [`minimize`] ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum StopReason {
+    /// The free gradient is below [`NewtonOptions::gradient_tolerance`].
+    GradientTolerance,
+    /// The Newton decrement is below f's rounding: no further step can be verified.
+    DecrementBelowRounding,
+    /// A step left f unchanged with the free gradient below the square root of the tolerance.
+    Stalled,
+    /// No damping made `H + λI` factorisable with a finite direction.
+    NoDirection,
+    /// The damped Newton direction does not descend (`gᵀd ≥ 0`).
+    NotDescent,
+    /// No step along ever stronger damped directions decreased f.
+    LineSearchFailed,
+    /// A positive variable reached the top of its box, with [`NewtonOptions::stop_at_upper_bound`].
+    UpperBound,
+    /// [`NewtonOptions::max_iterations`] were used.
+    IterationCap,
+}
+
+impl StopReason {
+    /// Whether the solve converged (the first three reasons).
+    #[must_use]
+    pub fn is_converged(self) -> bool {
+        matches!(
+            self,
+            Self::GradientTolerance | Self::DecrementBelowRounding | Self::Stalled
+        )
+    }
+}
+
+impl std::fmt::Display for StopReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::GradientTolerance => "converged (gradient below tolerance)",
+            Self::DecrementBelowRounding => "converged (Newton decrement below rounding)",
+            Self::Stalled => "stalled near the optimum",
+            Self::NoDirection => "no damping gave a finite Newton direction",
+            Self::NotDescent => "the Newton direction does not descend",
+            Self::LineSearchFailed => "the line search found no decrease",
+            Self::UpperBound => "a multiplier reached the top of its box",
+            Self::IterationCap => "iteration cap reached",
+        })
+    }
+}
+
+/// [`minimize`] was started where the objective is not finite.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NotFiniteAtStart;
+
+impl std::fmt::Display for NotFiniteAtStart {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("the objective is not finite at the starting point")
+    }
+}
+
+impl std::error::Error for NotFiniteAtStart {}
 
 /// The result of [`minimize`].
 #[derive(Debug, Clone, PartialEq)]
@@ -46,37 +164,94 @@ pub struct NewtonOutcome {
     pub gradient_norm: f64,
     /// Newton iterations used.
     pub iterations: usize,
-    /// Whether the tolerance was met.
-    pub converged: bool,
+    /// Why the solve ended.
+    pub stop: StopReason,
     /// Per variable: whether a positive variable ended at its log-box.
     pub at_bound: Vec<bool>,
+}
+
+impl NewtonOutcome {
+    /// Whether the tolerance was met ([`StopReason::is_converged`]).
+    #[must_use]
+    pub fn converged(&self) -> bool {
+        self.stop.is_converged()
+    }
+}
+
+/// Value, gradient and Hessian at one point.
+type Evaluation = (f64, DVector<f64>, DMatrix<f64>);
+/// A point in the solver's coordinates with its [`Evaluation`].
+type Point = (Vec<f64>, f64, DVector<f64>, DMatrix<f64>);
+
+/// Which variables are in log-coordinates, and their box.
+struct Coordinates<'a> {
+    positive: &'a [bool],
+    lo: f64,
+    hi: f64,
+}
+
+impl Coordinates<'_> {
+    fn to_natural(&self, u: &[f64]) -> Vec<f64> {
+        u.iter()
+            .zip(self.positive)
+            .map(|(u, p)| if *p { u.exp() } else { *u })
+            .collect()
+    }
+
+    fn at_floor(&self, u: &[f64], i: usize) -> bool {
+        u[i] <= self.lo + BOX_SLACK
+    }
+
+    fn at_ceiling(&self, u: &[f64], i: usize) -> bool {
+        u[i] >= self.hi - BOX_SLACK
+    }
+
+    fn at_box(&self, u: &[f64], i: usize) -> bool {
+        self.positive[i] && (self.at_floor(u, i) || self.at_ceiling(u, i))
+    }
+
+    /// The largest gradient entry that still matters: a variable pinned at its box with the
+    /// gradient pushing outwards is done.
+    fn free_norm(&self, u: &[f64], g: &DVector<f64>) -> f64 {
+        (0..u.len())
+            .filter(|&i| {
+                !(self.at_box(u, i)
+                    && ((self.at_floor(u, i) && g[i] > 0.0)
+                        || (self.at_ceiling(u, i) && g[i] < 0.0)))
+            })
+            .map(|i| {
+                // A positive variable below 1 is judged by its natural gradient, so that one
+                // heading for zero is not declared converged just because u-steps got small.
+                if self.positive[i] {
+                    g[i].abs() / u[i].exp().min(1.0)
+                } else {
+                    g[i].abs()
+                }
+            })
+            .fold(0.0, f64::max)
+    }
 }
 
 /// Minimises a smooth convex function given value, gradient and Hessian in natural coordinates.
 ///
 /// `positive[i]` marks variables optimised in log-coordinates. `objective` returns `None` where
 /// the function is not finite; the line search then backs off. `x0` must be a point where the
-/// objective is finite (positive entries > 0).
+/// objective is finite (positive entries > 0); otherwise the result is [`NotFiniteAtStart`].
 pub fn minimize<F>(
     mut objective: F,
     x0: &[f64],
     positive: &[bool],
     options: NewtonOptions,
-) -> Option<NewtonOutcome>
+) -> Result<NewtonOutcome, NotFiniteAtStart>
 where
-    F: FnMut(&[f64]) -> Option<(f64, DVector<f64>, DMatrix<f64>)>,
+    F: FnMut(&[f64]) -> Option<Evaluation>,
 {
     let n = x0.len();
     let (lo, hi) = options.log_bounds;
-    let to_natural = |u: &[f64]| -> Vec<f64> {
-        u.iter()
-            .zip(positive)
-            .map(|(u, p)| if *p { u.exp() } else { *u })
-            .collect()
-    };
+    let coords = Coordinates { positive, lo, hi };
     // Value, gradient and Hessian in the solver's coordinates u.
-    let mut eval_u = |u: &[f64]| -> Option<(f64, DVector<f64>, DMatrix<f64>)> {
-        let x = to_natural(u);
+    let mut eval_u = |u: &[f64]| -> Option<Evaluation> {
+        let x = coords.to_natural(u);
         let (f, g, h) = objective(&x)?;
         if !f.is_finite() || g.iter().any(|v| !v.is_finite()) || h.iter().any(|v| !v.is_finite()) {
             return None;
@@ -99,261 +274,200 @@ where
         .zip(positive)
         .map(|(x, p)| if *p { x.ln().clamp(lo, hi) } else { *x })
         .collect();
-    let (mut f, mut g, mut h) = eval_u(&u)?;
+    let (mut f, mut g, mut h) = eval_u(&u).ok_or(NotFiniteAtStart)?;
     let mut damping = 0.0_f64;
     // Per positive variable: the log-coordinate below which the next jump to the box is tried.
     let mut jump_below = vec![-JUMP_EVERY; n];
     let mut iterations = 0;
-    let mut converged = false;
-    let at_box = |u: &[f64], i: usize| positive[i] && (u[i] <= lo + 1e-12 || u[i] >= hi - 1e-12);
-    // Gradient entries that still matter: a variable pinned at its box with the gradient pushing
-    // outwards is done.
-    let free_norm = |u: &[f64], g: &DVector<f64>| -> f64 {
-        (0..n)
-            .filter(|&i| {
-                !(at_box(u, i)
-                    && ((u[i] <= lo + 1e-12 && g[i] > 0.0) || (u[i] >= hi - 1e-12 && g[i] < 0.0)))
-            })
-            .map(|i| {
-                // A positive variable below 1 is judged by its natural gradient, so that one
-                // heading for zero is not declared converged just because u-steps got small.
-                if positive[i] {
-                    g[i].abs() / u[i].exp().min(1.0)
-                } else {
-                    g[i].abs()
-                }
-            })
-            .fold(0.0, f64::max)
-    };
-    while iterations < options.max_iterations {
-        if free_norm(&u, &g) <= options.gradient_tolerance {
-            converged = true;
-            break;
+    let stop = loop {
+        if iterations >= options.max_iterations {
+            break StopReason::IterationCap;
+        }
+        if coords.free_norm(&u, &g) <= options.gradient_tolerance {
+            break StopReason::GradientTolerance;
         }
         iterations += 1;
-        // Levenberg–Marquardt damped Newton direction.
-        let diag_scale = (0..n).map(|i| h[(i, i)].abs()).fold(1e-300, f64::max);
-        let mut direction = None;
-        for _ in 0..30 {
-            let mut hd = h.clone();
-            for i in 0..n {
-                hd[(i, i)] += damping;
-            }
-            if let Some(chol) = hd.cholesky() {
-                let d = chol.solve(&(-&g));
-                if d.iter().all(|v| v.is_finite()) {
-                    direction = Some(d);
-                    break;
-                }
-            }
-            damping = (damping * 10.0).max(1e-12 * diag_scale.max(1.0));
-        }
-        let Some(d) = direction else { break };
+        let diag_scale = (0..n)
+            .map(|i| h[(i, i)].abs())
+            .fold(DIAGONAL_SCALE_FLOOR, f64::max);
+        let Some(d) = damped_direction(&h, &g, diag_scale, &mut damping) else {
+            break StopReason::NoDirection;
+        };
         let slope = g.dot(&d);
         if slope >= 0.0 {
-            break;
+            break StopReason::NotDescent;
         }
         // Newton decrement small enough: the predicted decrease is four orders of magnitude
         // below f's rounding, so no step can be verified any more (a variable settling near
         // zero, where x·∂f/∂x is below that rounding, would otherwise stall to the cap).
-        if -slope < 1e-20 * (1.0 + f.abs()) {
-            converged = true;
-            break;
+        if -slope < DECREMENT_TOLERANCE * (1.0 + f.abs()) {
+            break StopReason::DecrementBelowRounding;
         }
-        let mut t = 1.0;
-        let mut accepted = None;
-        // A positive variable walking to zero where f is nearly linear in it: its log-coordinate
-        // Newton step is about −1, one e-fold per iteration, and once x·∂f/∂x is below f's
-        // rounding the line search can no longer resolve the steps. Try the bottom of the box:
-        // it is taken only if f is no larger there and the gradient still points out of the
-        // box, i.e. the minimiser is at x = 0 (f is convex in the natural coordinates).
-        for i in 0..n {
-            if !(positive[i] && u[i] < jump_below[i] && u[i] > lo && d[i] < -0.5 && g[i] > 0.0) {
-                continue;
-            }
-            jump_below[i] = u[i] - JUMP_EVERY;
-            let mut trial = u.clone();
-            trial[i] = lo;
-            if let Some((ft, gt, ht)) = eval_u(&trial) {
-                if ft <= f && gt[i] > 0.0 {
-                    accepted = Some((trial, ft, gt, ht));
-                    break;
-                }
-            }
-        }
-        // Backtrack until the step is below what u can resolve.
-        let longest = d.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
-        let scale = u.iter().fold(1.0_f64, |a, v| a.max(v.abs()));
-        for _ in 0..60 {
-            if accepted.is_some() || t * longest < 1e-15 * scale {
-                break;
-            }
-            let trial: Vec<f64> = (0..n)
-                .map(|i| {
-                    let v = u[i] + t * d[i];
-                    if positive[i] {
-                        v.clamp(lo, hi)
-                    } else {
-                        v
-                    }
-                })
-                .collect();
-            if let Some((ft, gt, ht)) = eval_u(&trial) {
-                // Near the optimum of a dual with a large constant part, f stops resolving the
-                // progress: then a step that shrinks the gradient is accepted as well.
-                let within_noise = (ft - f).abs() <= 1e-13 * (1.0 + f.abs());
-                let armijo = ft <= f + 1e-4 * t * slope;
-                if armijo
-                    || (ft < f && t < 1e-3)
-                    || (within_noise && free_norm(&trial, &gt) < free_norm(&u, &g))
-                {
-                    accepted = Some((trial, ft, gt, ht));
-                    break;
-                }
-            }
-            t *= 0.5;
+        let current = Current {
+            u: &u,
+            f,
+            g: &g,
+            d: &d,
+            slope,
+        };
+        let mut accepted =
+            jump_to_floor(&coords, &current, &mut jump_below, &mut eval_u).map(|step| (step, 1.0));
+        if accepted.is_none() {
+            accepted = backtrack(&coords, &current, &mut eval_u);
         }
         match accepted {
-            Some((trial, ft, gt, ht)) => {
-                let stalled = (f - ft).abs() <= 1e-16 * (1.0 + f.abs());
+            Some(((trial, ft, gt, ht), t)) => {
+                let stalled = (f - ft).abs() <= STALL_TOLERANCE * (1.0 + f.abs());
                 u = trial;
                 f = ft;
                 g = gt;
                 h = ht;
-                damping = if t == 1.0 { damping * 0.1 } else { damping };
-                if options.stop_at_upper_bound && (0..n).any(|i| positive[i] && u[i] >= hi - 1e-12)
+                damping = if t == 1.0 {
+                    damping * DAMPING_RELIEF
+                } else {
+                    damping
+                };
+                if options.stop_at_upper_bound
+                    && (0..n).any(|i| positive[i] && coords.at_ceiling(&u, i))
                 {
-                    break;
+                    break StopReason::UpperBound;
                 }
-                if stalled && free_norm(&u, &g) <= options.gradient_tolerance.sqrt() {
-                    converged = true;
-                    break;
+                if stalled && coords.free_norm(&u, &g) <= options.gradient_tolerance.sqrt() {
+                    break StopReason::Stalled;
                 }
             }
             None => {
-                if damping > 1e12 * diag_scale.max(1.0) {
-                    break;
+                if damping > MAX_DAMPING * diag_scale.max(1.0) {
+                    break StopReason::LineSearchFailed;
                 }
-                damping = (damping * 100.0).max(1e-8 * diag_scale.max(1.0));
+                damping =
+                    (damping * DAMPING_PENALTY).max(FIRST_PENALTY_DAMPING * diag_scale.max(1.0));
             }
         }
-    }
-    let gradient_norm = free_norm(&u, &g);
-    let at_bound = (0..n).map(|i| at_box(&u, i)).collect();
-    Some(NewtonOutcome {
-        x: to_natural(&u),
+    };
+    let gradient_norm = coords.free_norm(&u, &g);
+    let at_bound = (0..n).map(|i| coords.at_box(&u, i)).collect();
+    Ok(NewtonOutcome {
+        x: coords.to_natural(&u),
         value: f,
         gradient_norm,
         iterations,
-        converged,
+        stop,
         at_bound,
     })
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn minimises_a_quadratic_with_a_positive_variable() {
-        // f = (x − 2)² + (y + 1)² with x > 0.
-        let out = minimize(
-            |x| {
-                let f = (x[0] - 2.0).powi(2) + (x[1] + 1.0).powi(2);
-                let g = DVector::from_vec(vec![2.0 * (x[0] - 2.0), 2.0 * (x[1] + 1.0)]);
-                let h = DMatrix::from_diagonal(&DVector::from_vec(vec![2.0, 2.0]));
-                Some((f, g, h))
-            },
-            &[0.1, 5.0],
-            &[true, false],
-            NewtonOptions::default(),
-        )
-        .unwrap();
-        assert!(out.converged);
-        assert!((out.x[0] - 2.0).abs() < 1e-9 && (out.x[1] + 1.0).abs() < 1e-9);
-        assert!(!out.at_bound[0]);
-    }
-
-    #[test]
-    fn reports_a_positive_variable_pinned_at_its_bound() {
-        // f = x for x > 0: the minimum is at the lower box.
-        let out = minimize(
-            |x| Some((x[0], DVector::from_vec(vec![1.0]), DMatrix::zeros(1, 1))),
-            &[1.0],
-            &[true],
-            NewtonOptions::default(),
-        )
-        .unwrap();
-        assert!(out.at_bound[0]);
-        assert!(out.x[0] < 1e-15);
-    }
-
-    /// f = c + s·x with s > 0 and x > 0: the minimiser is x = 0. Newton in log x steps one
-    /// e-fold per iteration; the jump to the bottom of the box ends the walk.
-    #[test]
-    fn a_minimiser_at_zero_is_reached_without_walking_there() {
-        let out = minimize(
-            |x| {
-                Some((
-                    0.7 + 1e-3 * x[0],
-                    DVector::from_vec(vec![1e-3]),
-                    DMatrix::zeros(1, 1),
-                ))
-            },
-            &[1.0],
-            &[true],
-            NewtonOptions::default(),
-        )
-        .unwrap();
-        assert!(out.converged && out.at_bound[0]);
-        assert!(out.iterations <= 10, "{} iterations", out.iterations);
-    }
-
-    /// f = 0.7 + s (x − x* ln x), convex with its minimiser at x* = 1e-13: near it f varies by
-    /// about s·x* ≈ 1e-16, below its own rounding, so the line search cannot verify the last
-    /// steps. The bottom of the box is no answer (the gradient there points inwards): the solve
-    /// must still end within 1 % of x* (the decrement stops it once f cannot see the rest), off
-    /// the box, well before the iteration cap.
-    #[test]
-    fn a_minimiser_below_the_resolution_of_f_is_found() {
-        let (target, s) = (1e-13, 1e-3);
-        let out = minimize(
-            |x| {
-                Some((
-                    0.7 + s * (x[0] - target * x[0].ln()),
-                    DVector::from_vec(vec![s * (1.0 - target / x[0])]),
-                    DMatrix::from_element(1, 1, s * target / (x[0] * x[0])),
-                ))
-            },
-            &[1.0],
-            &[true],
-            NewtonOptions::default(),
-        )
-        .unwrap();
-        assert!(out.converged, "{out:?}");
-        assert!(out.iterations <= 60, "{} iterations", out.iterations);
-        assert!((out.x[0] / target - 1.0).abs() < 1e-2, "{:?}", out.x);
-        assert!(!out.at_bound[0]);
-    }
-
-    /// f = −x₀ for x₀ > 0 is unbounded below: with `stop_at_upper_bound` the solve ends as soon
-    /// as x₀ reaches its box, unconverged and marked at the bound.
-    #[test]
-    fn stops_at_the_upper_bound_when_asked() {
-        // x₁ alone would settle at 2.
-        let objective = |x: &[f64]| {
-            Some((
-                -x[0] + (x[1] - 2.0).powi(2),
-                DVector::from_vec(vec![-1.0, 2.0 * (x[1] - 2.0)]),
-                DMatrix::from_diagonal(&DVector::from_vec(vec![0.0, 2.0])),
-            ))
-        };
-        let options = NewtonOptions {
-            stop_at_upper_bound: true,
-            ..NewtonOptions::default()
-        };
-        let out = minimize(objective, &[1.0, 1.0], &[true, false], options).unwrap();
-        assert!(!out.converged && out.at_bound[0]);
-        assert!(out.iterations < NewtonOptions::default().max_iterations);
-    }
+/// The iterate a step is taken from, and the step's direction and slope `gᵀd`.
+struct Current<'a> {
+    u: &'a [f64],
+    f: f64,
+    g: &'a DVector<f64>,
+    d: &'a DVector<f64>,
+    slope: f64,
 }
+
+/// The Levenberg–Marquardt damped Newton direction `−(H + λI)⁻¹ g`, raising λ (kept across
+/// iterations) until `H + λI` factorises and the direction is finite.
+fn damped_direction(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    diag_scale: f64,
+    damping: &mut f64,
+) -> Option<DVector<f64>> {
+    let n = g.len();
+    for _ in 0..DAMPING_TRIES {
+        let mut hd = h.clone();
+        for i in 0..n {
+            hd[(i, i)] += *damping;
+        }
+        if let Some(chol) = hd.cholesky() {
+            let d = chol.solve(&(-g));
+            if d.iter().all(|v| v.is_finite()) {
+                return Some(d);
+            }
+        }
+        *damping = (*damping * DAMPING_GROWTH).max(FIRST_DAMPING * diag_scale.max(1.0));
+    }
+    None
+}
+
+/// A positive variable walking to zero where f is nearly linear in it: its log-coordinate
+/// Newton step is about −1, one e-fold per iteration, and once x·∂f/∂x is below f's rounding
+/// the line search can no longer resolve the steps. Try the bottom of the box: it is taken only
+/// if f is no larger there and the gradient still points out of the box, i.e. the minimiser is
+/// at x = 0 (f is convex in the natural coordinates).
+fn jump_to_floor(
+    coords: &Coordinates<'_>,
+    current: &Current<'_>,
+    jump_below: &mut [f64],
+    eval_u: &mut impl FnMut(&[f64]) -> Option<Evaluation>,
+) -> Option<Point> {
+    let Current { u, f, g, d, .. } = *current;
+    for i in 0..u.len() {
+        if !(coords.positive[i]
+            && u[i] < jump_below[i]
+            && u[i] > coords.lo
+            && d[i] < JUMP_STEP
+            && g[i] > 0.0)
+        {
+            continue;
+        }
+        jump_below[i] = u[i] - JUMP_EVERY;
+        let mut trial = u.to_vec();
+        trial[i] = coords.lo;
+        if let Some((ft, gt, ht)) = eval_u(&trial) {
+            if ft <= f && gt[i] > 0.0 {
+                return Some((trial, ft, gt, ht));
+            }
+        }
+    }
+    None
+}
+
+/// Backtracks from the full step until a step is accepted or below what u can resolve.
+/// Returns the accepted point and its step length.
+fn backtrack(
+    coords: &Coordinates<'_>,
+    current: &Current<'_>,
+    eval_u: &mut impl FnMut(&[f64]) -> Option<Evaluation>,
+) -> Option<(Point, f64)> {
+    let Current {
+        u, f, g, d, slope, ..
+    } = *current;
+    let longest = d.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+    let scale = u.iter().fold(1.0_f64, |a, v| a.max(v.abs()));
+    let mut t = 1.0;
+    for _ in 0..BACKTRACKS {
+        if t * longest < STEP_RESOLUTION * scale {
+            break;
+        }
+        let trial: Vec<f64> = (0..u.len())
+            .map(|i| {
+                let v = u[i] + t * d[i];
+                if coords.positive[i] {
+                    v.clamp(coords.lo, coords.hi)
+                } else {
+                    v
+                }
+            })
+            .collect();
+        if let Some((ft, gt, ht)) = eval_u(&trial) {
+            // Near the optimum of a dual with a large constant part, f stops resolving the
+            // progress: then a step that shrinks the gradient is accepted as well.
+            let within_noise = (ft - f).abs() <= VALUE_NOISE * (1.0 + f.abs());
+            let armijo = ft <= f + ARMIJO * t * slope;
+            if armijo
+                || (ft < f && t < SMALL_STEP)
+                || (within_noise && coords.free_norm(&trial, &gt) < coords.free_norm(u, g))
+            {
+                return Some(((trial, ft, gt, ht), t));
+            }
+        }
+        t *= BACKTRACK_FACTOR;
+    }
+    None
+}
+
+#[cfg(test)]
+#[path = "newton_tests.rs"]
+mod tests;
