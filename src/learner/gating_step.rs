@@ -72,7 +72,7 @@ pub struct GatingProblem<'a> {
 }
 
 /// Builds the dual in (τ, β): `g = τε − (ε + α)β + Σ_g π_g τ LSE(m + (R − β log q)/τ)`.
-fn build(problem: &GatingProblem<'_>) -> DualProblem {
+fn build(problem: &GatingProblem<'_>) -> Result<DualProblem> {
     let GatingProblem {
         option_reward,
         features,
@@ -127,10 +127,8 @@ fn build(problem: &GatingProblem<'_>) -> DualProblem {
                     log_norm: 0.0,
                 });
             }
-            let mut p =
-                DualProblem::single_group(epsilon, vec![-(epsilon + alpha)], base, rewards, design);
-            p.groups = groups;
-            p
+            DualProblem::single_group(epsilon, vec![-(epsilon + alpha)], base, rewards, design)?
+                .with_groups(groups)
         }
         GatingDual::Sampled => {
             let rewards = (0..n).map(|i| reward(i, sampled_options[i])).collect();
@@ -299,7 +297,7 @@ pub fn gating_update(
         report.kept_old_gating = true;
         return Ok((old.clone(), report));
     }
-    let problem = build(step);
+    let problem = build(step)?;
     let first = solve(&problem, 1.0, 0.0, false).map_err(|_| Error::DualFailed {
         dual: "gating".into(),
         reason: DualFailure::NotFiniteAtStart,
@@ -417,7 +415,8 @@ mod tests {
                 epsilon: 0.5,
                 alpha: 0.6,
                 dual,
-            });
+            })
+            .unwrap();
             for (eta, beta) in [(0.7, 0.3), (2.0, 0.05)] {
                 let value = problem.evaluate(eta + beta, &[beta]).unwrap().value;
                 let expected = direct(&p, &theta, eta, beta, 0.6, dual);

@@ -14,7 +14,7 @@ use super::{
     check_positive, policy_kl, Batch, FitConfig, Learner, OptionReport, PreparedBatch, Update,
     UpdateReport,
 };
-use crate::math::DualProblem;
+use crate::math::{DualProblem, Group};
 use crate::policy::MixedOptions;
 use crate::Result;
 use nalgebra::DMatrix;
@@ -74,7 +74,7 @@ impl HiReps {
     }
 
     /// The dual of this batch in (η, θ…, ξ), κ given.
-    pub(crate) fn dual(&self, prepared: &PreparedBatch, kappa: f64) -> DualProblem {
+    pub(crate) fn dual(&self, prepared: &PreparedBatch, kappa: f64) -> Result<DualProblem> {
         let (n, k) = (prepared.n, prepared.k);
         let m = prepared.baseline_features.ncols() + 1;
         let mut base = Vec::with_capacity(n * k);
@@ -91,13 +91,18 @@ impl HiReps {
         }
         let mut linear = prepared.weighted_baseline_mean(&vec![1.0; n]);
         linear.push(kappa);
-        let mut problem =
-            DualProblem::single_group(self.config.epsilon, linear, base, reward, design);
-        // Σ_o p̃ᵢₒ = 1: the base masses sum to N.
-        problem.groups[0].log_norm = (n as f64).ln();
-        problem.ridge = vec![self.config.baseline_ridge; m];
-        problem.ridge[m - 1] = 0.0;
-        problem
+        let atoms = base.len();
+        let mut ridge = vec![self.config.baseline_ridge; m];
+        ridge[m - 1] = 0.0;
+        DualProblem::single_group(self.config.epsilon, linear, base, reward, design)?
+            .with_ridge(ridge)?
+            // Σ_o p̃ᵢₒ = 1: the base masses sum to N.
+            .with_groups(vec![Group {
+                start: 0,
+                end: atoms,
+                weight: 1.0,
+                log_norm: (n as f64).ln(),
+            }])
     }
 
     /// The joint weights p(aᵢ, sᵢ, o) as an N × K matrix summing to one, (η, θ…, ξ), κ and
@@ -118,7 +123,7 @@ impl HiReps {
                 [false, false],
             ));
         }
-        let problem = self.dual(prepared, kappa);
+        let problem = self.dual(prepared, kappa)?;
         let mut positive = vec![false; m + 1];
         positive[0] = true;
         positive[m] = true;
@@ -256,7 +261,7 @@ mod tests {
             ..HiRepsConfig::default()
         });
         let kappa = 0.7;
-        let problem = learner.dual(&p, kappa);
+        let problem = learner.dual(&p, kappa).unwrap();
         let x = [0.9, 0.2, -0.4, 0.3];
         let e = problem.evaluate(x[0], &x[1..]).unwrap();
         let direct = thesis_dual(&p, kappa, x[0], &x[1..3], x[3]);

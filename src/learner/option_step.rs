@@ -66,7 +66,7 @@ fn build(
     ridge: f64,
     hat: &Hat,
     zeta: Option<&Zeta>,
-) -> DualProblem {
+) -> Result<DualProblem> {
     let prepared = context.prepared;
     let (n, j) = (prepared.n, context.j);
     let ln_qj = prepared.log_prior(j);
@@ -100,10 +100,9 @@ fn build(
     let mut linear =
         prepared.weighted_baseline_mean(prepared.responsibilities.column(j).as_slice());
     linear.push(kappa + context.others_log_hat(hat) / n as f64);
-    let mut problem = DualProblem::single_group_columns(epsilon, linear, base, reward, columns);
-    problem.ridge = vec![ridge; m];
-    problem.ridge[m - 1] = 0.0;
-    problem
+    let mut ridges = vec![ridge; m];
+    ridges[m - 1] = 0.0;
+    DualProblem::single_group_columns(epsilon, linear, base, reward, columns)?.with_ridge(ridges)
 }
 
 struct Solved {
@@ -173,7 +172,7 @@ fn solve(
         // The bound cannot be met within the KL ball: raise κ and retry.
         let step = 0.1 * kappa.abs().max(1e-1);
         *kappa += step;
-        problem.linear[m - 1] += step; // ξ's constant term is the last one
+        problem.add_to_linear(m - 1, step)?; // ξ's constant term is the last one
         first = x;
     }
     Err(Error::DualFailed {
@@ -261,7 +260,7 @@ pub(crate) fn option_step(
         config.baseline_ridge,
         &hat,
         None,
-    );
+    )?;
     let mut start = vec![0.0; m + 1];
     start[0] = problem.initial_eta(&start[1..]);
     let mut solved = solve(
@@ -278,7 +277,7 @@ pub(crate) fn option_step(
             let x = &solved.x;
             let offsets = problem.offsets(&x[1..]);
             let exponent: Vec<f64> = problem
-                .base
+                .base()
                 .iter()
                 .zip(&offsets)
                 .map(|(b, c)| b + c / x[0])
@@ -294,22 +293,28 @@ pub(crate) fn option_step(
                 zeta.as_ref(),
             );
             let mut kappa_try = kappa_used;
-            let mut candidate = build(
+            // A candidate that cannot be built (a non-finite term) fails like one that cannot
+            // be solved: the last solved step is kept.
+            let step = build(
                 &context,
                 kappa_try,
                 config.option_epsilon,
                 config.baseline_ridge,
                 &new_hat,
                 Some(&new_zeta),
-            );
-            match solve(
-                &mut candidate,
-                &solved.x,
-                &mut kappa_try,
-                config.kappa_retries,
-                &name,
-            ) {
-                Ok(next) => {
+            )
+            .and_then(|mut candidate| {
+                solve(
+                    &mut candidate,
+                    &solved.x,
+                    &mut kappa_try,
+                    config.kappa_retries,
+                    &name,
+                )
+                .map(|next| (next, candidate))
+            });
+            match step {
+                Ok((next, candidate)) => {
                     raises += next.kappa_raises;
                     solved = next;
                     problem = candidate;
@@ -385,7 +390,7 @@ mod tests {
         let p = prepared(3, 200, 2);
         for j in 0..3 {
             let context = OptionContext::new(&p, j);
-            let problem = build(&context, 0.8, 0.5, 0.0, &context.initial_hat(), None);
+            let problem = build(&context, 0.8, 0.5, 0.0, &context.initial_hat(), None).unwrap();
             let x = [0.6, 0.3, -0.2, 0.4];
             let value = problem.evaluate(x[0], &x[1..]).unwrap().value;
             let expected = direct(&p, j, 0.8, x[0], &x[1..3], x[3]);
@@ -406,7 +411,7 @@ mod tests {
             own: (0..p.n).map(|i| ((i % 7) as f64 - 3.0) * 0.1).collect(),
             others: (0..p.n).map(|i| ((i % 5) as f64 - 2.0) * 0.2).collect(),
         };
-        let problem = build(&context, 0.8, 0.5, 0.0, &hat, Some(&zeta));
+        let problem = build(&context, 0.8, 0.5, 0.0, &hat, Some(&zeta)).unwrap();
         check_derivatives(&problem, &[0.9, 0.1, 0.2, 0.3]);
     }
 }

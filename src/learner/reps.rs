@@ -101,14 +101,14 @@ impl Reps {
             .map(|f| -f)
             .collect();
         let mean_features = prepared.weighted_baseline_mean(&vec![1.0; n]);
-        let mut problem = DualProblem::single_group_columns(
+        let problem = DualProblem::single_group_columns(
             self.config.epsilon,
             mean_features,
             vec![0.0; n],
             prepared.rewards.clone(),
             columns,
-        );
-        problem.ridge = vec![self.config.baseline_ridge; db];
+        )?
+        .with_ridge(vec![self.config.baseline_ridge; db])?;
         let mut start = vec![0.0; 1 + db];
         start[0] = 1.0;
         let mut positive = vec![false; 1 + db];

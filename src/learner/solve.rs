@@ -99,7 +99,8 @@ mod tests {
     fn an_unconverged_solve_reports_why_it_stopped() {
         // One atom per reward, no multiplier besides η: g(η) = ηε + η log mean exp(r/η).
         let problem =
-            DualProblem::single_group(0.1, vec![], vec![0.0; 3], vec![0.0, 1.0, 5.0], vec![]);
+            DualProblem::single_group(0.1, vec![], vec![0.0; 3], vec![0.0, 1.0, 5.0], vec![])
+                .unwrap();
         let options = NewtonOptions {
             max_iterations: 1,
             ..NewtonOptions::default()
@@ -130,7 +131,7 @@ mod tests {
     fn a_dual_not_finite_at_the_start_is_a_typed_failure() {
         // At η = e⁻⁴⁰ (the bottom of the box) a reward of 1e300 overflows exp(r/η).
         let problem =
-            DualProblem::single_group(0.1, vec![], vec![0.0; 2], vec![0.0, 1e300], vec![]);
+            DualProblem::single_group(0.1, vec![], vec![0.0; 2], vec![0.0, 1e300], vec![]).unwrap();
         let err = solve_dual(&problem, &[0.0], &[true], &[true], "reps").unwrap_err();
         assert!(
             matches!(

@@ -21,25 +21,52 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::simd;
+use crate::{Error, Result};
+
+fn check_length(what: &'static str, expected: usize, got: usize) -> Result<()> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(Error::ShapeMismatch {
+            what,
+            expected: expected.to_string(),
+            got: got.to_string(),
+        })
+    }
+}
+
+fn check_finite(what: &'static str, values: &[f64]) -> Result<()> {
+    if values.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(Error::NonFinite { what })
+    }
+}
 
 /// A dual of the family above, with its data laid out for fast evaluation.
+///
+/// Built only through checked constructors ([`DualProblem::single_group`],
+/// [`DualProblem::single_group_columns`], then [`DualProblem::with_ridge`] and
+/// [`DualProblem::with_groups`]), so that every evaluation can rely on: lengths that agree,
+/// finite rewards, design and constant terms, base masses that are finite or `-inf`, ε > 0,
+/// ridges ≥ 0 and groups that partition the atoms.
 #[derive(Debug, Clone)]
 pub struct DualProblem {
     /// The KL bound ε.
-    pub epsilon: f64,
+    epsilon: f64,
     /// `b`: the constant coefficient of each multiplier in `v`.
-    pub linear: Vec<f64>,
+    linear: Vec<f64>,
     /// `ρ`: a ridge on each multiplier (0 for none); regularises a baseline θ.
-    pub ridge: Vec<f64>,
+    ridge: Vec<f64>,
     /// `m_k`: log base mass per atom (`-inf` for an atom without mass).
-    pub base: Vec<f64>,
+    base: Vec<f64>,
     /// `r_k`: reward per atom (finite).
-    pub reward: Vec<f64>,
+    reward: Vec<f64>,
     /// `J`, column-major: multiplier a's coefficients for every atom are
     /// `columns[a·atoms .. (a+1)·atoms]` (finite), so that every pass runs down contiguous memory.
     columns: Vec<f64>,
     /// Groups as `(start, end, weight π_g, log n_g)` over contiguous atom ranges.
-    pub groups: Vec<Group>,
+    groups: Vec<Group>,
 }
 
 /// A contiguous range of atoms normalised together.
@@ -69,17 +96,20 @@ pub struct DualEvaluation {
 impl DualProblem {
     /// A problem over `atoms` atoms in one group normalised by the atom count (a sample mean).
     /// `design` holds J row by row (`atoms × linear.len()`, row-major), as builders produce it.
-    #[must_use]
+    ///
+    /// # Errors
+    /// [`Error::ShapeMismatch`] when `reward` or `design` do not fit `base` and `linear`;
+    /// otherwise as [`DualProblem::single_group_columns`].
     pub fn single_group(
         epsilon: f64,
         linear: Vec<f64>,
         base: Vec<f64>,
         reward: Vec<f64>,
         design: Vec<f64>,
-    ) -> Self {
+    ) -> Result<Self> {
         let n = base.len();
         let m = linear.len();
-        debug_assert_eq!(design.len(), n * m, "design must be atoms × multipliers");
+        check_length("dual design (atoms × multipliers)", n * m, design.len())?;
         let mut columns = vec![0.0; n * m];
         for (k, row) in design.chunks_exact(m.max(1)).enumerate().take(n) {
             for (a, v) in row.iter().enumerate().take(m) {
@@ -90,20 +120,41 @@ impl DualProblem {
     }
 
     /// The same problem with J given column by column (`columns[a·atoms + k]`), as the hot
-    /// builders produce it.
-    #[must_use]
+    /// builders produce it. No ridge; one group of weight 1 normalised by the atom count.
+    ///
+    /// # Errors
+    /// [`Error::ShapeMismatch`] when `reward` does not have one entry per atom or `columns` is
+    /// not `atoms × multipliers`; [`Error::InvalidParameter`] for an ε that is not positive
+    /// and finite; [`Error::NonFinite`] for a NaN or infinite reward, design entry or constant
+    /// term, or a base mass that is NaN or `+inf`.
     pub fn single_group_columns(
         epsilon: f64,
         linear: Vec<f64>,
         base: Vec<f64>,
         reward: Vec<f64>,
         columns: Vec<f64>,
-    ) -> Self {
+    ) -> Result<Self> {
         let n = base.len();
         let m = linear.len();
-        debug_assert_eq!(columns.len(), n * m, "design must be atoms × multipliers");
-        debug_assert!(reward.iter().chain(&columns).all(|v| v.is_finite()));
-        Self {
+        check_length("dual reward (one per atom)", n, reward.len())?;
+        check_length("dual design (atoms × multipliers)", n * m, columns.len())?;
+        if !(epsilon.is_finite() && epsilon > 0.0) {
+            return Err(Error::invalid(
+                "epsilon",
+                epsilon,
+                "a KL bound must be positive and finite",
+            ));
+        }
+        check_finite("dual constant terms `linear`", &linear)?;
+        check_finite("dual `reward`", &reward)?;
+        check_finite("dual design `J`", &columns)?;
+        // An atom without mass is `-inf`; NaN or `+inf` would poison every log-sum-exp.
+        if base.iter().any(|b| b.is_nan() || *b == f64::INFINITY) {
+            return Err(Error::NonFinite {
+                what: "dual log base mass (NaN or +inf)",
+            });
+        }
+        Ok(Self {
             epsilon,
             ridge: vec![0.0; m],
             linear,
@@ -116,7 +167,125 @@ impl DualProblem {
                 weight: 1.0,
                 log_norm: (n as f64).ln(),
             }],
+        })
+    }
+
+    /// The problem with a ridge `ρ` on each multiplier.
+    ///
+    /// # Errors
+    /// [`Error::ShapeMismatch`] unless there is one ridge per multiplier;
+    /// [`Error::InvalidParameter`] for a ridge that is negative or not finite.
+    pub fn with_ridge(mut self, ridge: Vec<f64>) -> Result<Self> {
+        check_length(
+            "dual ridge (one per multiplier)",
+            self.multipliers(),
+            ridge.len(),
+        )?;
+        if let Some(r) = ridge.iter().find(|r| !(r.is_finite() && **r >= 0.0)) {
+            return Err(Error::invalid(
+                "baseline_ridge",
+                r,
+                "a ridge must be finite and non-negative",
+            ));
         }
+        self.ridge = ridge;
+        Ok(self)
+    }
+
+    /// The problem with its atoms normalised in `groups` instead of one group.
+    ///
+    /// # Errors
+    /// [`Error::ShapeMismatch`] unless the groups partition the atoms in order (the first
+    /// starts at 0, each starts where the previous ends, the last ends at the atom count);
+    /// [`Error::NonFinite`] for a weight or log-normaliser that is not finite;
+    /// [`Error::InvalidParameter`] for a negative weight.
+    pub fn with_groups(mut self, groups: Vec<Group>) -> Result<Self> {
+        let mut next = 0;
+        for (g, group) in groups.iter().enumerate() {
+            if group.start != next || group.end < group.start {
+                return Err(Error::ShapeMismatch {
+                    what: "dual groups (a partition of the atoms, in order)",
+                    expected: format!("group {g} to start at atom {next}"),
+                    got: format!("atoms {}..{}", group.start, group.end),
+                });
+            }
+            if !(group.weight.is_finite() && group.log_norm.is_finite()) {
+                return Err(Error::NonFinite {
+                    what: "dual group weight or log-normaliser",
+                });
+            }
+            if group.weight < 0.0 {
+                return Err(Error::invalid(
+                    "group weight",
+                    group.weight,
+                    "a group's weight π_g must be non-negative",
+                ));
+            }
+            next = group.end;
+        }
+        check_length("dual groups (atoms covered)", self.atoms(), next)?;
+        self.groups = groups;
+        Ok(self)
+    }
+
+    /// Adds `delta` to the constant term of multiplier `index` (κ raised for an entropy bound).
+    ///
+    /// # Errors
+    /// [`Error::ShapeMismatch`] for an index past the multipliers; [`Error::NonFinite`] when the
+    /// term would not be finite.
+    pub fn add_to_linear(&mut self, index: usize, delta: f64) -> Result<()> {
+        let m = self.multipliers();
+        let Some(term) = self.linear.get_mut(index) else {
+            return Err(Error::ShapeMismatch {
+                what: "dual multiplier index",
+                expected: format!("below {m}"),
+                got: index.to_string(),
+            });
+        };
+        let raised = *term + delta;
+        if !raised.is_finite() {
+            return Err(Error::NonFinite {
+                what: "dual constant terms `linear`",
+            });
+        }
+        *term = raised;
+        Ok(())
+    }
+
+    /// The KL bound ε.
+    #[must_use]
+    pub fn epsilon(&self) -> f64 {
+        self.epsilon
+    }
+
+    /// `b`, the multipliers' constant terms.
+    #[must_use]
+    pub fn linear(&self) -> &[f64] {
+        &self.linear
+    }
+
+    /// `ρ`, the multipliers' ridges.
+    #[must_use]
+    pub fn ridge(&self) -> &[f64] {
+        &self.ridge
+    }
+
+    /// `m_k`, the log base mass per atom.
+    #[must_use]
+    pub fn base(&self) -> &[f64] {
+        &self.base
+    }
+
+    /// `r_k`, the reward per atom.
+    #[must_use]
+    pub fn reward(&self) -> &[f64] {
+        &self.reward
+    }
+
+    /// The groups, in atom order.
+    #[must_use]
+    pub fn groups(&self) -> &[Group] {
+        &self.groups
     }
 
     /// Number of multipliers besides η.
@@ -729,221 +898,5 @@ fn fused_moments<const M: usize>(
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn problem() -> DualProblem {
-        // 5 atoms, 2 multipliers, two groups of unequal size and weight.
-        let base = vec![-0.3, -1.2, -0.7, -0.1, -2.0];
-        let reward = vec![1.0, -0.5, 0.3, 2.0, 0.1];
-        let design = vec![0.2, -1.0, 1.5, 0.3, -0.4, 0.8, 1.0, 0.1, 0.0, -2.0];
-        let mut p = DualProblem::single_group(0.4, vec![0.3, -0.2], base, reward, design);
-        p.ridge = vec![0.05, 0.0];
-        p.groups = vec![
-            Group {
-                start: 0,
-                end: 2,
-                weight: 0.3,
-                log_norm: 0.1,
-            },
-            Group {
-                start: 2,
-                end: 5,
-                weight: 0.7,
-                log_norm: 3f64.ln(),
-            },
-        ];
-        p
-    }
-
-    #[test]
-    fn gradient_and_hessian_match_finite_differences() {
-        let p = problem();
-        let x = [0.8, 0.4, -0.3];
-        let eval = |x: &[f64]| p.evaluate(x[0], &x[1..]).unwrap();
-        let e = eval(&x);
-        let h = 1e-6;
-        for i in 0..3 {
-            let mut xp = x;
-            let mut xm = x;
-            xp[i] += h;
-            xm[i] -= h;
-            let (fp, fm) = (eval(&xp), eval(&xm));
-            let fd = (fp.value - fm.value) / (2.0 * h);
-            assert!(
-                (fd - e.gradient[i]).abs() < 1e-7,
-                "grad {i}: {fd} vs {}",
-                e.gradient[i]
-            );
-            for j in 0..3 {
-                let fd = (fp.gradient[j] - fm.gradient[j]) / (2.0 * h);
-                assert!(
-                    (fd - e.hessian[(i, j)]).abs() < 1e-6,
-                    "hess {i}{j}: {fd} vs {}",
-                    e.hessian[(i, j)]
-                );
-            }
-        }
-    }
-
-    #[test]
-    fn many_small_groups_take_the_cross_group_path_with_the_same_result() {
-        // 40 states × 5 options, two multipliers, atoms and one whole group without mass.
-        let (groups, k) = (40, 5);
-        let n = groups * k;
-        let f = |i: usize, a: f64| ((i as f64 * a).sin() * 1e4).fract();
-        let mut base: Vec<f64> = (0..n).map(|i| f(i, 1.3) - 1.0).collect();
-        base[7] = f64::NEG_INFINITY;
-        for b in &mut base[5 * k..6 * k] {
-            *b = f64::NEG_INFINITY;
-        }
-        let reward: Vec<f64> = (0..n).map(|i| 2.0 * f(i, 0.7)).collect();
-        let design: Vec<f64> = (0..2 * n).map(|i| f(i, 2.9)).collect();
-        let mut uniform = DualProblem::single_group(0.3, vec![0.2, -0.1], base, reward, design);
-        uniform.groups = (0..groups)
-            .map(|g| Group {
-                start: g * k,
-                end: (g + 1) * k,
-                weight: 1.0 / groups as f64 + 0.001 * g as f64,
-                log_norm: 0.0,
-            })
-            .collect();
-        assert_eq!(uniform.uniform_small_groups(), Some(k));
-        // An empty trailing group changes nothing but sends the problem down the per-group path.
-        let mut general = uniform.clone();
-        general.groups.push(Group {
-            start: n,
-            end: n,
-            weight: 1.0,
-            log_norm: 0.0,
-        });
-        assert_eq!(general.uniform_small_groups(), None);
-        for (eta, v) in [(0.8, [0.4, -0.3]), (0.05, [1.5, 0.2]), (7.0, [0.0, 0.0])] {
-            let (a, b) = (
-                uniform.evaluate(eta, &v).unwrap(),
-                general.evaluate(eta, &v).unwrap(),
-            );
-            let close = |x: f64, y: f64| (x - y).abs() <= 1e-10 * (1.0 + x.abs());
-            assert!(close(a.value, b.value), "{} vs {}", a.value, b.value);
-            for i in 0..3 {
-                assert!(close(a.gradient[i], b.gradient[i]));
-                for jj in 0..3 {
-                    assert!(close(a.hessian[(i, jj)], b.hessian[(i, jj)]), "h{i}{jj}");
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn more_than_four_multipliers_take_the_general_passes_correctly() {
-        let (n, m) = (9, 5);
-        let f = |i: usize, a: f64| ((i as f64 * a).sin() * 1e4).fract();
-        let base: Vec<f64> = (0..n).map(|i| f(i, 0.9) - 0.5).collect();
-        let reward: Vec<f64> = (0..n).map(|i| f(i, 1.7)).collect();
-        let design: Vec<f64> = (0..n * m).map(|i| f(i, 2.3)).collect();
-        let p =
-            DualProblem::single_group(0.3, vec![0.1, -0.2, 0.05, 0.3, -0.1], base, reward, design);
-        let x = [0.7, 0.2, -0.1, 0.3, 0.05, -0.4];
-        let eval = |x: &[f64]| p.evaluate(x[0], &x[1..]).unwrap();
-        let e = eval(&x);
-        let h = 1e-6;
-        for i in 0..=m {
-            let (mut xp, mut xm) = (x, x);
-            xp[i] += h;
-            xm[i] -= h;
-            let (fp, fm) = (eval(&xp), eval(&xm));
-            assert!(
-                ((fp.value - fm.value) / (2.0 * h) - e.gradient[i]).abs() < 1e-7,
-                "g{i}"
-            );
-            for j in 0..=m {
-                let fd = (fp.gradient[j] - fm.gradient[j]) / (2.0 * h);
-                assert!((fd - e.hessian[(i, j)]).abs() < 1e-6, "h{i}{j}");
-            }
-        }
-    }
-
-    #[test]
-    fn eta_alone_has_the_right_derivatives() {
-        // No multiplier besides η (REPS on a context-free task).
-        let p =
-            DualProblem::single_group(0.5, vec![], vec![0.0; 4], vec![1.0, -0.5, 0.3, 2.0], vec![]);
-        let e = p.evaluate(0.7, &[]).unwrap();
-        let h = 1e-6;
-        let (fp, fm) = (
-            p.evaluate(0.7 + h, &[]).unwrap(),
-            p.evaluate(0.7 - h, &[]).unwrap(),
-        );
-        assert!(((fp.value - fm.value) / (2.0 * h) - e.gradient[0]).abs() < 1e-7);
-        assert!(((fp.gradient[0] - fm.gradient[0]) / (2.0 * h) - e.hessian[(0, 0)]).abs() < 1e-6);
-        assert!(e.hessian[(0, 0)] > 0.0);
-    }
-
-    #[test]
-    fn eta_derivative_is_epsilon_minus_realised_kl() {
-        let p = problem();
-        let v = [0.4, -0.3];
-        let e = p.evaluate(0.8, &v).unwrap();
-        let w = p.weights(0.8, &v);
-        assert!((e.gradient[0] - (p.epsilon - p.realised_kl(&w))).abs() < 1e-12);
-    }
-
-    #[test]
-    fn initial_eta_is_the_gaussian_tilt_of_the_weighted_spread() {
-        use rand::SeedableRng;
-        use rand_distr::{Distribution, Normal};
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        let sigma = 0.1;
-        let n = 20_000;
-        // The first half has spread σ; the second half, wider, has no base mass and must not count.
-        let narrow = Normal::new(1.0, sigma).unwrap();
-        let wide = Normal::new(0.0, 5.0).unwrap();
-        let reward: Vec<f64> = (0..n)
-            .map(|i| {
-                if i < n / 2 {
-                    narrow.sample(&mut rng)
-                } else {
-                    wide.sample(&mut rng)
-                }
-            })
-            .collect();
-        // Base masses of mean one, as the learners build them.
-        let base: Vec<f64> = (0..n)
-            .map(|i| {
-                if i < n / 2 {
-                    2f64.ln()
-                } else {
-                    f64::NEG_INFINITY
-                }
-            })
-            .collect();
-        let epsilon = 0.05;
-        let p = DualProblem::single_group(epsilon, vec![], base, reward, vec![]);
-        let expected = sigma / (2.0 * epsilon).sqrt();
-        let start = p.initial_eta(&[]);
-        assert!(
-            (start / expected - 1.0).abs() < 0.03,
-            "{start} vs {expected}"
-        );
-        // For Gaussian rewards the start is close to the dual's minimiser.
-        let solved = crate::math::minimize(
-            |x| {
-                let e = p.evaluate(x[0], &[])?;
-                Some((e.value, e.gradient, e.hessian))
-            },
-            &[start],
-            &[true],
-            crate::math::NewtonOptions::default(),
-        )
-        .unwrap();
-        assert!(solved.converged());
-        assert!(
-            (solved.x[0] / start - 1.0).abs() < 0.15,
-            "{:?} vs {start}",
-            solved.x
-        );
-        // Offsets that do not vary give the neutral start.
-        let flat = DualProblem::single_group(0.5, vec![], vec![0.0; 4], vec![2.0; 4], vec![]);
-        assert_eq!(flat.initial_eta(&[]), 1.0);
-    }
-}
+#[path = "dual_tests.rs"]
+mod tests;
