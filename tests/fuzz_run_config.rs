@@ -119,8 +119,8 @@ fn task_config() -> impl Strategy<Value = Value> {
 /// Every parameter of the policy is finite.
 fn finite_policy(policy: &MixedOptions) -> bool {
     let finite = |values: &[f64]| values.iter().all(|v| v.is_finite());
-    finite(policy.gating.parameters.as_slice())
-        && policy.options.iter().all(|o| {
+    finite(policy.gating().parameters().as_slice())
+        && policy.options().iter().all(|o| {
             finite(o.bias().as_slice())
                 && finite(o.gain().as_slice())
                 && finite(o.covariance().as_slice())

@@ -7,7 +7,7 @@ use versatile::learner::{
     gating_update, Algorithm, Batch, GatingDual, GatingProblem, HiReps, HiRepsConfig, LHiReps,
     LHiRepsConfig, LHiRepsVariant, Learner, PreparedBatch, Reps, RepsConfig,
 };
-use versatile::policy::{Features, LinearGaussian, MixedOptions};
+use versatile::policy::{Features, LinearGaussian, MixedOptions, SoftmaxGating};
 use versatile::Error;
 
 /// A contextual 2-D problem: s ~ U(−0.5, 0.5), reward with two optima that move with s.
@@ -27,10 +27,13 @@ fn policy(k: usize, rng: &mut ChaCha8Rng) -> MixedOptions {
         .collect();
     let mut p = MixedOptions::new(Features::Linear, Features::Quadratic, options, 1).unwrap();
     // A non-uniform, state-dependent gating, so that the gating step has something to move.
+    let mut gating = p.gating().parameters().clone();
     for o in 0..k {
-        p.gating.parameters[(o, 0)] = 0.3 * o as f64;
-        p.gating.parameters[(o, 1)] = if o % 2 == 0 { 1.0 } else { -1.0 };
+        gating[(o, 0)] = 0.3 * o as f64;
+        gating[(o, 1)] = if o % 2 == 0 { 1.0 } else { -1.0 };
     }
+    p.set_gating(SoftmaxGating::from_parameters(gating).unwrap())
+        .unwrap();
     p
 }
 
@@ -192,7 +195,7 @@ fn single_option_lhireps_gives_the_reps_weights() {
     let lhireps = Algorithm::Lhireps(LHiRepsConfig::default())
         .update(&p, &b)
         .unwrap();
-    let (a, c) = (&reps.policy.options[0], &lhireps.policy.options[0]);
+    let (a, c) = (&reps.policy.options()[0], &lhireps.policy.options()[0]);
     assert!((a.bias() - c.bias()).amax() < 1e-7);
     assert!((a.covariance() - c.covariance()).amax() < 1e-7);
 }
@@ -225,7 +228,7 @@ fn gating_step_meets_kl_and_entropy_bounds() {
             alpha,
             dual: GatingDual::Exact,
         };
-        let (_, report) = gating_update(&p.gating, &step, 1.0).unwrap();
+        let (_, report) = gating_update(p.gating(), &step, 1.0).unwrap();
         assert!(!report.kept_old_gating);
         assert!(
             report.entropy >= alpha - 1e-6,
@@ -265,7 +268,7 @@ fn sampled_gating_dual_misses_the_bounds_the_exact_one_meets() {
             alpha: 0.1,
             dual,
         };
-        gating_update(&p.gating, &step, 1.0).unwrap().1
+        gating_update(p.gating(), &step, 1.0).unwrap().1
     };
     let exact = run(GatingDual::Exact);
     let sampled = run(GatingDual::Sampled);
@@ -442,7 +445,7 @@ fn updates_never_produce_non_finite_policies() {
         for _ in 0..8 {
             let batch = batch(&p, 300, &mut rng);
             p = learner.update(&p, &batch).unwrap().policy;
-            for o in &p.options {
+            for o in p.options() {
                 assert!(
                     o.bias()
                         .iter()
@@ -451,7 +454,10 @@ fn updates_never_produce_non_finite_policies() {
                     "{algo}"
                 );
             }
-            assert!(p.gating.parameters.iter().all(|v| v.is_finite()), "{algo}");
+            assert!(
+                p.gating().parameters().iter().all(|v| v.is_finite()),
+                "{algo}"
+            );
         }
     }
     let _ = b;

@@ -30,7 +30,7 @@ fn train(task: &ReachTask, iterations: usize) -> TrialResult {
 /// and after step 100, and the movement's reward.
 fn distances(task: &ReachTask, result: &TrialResult, s: f64) -> (f64, f64, f64) {
     let policy = &result.policy;
-    let mean = policy.options[0].mean(&policy.option_features.of(&[s]));
+    let mean = policy.options()[0].mean(&policy.option_features().of(&[s]));
     let mut worker = task.worker().unwrap();
     let rollout = task
         .rollout(&mut worker, &DVector::from_element(1, s), &mean)

@@ -47,12 +47,12 @@ pub fn write_arm_figure(task: &ReachTask, policy: &MixedOptions, path: &Path) ->
         );
     }
     let mut worker = task.worker()?;
-    for (o, option) in policy.options.iter().enumerate() {
+    for (o, option) in policy.options().iter().enumerate() {
         if p[o] <= 1e-10 {
             continue;
         }
         for (i, &s) in contexts.iter().enumerate() {
-            let mean = option.mean(&policy.option_features.of(&[s]));
+            let mean = option.mean(&policy.option_features().of(&[s]));
             let rollout = task.rollout(&mut worker, &DVector::from_element(1, s), &mean)?;
             let name = if i == 1 {
                 format!(

@@ -299,7 +299,7 @@ fn initial_options(
                 .color(Color::palette(0))
                 .width(2.5),
         );
-    for (o, option) in policy.options.iter().enumerate() {
+    for (o, option) in policy.options().iter().enumerate() {
         let mean = option.bias()[0];
         let var = option.covariance()[(0, 0)];
         let density: Vec<f64> = x
@@ -552,13 +552,13 @@ fn tip_panels(
             .y_label(format!("{axis} [m]"))
             .legend(Legend::Hidden)
     });
-    for (o, option) in policy.options.iter().enumerate() {
+    for (o, option) in policy.options().iter().enumerate() {
         if p[o] <= 1e-10 {
             continue;
         }
         for _ in 0..5 {
             let s = task.sample_context(&mut rng);
-            let a = option.sample(&policy.option_features.of(s.as_slice()), &mut rng);
+            let a = option.sample(&policy.option_features().of(s.as_slice()), &mut rng);
             let tip = task
                 .rollout(&mut worker, &s, &DVector::from_vec(a.as_slice().to_vec()))?
                 .tip;

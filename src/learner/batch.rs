@@ -73,9 +73,9 @@ impl Batch {
             });
         }
         let width = self.contexts.ncols();
-        let option_features = policy.option_features.dim(width);
+        let option_features = policy.option_features().dim(width);
         if let Some(o) = policy
-            .options
+            .options()
             .first()
             .filter(|o| o.feature_dim() != option_features)
         {
@@ -83,20 +83,20 @@ impl Batch {
                 what: "batch contexts",
                 expected: format!(
                     "a context width for which the options' features ({:?}) have {} entries",
-                    policy.option_features,
+                    policy.option_features(),
                     o.feature_dim()
                 ),
                 got: format!("{width} columns, which give {option_features}"),
             });
         }
-        let gating_features = policy.gating_features.dim(width);
-        if gating_features != policy.gating.parameters.ncols() {
+        let gating_features = policy.gating_features().dim(width);
+        if gating_features != policy.gating().parameters().ncols() {
             return Err(Error::ShapeMismatch {
                 what: "batch contexts",
                 expected: format!(
                     "a context width for which the gating's features ({:?}) have {} entries",
-                    policy.gating_features,
-                    policy.gating.parameters.ncols()
+                    policy.gating_features(),
+                    policy.gating().parameters().ncols()
                 ),
                 got: format!("{width} columns, which give {gating_features}"),
             });
@@ -174,17 +174,17 @@ impl PreparedBatch {
             let scale = 1.0 / std;
             batch.rewards.iter().map(|r| (r - mean) * scale).collect()
         };
-        let option_features = policy.option_features.batch(&batch.contexts);
-        let gating_features = policy.gating_features.batch(&batch.contexts);
+        let option_features = policy.option_features().batch(&batch.contexts);
+        let gating_features = policy.gating_features().batch(&batch.contexts);
         let d2 = gating_features.ncols();
-        let bias = usize::from(policy.gating_features.has_bias());
-        let log_gating = policy.gating.log_probabilities_batch(&gating_features);
+        let bias = usize::from(policy.gating_features().has_bias());
+        let log_gating = policy.gating().log_probabilities_batch(&gating_features);
         // log q(o|s,a) ∝ log q(o|s) + log q(a|s,o), normalised per sample in log space, and
         // log q(o) = log mean_i q(o|sᵢ,aᵢ). With one option q(o|s,a) = q(o) = 1 whatever the
         // densities, so none of them is computed.
         let (log_responsibilities, responsibilities, log_priors) = if k > 1 {
             let mut log_responsibilities = log_gating.clone();
-            for (o, option) in policy.options.iter().enumerate() {
+            for (o, option) in policy.options().iter().enumerate() {
                 let dens = option.log_densities(&option_features, &batch.actions);
                 for (v, d) in log_responsibilities.as_mut_slice()[o * n..(o + 1) * n]
                     .iter_mut()

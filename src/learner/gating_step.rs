@@ -214,8 +214,8 @@ fn directly_updated(
     eta: f64,
     beta: f64,
 ) -> (SoftmaxGating, f64, f64) {
-    let parameters = (&old.parameters * eta + option_reward) / (eta + beta);
-    let new = SoftmaxGating { parameters };
+    let parameters = (old.parameters() * eta + option_reward) / (eta + beta);
+    let new = SoftmaxGating::from_parameters_unchecked(parameters);
     let n = features.nrows();
     let log_p = new.log_probabilities_batch(features);
     let mut p = log_p.clone();

@@ -187,7 +187,7 @@ impl Learner for HiReps {
             let mass: f64 = column.iter().sum();
             let effective = prepared.effective_samples(o);
             let refit = if mass > 1e-12 && effective > 0 {
-                policy.options[o].refit(
+                policy.options()[o].refit(
                     &prepared.option_features,
                     &batch.actions,
                     &column,
@@ -199,7 +199,7 @@ impl Learner for HiReps {
             };
             let dead = refit.is_none();
             if let Some(option) = refit {
-                new.options[o] = option;
+                new.set_option(o, option)?;
             }
             report.dead_options += usize::from(dead);
             report.options.push(OptionReport {
@@ -212,7 +212,7 @@ impl Learner for HiReps {
                 ..OptionReport::default()
             });
         }
-        new.gating = policy.gating.refit(&prepared.gating_features, &weights);
+        new.set_gating(policy.gating().refit(&prepared.gating_features, &weights))?;
         if bounds[0] {
             report.at_bound.push("eta".into());
         }

@@ -177,7 +177,7 @@ impl Learner for LHiReps {
             let refit = if r.dead {
                 None
             } else {
-                policy.options[j].refit(
+                policy.options()[j].refit(
                     &prepared.option_features,
                     &batch.actions,
                     &column,
@@ -186,7 +186,7 @@ impl Learner for LHiReps {
                 )
             };
             match refit {
-                Some(option) => new.options[j] = option,
+                Some(option) => new.set_option(j, option)?,
                 None => r.dead = true,
             }
             // Option reward estimation (§4.3): weighted least squares of R on φ₂ with p(a,s|o).
@@ -201,7 +201,7 @@ impl Learner for LHiReps {
                 None => {
                     // No sample speaks for the option: score it as the worst reward seen, so the
                     // gating does not favour it (the entropy bound still keeps it alive).
-                    if prepared.gating_features.ncols() > 0 && policy.gating_features.has_bias() {
+                    if prepared.gating_features.ncols() > 0 && policy.gating_features().has_bias() {
                         option_reward[(j, 0)] = min_reward;
                     }
                 }
@@ -240,7 +240,7 @@ impl Learner for LHiReps {
                 alpha,
                 dual: self.config.gating_dual,
             };
-            let (gating, g) = gating_update(&policy.gating, &step, prepared.reward_scale)?;
+            let (gating, g) = gating_update(policy.gating(), &step, prepared.reward_scale)?;
             if g.kept_old_gating {
                 report.warnings.push(
                     "gating dual unsolvable (runaway β or no reward spread): gating kept".into(),
@@ -249,7 +249,7 @@ impl Learner for LHiReps {
             if g.eta_at_bound {
                 report.at_bound.push("gating eta".into());
             }
-            new.gating = gating;
+            new.set_gating(gating)?;
             report.gating = Some(g);
         }
         report.kl_policy = policy_kl(&new, policy, &prepared);

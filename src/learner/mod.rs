@@ -208,7 +208,7 @@ pub(crate) fn check_positive(name: &'static str, value: f64) -> Result<()> {
 #[must_use]
 pub fn policy_kl(new: &MixedOptions, old: &MixedOptions, prepared: &PreparedBatch) -> f64 {
     let new_log = new
-        .gating
+        .gating()
         .log_probabilities_batch(&prepared.gating_features);
     let mut probability = new_log.clone();
     crate::math::simd::dispatch(
@@ -216,7 +216,7 @@ pub fn policy_kl(new: &MixedOptions, old: &MixedOptions, prepared: &PreparedBatc
         || crate::math::exp_in_place(probability.as_mut_slice()),
     );
     let mut total = 0.0;
-    for (o, (n, old)) in new.options.iter().zip(&old.options).enumerate() {
+    for (o, (n, old)) in new.options().iter().zip(old.options()).enumerate() {
         let option_kl = n.kl_terms(old).at_batch(&prepared.option_features);
         // A floored log-probability has p = 0, so the term vanishes without a special case.
         let rows = o * prepared.n..(o + 1) * prepared.n;
@@ -240,7 +240,7 @@ pub(crate) mod test_support {
 
     use super::{Batch, PreparedBatch};
     use crate::math::DualProblem;
-    use crate::policy::{Features, LinearGaussian, MixedOptions};
+    use crate::policy::{Features, LinearGaussian, MixedOptions, SoftmaxGating};
 
     /// A prepared batch of `n` samples from a random K-option policy on a 1-D context.
     pub(crate) fn prepared(k: usize, n: usize, seed: u64) -> PreparedBatch {
@@ -258,9 +258,13 @@ pub(crate) mod test_support {
             .collect();
         let mut policy =
             MixedOptions::new(Features::Linear, Features::Quadratic, options, 1).unwrap();
+        let mut gating = policy.gating().parameters().clone();
         for o in 0..k {
-            policy.gating.parameters[(o, 1)] = o as f64 - 1.0;
+            gating[(o, 1)] = o as f64 - 1.0;
         }
+        policy
+            .set_gating(SoftmaxGating::from_parameters(gating).unwrap())
+            .unwrap();
         let mut batch = Batch {
             contexts: DMatrix::zeros(n, 1),
             actions: DMatrix::zeros(n, 2),

@@ -167,7 +167,7 @@ impl Learner for Reps {
             eta_at_bound,
             kl: problem_kl,
         } = self.solve(&prepared)?;
-        let old = &policy.options[0];
+        let old = &policy.options()[0];
         let refit = old.refit(
             &prepared.option_features,
             &batch.actions,
@@ -178,7 +178,7 @@ impl Learner for Reps {
         let dead = refit.is_none();
         let mut new = policy.clone();
         if let Some(option) = refit {
-            new.options[0] = option;
+            new.set_option(0, option)?;
         }
         let mut report = UpdateReport {
             kl_weights: problem_kl,

@@ -4,19 +4,74 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use crate::math::log_sum_exp;
+use crate::{Error, Result};
 
 /// Log-probabilities are floored here so that a dead option stays finite in every sum
 /// (exp(−1e4) is 0 in f64 anyway).
 pub const LOG_PROBABILITY_FLOOR: f64 = -1.0e4;
 
 /// A softmax gating over K options with linear scores θ̄_oᵀ φ₂(s).
+///
+/// Its parameters are finite, with at least one option: [`SoftmaxGating::from_parameters`]
+/// and deserialisation check it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "SoftmaxGatingData")]
 pub struct SoftmaxGating {
     /// θ̄: one row per option, one column per gating feature.
-    pub parameters: DMatrix<f64>,
+    parameters: DMatrix<f64>,
+}
+
+/// The serialised form, checked by [`SoftmaxGating::from_parameters`] on the way in.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SoftmaxGatingData {
+    parameters: DMatrix<f64>,
+}
+
+impl TryFrom<SoftmaxGatingData> for SoftmaxGating {
+    type Error = Error;
+
+    fn try_from(d: SoftmaxGatingData) -> Result<Self> {
+        Self::from_parameters(d.parameters)
+    }
 }
 
 impl SoftmaxGating {
+    /// The gating with scores θ̄ (one row per option, one column per gating feature).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] without a row (no option); [`Error::NonFinite`] for a NaN or
+    /// infinite score.
+    pub fn from_parameters(parameters: DMatrix<f64>) -> Result<Self> {
+        if parameters.nrows() == 0 {
+            return Err(Error::invalid(
+                "options",
+                0,
+                "a gating needs at least one option",
+            ));
+        }
+        if !crate::math::simd::all_finite(parameters.as_slice()) {
+            return Err(Error::NonFinite {
+                what: "gating parameters",
+            });
+        }
+        Ok(Self { parameters })
+    }
+
+    /// A gating from scores the caller has computed, unchecked: [`MixedOptions::set_gating`]
+    /// (the only way into a policy) checks them.
+    ///
+    /// [`MixedOptions::set_gating`]: super::MixedOptions::set_gating
+    pub(crate) fn from_parameters_unchecked(parameters: DMatrix<f64>) -> Self {
+        Self { parameters }
+    }
+
+    /// θ̄: one row per option, one column per gating feature.
+    #[must_use]
+    pub fn parameters(&self) -> &DMatrix<f64> {
+        &self.parameters
+    }
+
     /// The uniform gating (θ̄ = 0).
     #[must_use]
     pub fn uniform(options: usize, features: usize) -> Self {

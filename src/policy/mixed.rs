@@ -12,17 +12,19 @@ use crate::{Error, Result};
 ///
 /// Deserialisation checks the same shapes as [`MixedOptions::new`] (see
 /// [`MixedOptions::check`]), so a hand-edited `policy.json` is a typed error, not a panic later.
+/// The fields are private: [`MixedOptions::set_option`] and [`MixedOptions::set_gating`] are
+/// the only changes, and they keep those shapes.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(try_from = "MixedOptionsData")]
 pub struct MixedOptions {
     /// φ₁: the options' features (the bias b is separate).
-    pub option_features: Features,
+    option_features: Features,
     /// φ₂: the gating's features (also the learners' baseline features).
-    pub gating_features: Features,
+    gating_features: Features,
     /// The gating π(o|s).
-    pub gating: SoftmaxGating,
+    gating: SoftmaxGating,
     /// The options π(a|s,o).
-    pub options: Vec<LinearGaussian>,
+    options: Vec<LinearGaussian>,
 }
 
 /// The serialised form, checked by [`MixedOptions::check`] on the way in.
@@ -111,12 +113,12 @@ impl MixedOptions {
                 ),
             });
         }
-        let (k, dg) = (self.options.len(), self.gating.parameters.ncols());
-        if self.gating.parameters.nrows() != k {
+        let (k, dg) = (self.options.len(), self.gating.parameters().ncols());
+        if self.gating.parameters().nrows() != k {
             return Err(Error::ShapeMismatch {
                 what: "mixed-options gating",
                 expected: format!("one row per option ({k})"),
-                got: format!("{} rows", self.gating.parameters.nrows()),
+                got: format!("{} rows", self.gating.parameters().nrows()),
             });
         }
         let option_context = feature_context(self.option_features, df, "option features")?;
@@ -132,11 +134,92 @@ impl MixedOptions {
                 });
             }
         }
-        if !crate::math::simd::all_finite(self.gating.parameters.as_slice()) {
+        if !crate::math::simd::all_finite(self.gating.parameters().as_slice()) {
             return Err(Error::NonFinite {
                 what: "gating parameters",
             });
         }
+        Ok(())
+    }
+
+    /// φ₁: the options' features (the bias b is separate).
+    #[must_use]
+    pub fn option_features(&self) -> Features {
+        self.option_features
+    }
+
+    /// φ₂: the gating's features (also the learners' baseline features).
+    #[must_use]
+    pub fn gating_features(&self) -> Features {
+        self.gating_features
+    }
+
+    /// The gating π(o|s).
+    #[must_use]
+    pub fn gating(&self) -> &SoftmaxGating {
+        &self.gating
+    }
+
+    /// The options π(a|s,o).
+    #[must_use]
+    pub fn options(&self) -> &[LinearGaussian] {
+        &self.options
+    }
+
+    /// Replaces option `o` by one of the same action and feature dimensions.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for an option index past K; [`Error::ShapeMismatch`] for an
+    /// option of other dimensions. The policy is unchanged on error.
+    pub fn set_option(&mut self, o: usize, option: LinearGaussian) -> Result<()> {
+        let k = self.options.len();
+        let Some(old) = self.options.get(o) else {
+            return Err(Error::invalid(
+                "option",
+                o,
+                format!("the policy has {k} options"),
+            ));
+        };
+        let (da, df) = (old.action_dim(), old.feature_dim());
+        if option.action_dim() != da || option.feature_dim() != df {
+            return Err(Error::ShapeMismatch {
+                what: "mixed-options policy",
+                expected: format!("option {o} with {da} actions and {df} features"),
+                got: format!(
+                    "{} actions and {} features",
+                    option.action_dim(),
+                    option.feature_dim()
+                ),
+            });
+        }
+        self.options[o] = option;
+        Ok(())
+    }
+
+    /// Replaces the gating by one of the same shape (K rows, one column per gating feature)
+    /// with finite parameters.
+    ///
+    /// # Errors
+    /// [`Error::ShapeMismatch`] for another shape; [`Error::NonFinite`] for a NaN or infinite
+    /// parameter. The policy is unchanged on error.
+    pub fn set_gating(&mut self, gating: SoftmaxGating) -> Result<()> {
+        let (old, new) = (
+            self.gating.parameters().shape(),
+            gating.parameters().shape(),
+        );
+        if old != new {
+            return Err(Error::ShapeMismatch {
+                what: "mixed-options gating",
+                expected: format!("{} options × {} gating features", old.0, old.1),
+                got: format!("{} × {}", new.0, new.1),
+            });
+        }
+        if !crate::math::simd::all_finite(gating.parameters().as_slice()) {
+            return Err(Error::NonFinite {
+                what: "gating parameters",
+            });
+        }
+        self.gating = gating;
         Ok(())
     }
 
@@ -303,6 +386,99 @@ mod tests {
         assert!(serde_json::from_value::<MixedOptions>(bad).is_err());
     }
 
+    /// A hand-edited `policy.json`: each damage is an error that names the part, not a panic.
+    #[test]
+    fn hand_edited_policies_are_typed_errors_naming_the_field() {
+        let good = serde_json::to_value(two_options()).unwrap();
+        let reason = |json: serde_json::Value| {
+            serde_json::from_value::<MixedOptions>(json)
+                .unwrap_err()
+                .to_string()
+        };
+        // A gating with a column the bias features do not have.
+        let mut bad = good.clone();
+        bad["gating"] = serde_json::to_value(SoftmaxGating::uniform(2, 2)).unwrap();
+        assert!(reason(bad).contains("gating features"));
+        // A third option for a gating of two rows.
+        let mut bad = good.clone();
+        let extra = bad["options"][0].clone();
+        bad["options"].as_array_mut().unwrap().push(extra);
+        let r = reason(bad);
+        assert!(
+            r.contains("gating") && r.contains("one row per option (3)"),
+            "{r}"
+        );
+        // JSON has no NaN (serde_json writes it as null): null or an overflowing number in the
+        // gating are errors on the way in.
+        for damage in [serde_json::Value::Null, serde_json::json!("NaN")] {
+            let mut bad = good.clone();
+            bad["gating"]["parameters"][0][0] = damage;
+            assert!(serde_json::from_value::<MixedOptions>(bad).is_err());
+        }
+        let text = serde_json::to_string(&good).unwrap().replacen(
+            "\"parameters\":[[0.0",
+            "\"parameters\":[[1e999",
+            1,
+        );
+        assert!(text.contains("1e999"), "{text}");
+        assert!(serde_json::from_str::<MixedOptions>(&text).is_err());
+        // An unknown field in the gating.
+        let mut bad = good;
+        bad["gating"]["scores"] = serde_json::json!([]);
+        assert!(reason(bad).contains("scores"));
+    }
+
+    #[test]
+    fn a_gating_with_a_nan_score_or_no_option_is_refused() {
+        let nan = nalgebra::DMatrix::from_element(2, 1, f64::NAN);
+        let err = SoftmaxGating::from_parameters(nan).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                Error::NonFinite {
+                    what: "gating parameters"
+                }
+            ),
+            "{err}"
+        );
+        let none = nalgebra::DMatrix::zeros(0, 1);
+        assert!(matches!(
+            SoftmaxGating::from_parameters(none),
+            Err(Error::InvalidParameter {
+                name: "options",
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn changes_that_break_the_shapes_are_refused_and_leave_the_policy() {
+        let mut p = two_options();
+        let before = serde_json::to_string(&p).unwrap();
+        // A gating of another shape, and one with a NaN that only an internal builder can make.
+        let err = p.set_gating(SoftmaxGating::uniform(3, 1)).unwrap_err();
+        assert!(matches!(err, Error::ShapeMismatch { .. }), "{err}");
+        let nan = nalgebra::DMatrix::from_element(2, 1, f64::NAN);
+        let err = p
+            .set_gating(SoftmaxGating::from_parameters_unchecked(nan))
+            .unwrap_err();
+        assert!(matches!(err, Error::NonFinite { .. }), "{err}");
+        // An option of another action dimension, and an option index past K.
+        let wide = LinearGaussian::isotropic(DVector::from_vec(vec![0.0, 1.0]), 1.0, 0).unwrap();
+        let err = p.set_option(1, wide.clone()).unwrap_err();
+        assert!(err.to_string().contains("option 1 with 1 actions"), "{err}");
+        let err = p.set_option(2, wide).unwrap_err();
+        assert!(
+            matches!(err, Error::InvalidParameter { name: "option", .. }),
+            "{err}"
+        );
+        assert_eq!(serde_json::to_string(&p).unwrap(), before);
+        // A change that keeps the shapes is taken.
+        let moved = LinearGaussian::isotropic(DVector::from_vec(vec![5.0]), 1.0, 0).unwrap();
+        p.set_option(0, moved).unwrap();
+        assert_eq!(p.options()[0].bias()[0], 5.0);
+    }
+
     #[test]
     fn option_and_gating_features_must_agree_on_the_context() {
         let o = LinearGaussian::new(
@@ -322,7 +498,9 @@ mod tests {
     #[test]
     fn sampling_uses_the_gating() {
         let mut p = two_options();
-        p.gating.parameters[(0, 0)] = LOG_PROBABILITY_FLOOR;
+        let gating = nalgebra::DMatrix::from_column_slice(2, 1, &[LOG_PROBABILITY_FLOOR, 0.0]);
+        p.set_gating(SoftmaxGating::from_parameters(gating).unwrap())
+            .unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         assert!((0..100).all(|_| p.sample(&[], &mut rng).0 == 1));
     }

@@ -222,7 +222,7 @@ fn live_options<'a>(
     live: &'a [bool],
 ) -> impl Iterator<Item = (f64, f64)> + 'a {
     policy
-        .options
+        .options()
         .iter()
         .zip(live)
         .filter(|(_, l)| **l)

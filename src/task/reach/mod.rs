@@ -351,7 +351,7 @@ impl ReachTask {
     ) -> Result<Vec<(usize, f64, Vec<f64>)>> {
         let n = self.config.diversity_samples;
         let mut scores = Vec::new();
-        for (o, option) in policy.options.iter().enumerate() {
+        for (o, option) in policy.options().iter().enumerate() {
             if !live.get(o).copied().unwrap_or(false) {
                 continue;
             }
@@ -359,7 +359,7 @@ impl ReachTask {
             let mut terms = vec![0.0; self.config.via_points.len()];
             for _ in 0..n {
                 let s = self.sample_context(rng);
-                let a = option.sample(&policy.option_features.of(s.as_slice()), rng);
+                let a = option.sample(&policy.option_features().of(s.as_slice()), rng);
                 let e = self.evaluate_via_points(worker, &s, &a)?;
                 total += e.reward;
                 for (t, term) in terms.iter_mut().zip(&e.terms) {

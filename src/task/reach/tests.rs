@@ -124,14 +124,14 @@ fn initial_policy_follows_the_spec() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let p = t.initial_policy(10, &mut rng).unwrap();
     assert_eq!(p.len(), 10);
-    assert_eq!(p.option_features, Features::Linear);
-    assert_eq!(p.gating_features, Features::Quadratic);
-    let o = &p.options[0];
+    assert_eq!(p.option_features(), Features::Linear);
+    assert_eq!(p.gating_features(), Features::Quadratic);
+    let o = &p.options()[0];
     assert_eq!((o.gain().nrows(), o.gain().ncols()), (15, 1));
     assert!(o.gain().iter().all(|g| *g == 0.0));
     assert!((o.covariance()[(3, 3)] - 62_500.0).abs() < 1e-9);
     let all: Vec<f64> = p
-        .options
+        .options()
         .iter()
         .flat_map(|o| o.bias().iter().copied())
         .collect();
