@@ -16,10 +16,7 @@ fn main() -> versatile::Result<()> {
     let dir = std::env::args()
         .nth(1)
         .map_or_else(|| PathBuf::from("target/plot-gallery"), PathBuf::from);
-    std::fs::create_dir_all(&dir).map_err(|source| versatile::Error::PlotWrite {
-        path: dir.clone(),
-        source,
-    })?;
+    std::fs::create_dir_all(&dir).map_err(|source| versatile::Error::io(&dir, source))?;
     let figures = [
         ("reward_and_options", reward_and_options()),
         ("learning_curves", learning_curves()),
@@ -28,10 +25,8 @@ fn main() -> versatile::Result<()> {
     ];
     for (name, svg) in figures {
         let svg_path = dir.join(format!("{name}.svg"));
-        std::fs::write(&svg_path, &svg).map_err(|source| versatile::Error::PlotWrite {
-            path: svg_path.clone(),
-            source,
-        })?;
+        std::fs::write(&svg_path, &svg)
+            .map_err(|source| versatile::Error::io(&svg_path, source))?;
         #[cfg(feature = "png")]
         versatile::experiment::plot::svg_to_png(&svg, dir.join(format!("{name}.png")))?;
         println!("wrote {}", svg_path.display());

@@ -19,15 +19,17 @@ pub enum Error {
     },
 
     // --- learning ---
-    /// Inputs whose shapes disagree.
-    #[error("shape mismatch in {what}: expected {expected}, got {got}")]
+    /// An input of the wrong size or shape: a slice of the wrong length (e.g. a joint vector
+    /// without one entry per DoF), a matrix of the wrong shape, DMP weights that are not
+    /// joints × basis functions.
+    #[error("shape mismatch in {what}: expected {expected}, found {found}")]
     ShapeMismatch {
-        /// What was being built or combined.
+        /// What was being built, combined or passed (an argument's name where there is one).
         what: &'static str,
-        /// The expected shape.
+        /// The expected size or shape.
         expected: String,
-        /// The shape found.
-        got: String,
+        /// The size or shape found.
+        found: String,
     },
     /// A NaN or infinity where a finite number is required.
     #[error("non-finite value in {what}")]
@@ -76,8 +78,15 @@ pub enum Error {
         reason: String,
     },
 
+    /// A task worker panicked during an earlier evaluation, so its state cannot be trusted.
+    #[error("a `{task}` worker panicked during an earlier evaluation; the run cannot continue")]
+    WorkerPanicked {
+        /// The task whose worker panicked.
+        task: String,
+    },
+
     // --- experiment ---
-    /// Reading or writing results failed.
+    /// Reading or writing a file or directory (results, figures) failed.
     #[error("i/o error on {path}: {source}")]
     Io {
         /// The file or directory.
@@ -86,8 +95,8 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
-    /// A results file could not be (de)serialised.
-    #[error("could not serialise {what}: {reason}")]
+    /// A results file or one of its parts could not be (de)serialised.
+    #[error("could not (de)serialise {what}: {reason}")]
     Serialization {
         /// What was being written or read.
         what: String,
@@ -110,6 +119,17 @@ pub enum Error {
         old: String,
         /// Its value in this run.
         new: String,
+    },
+
+    /// Some configurations of a `reproduce` run failed; the others were written.
+    #[error(
+        "{failed} configuration(s) failed (listed above and in REPRODUCTION.md); the others were \
+         written, and the finished trials of the failed ones are kept: fix the cause and run \
+         the same command with --resume"
+    )]
+    ConfigurationsFailed {
+        /// How many configurations failed.
+        failed: usize,
     },
 
     /// A `reproduce` grid ran but its record could not be written; the configurations that had
@@ -299,16 +319,6 @@ pub enum Error {
         /// What went wrong.
         reason: String,
     },
-    /// A slice handed to the robot code has the wrong length.
-    #[error("`{what}` has {got} entries, expected {expected}")]
-    DimensionMismatch {
-        /// Which argument.
-        what: &'static str,
-        /// The expected length (usually the number of DoFs).
-        expected: usize,
-        /// The length received.
-        got: usize,
-    },
     /// A name (joint, link, frame) that the robot does not have.
     #[error("robot has no {what} named `{name}`")]
     UnknownName {
@@ -319,23 +329,6 @@ pub enum Error {
     },
 
     // --- dmp ---
-    /// A DMP weight vector whose length is not `joints × basis_functions`.
-    #[error(
-        "wrong number of DMP weights: expected {expected} ({joints} joints × {basis_functions} basis functions), got {got}"
-    )]
-    DmpWeightCount {
-        expected: usize,
-        got: usize,
-        joints: usize,
-        basis_functions: usize,
-    },
-    /// A DMP start or goal vector whose length is not the DMP's joint count.
-    #[error("DMP `{what}` has {got} entries, expected one per joint ({expected})")]
-    DmpJointCount {
-        what: &'static str,
-        expected: usize,
-        got: usize,
-    },
     /// A NaN or infinite DMP input (weight, start or goal), which would poison the whole trajectory.
     #[error("DMP `{what}`[{index}] is not finite: {value}")]
     DmpNonFinite {
@@ -345,13 +338,6 @@ pub enum Error {
     },
 
     // --- plot ---
-    /// A figure could not be written to disk.
-    #[error("cannot write plot `{}`: {source}", path.display())]
-    PlotWrite {
-        path: std::path::PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
     /// An SVG could not be rasterised (only with the `png` feature).
     #[error("cannot render plot `{}` to PNG: {reason}", path.display())]
     PlotRender {
@@ -386,6 +372,16 @@ impl Error {
                 | Self::NotPositiveDefinite { .. }
                 | Self::NonFinite { .. }
         )
+    }
+
+    /// [`Error::ShapeMismatch`] for a slice of `found` entries where `expected` are needed.
+    #[must_use]
+    pub fn length(what: &'static str, expected: usize, found: usize) -> Self {
+        Self::ShapeMismatch {
+            what,
+            expected: format!("{expected} entries"),
+            found: format!("{found} entries"),
+        }
     }
 
     /// Wraps an I/O error with the path it concerns.

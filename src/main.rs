@@ -488,14 +488,9 @@ fn reproduce(args: &ReproduceArgs) -> Result<()> {
         report.figures.len(),
         args.out.join("REPRODUCTION.md").display()
     );
-    if report.grids.iter().any(|g| !g.failed.is_empty()) {
-        return Err(Error::invalid(
-            "reproduce",
-            "grid",
-            "some configurations failed (listed above and in REPRODUCTION.md); the others were \
-             written, and the finished trials of the failed ones are kept: fix the cause and run \
-             the same command with --resume",
-        ));
+    let failed: usize = report.grids.iter().map(|g| g.failed.len()).sum();
+    if failed > 0 {
+        return Err(Error::ConfigurationsFailed { failed });
     }
     Ok(())
 }

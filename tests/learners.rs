@@ -379,7 +379,7 @@ fn every_learner_refuses(p: &MixedOptions, b: &Batch, what: &str, got: &str) {
             .update(p, b)
             .unwrap_err();
         assert!(
-            matches!(&err, Error::ShapeMismatch { what: w, got: g, .. } if *w == what && g.contains(got)),
+            matches!(&err, Error::ShapeMismatch { what: w, found: g, .. } if *w == what && g.contains(got)),
             "{algo}: {err}"
         );
     }

@@ -284,3 +284,30 @@ fn a_configuration_under_another_name_is_refused() {
     }
     assert!(snapshot(&out) == before);
 }
+
+/// A `run.json` whose Gaussian task settings cannot be read is an error naming them, not
+/// figures silently drawn for the default task.
+#[test]
+fn an_unreadable_task_config_is_an_error_not_the_default_task() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("results");
+    reproduce(&tiny(&out)).expect("tiny grid");
+    let gaussian = out.join("gaussian");
+    for cell in std::fs::read_dir(&gaussian).expect("gaussian cells") {
+        let run = cell.expect("cell").path().join("run.json");
+        if !run.exists() {
+            continue;
+        }
+        let mut json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&run).expect("run.json")).expect("json");
+        json["task_config"] = serde_json::json!({ "modes": "three" });
+        std::fs::write(&run, json.to_string()).expect("write run.json");
+    }
+    match rebuild(&out, None).expect_err("unreadable task_config") {
+        Error::Serialization { what, reason } => {
+            assert_eq!(what, "gaussian task_config");
+            assert!(reason.contains("modes"), "{reason}");
+        }
+        other => panic!("expected a serialisation error, got {other}"),
+    }
+}

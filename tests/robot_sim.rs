@@ -290,7 +290,7 @@ fn bad_inputs_are_errors_not_panics() {
         let mut sim = make_simulator(&chain, &SimConfig::default().with_backend(backend)).unwrap();
         assert!(matches!(
             sim.reset(&[0.0; 2], &[0.0; 3]),
-            Err(Error::DimensionMismatch { what: "q0", .. })
+            Err(Error::ShapeMismatch { what: "q0", .. })
         ));
         let short = [0.0; 2];
         let ok = [0.0; 3];

@@ -122,14 +122,13 @@ impl BasisFunctions {
 
     /// The forcing term f(x) = x · Σψᵢwᵢ / Σψᵢ of one joint (no (g − y₀) factor: joints that start at their goal would freeze).
     ///
-    /// Fails with [`Error::DmpWeightCount`] unless `weights` has one entry per basis function.
+    /// Fails with [`Error::ShapeMismatch`] unless `weights` has one entry per basis function.
     pub fn forcing(&self, x: f64, weights: &[f64]) -> Result<f64> {
         if weights.len() != self.len() {
-            return Err(Error::DmpWeightCount {
-                expected: self.len(),
-                got: weights.len(),
-                joints: 1,
-                basis_functions: self.len(),
+            return Err(Error::ShapeMismatch {
+                what: "DMP weights",
+                expected: format!("{} (one per basis function)", self.len()),
+                found: weights.len().to_string(),
             });
         }
         let mixture: f64 = self
@@ -217,11 +216,8 @@ mod tests {
         assert!((f - 0.6 * 3.0).abs() < 1e-12);
         assert!(matches!(
             basis.forcing(0.6, &[1.0; 4]),
-            Err(Error::DmpWeightCount {
-                expected: 5,
-                got: 4,
-                ..
-            })
+            Err(Error::ShapeMismatch { what: "DMP weights", expected, found })
+                if expected.starts_with("5 ") && found == "4"
         ));
     }
 

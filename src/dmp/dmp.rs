@@ -152,19 +152,23 @@ impl Dmp {
     fn check_inputs(&self, y0: &[f64], goal: &[f64], weights: &[f64]) -> Result<()> {
         for (what, values) in [("y0", y0), ("goal", goal)] {
             if values.len() != self.joints {
-                return Err(Error::DmpJointCount {
+                return Err(Error::ShapeMismatch {
                     what,
-                    expected: self.joints,
-                    got: values.len(),
+                    expected: format!("{} entries (one per joint)", self.joints),
+                    found: format!("{} entries", values.len()),
                 });
             }
         }
         if weights.len() != self.weight_count() {
-            return Err(Error::DmpWeightCount {
-                expected: self.weight_count(),
-                got: weights.len(),
-                joints: self.joints,
-                basis_functions: self.basis.len(),
+            return Err(Error::ShapeMismatch {
+                what: "DMP weights",
+                expected: format!(
+                    "{} ({} joints × {} basis functions)",
+                    self.weight_count(),
+                    self.joints,
+                    self.basis.len()
+                ),
+                found: weights.len().to_string(),
             });
         }
         for (what, values) in [("y0", y0), ("goal", goal), ("weights", weights)] {
@@ -402,29 +406,28 @@ mod tests {
         let dmp = dmp(3, DmpConfig::default());
         let zeros = [0.0; 3];
         match dmp.rollout(&zeros, &zeros, &[0.0; 14]) {
-            Err(Error::DmpWeightCount {
-                expected: 15,
-                got: 14,
-                joints: 3,
-                basis_functions: 5,
-            }) => {}
+            Err(Error::ShapeMismatch {
+                what: "DMP weights",
+                expected,
+                found,
+            }) if expected == "15 (3 joints × 5 basis functions)" && found == "14" => {}
             other => panic!("{other:?}"),
         }
         assert!(matches!(
             dmp.rollout(&[0.0; 2], &zeros, &[0.0; 15]),
-            Err(Error::DmpJointCount {
+            Err(Error::ShapeMismatch {
                 what: "y0",
-                expected: 3,
-                got: 2
-            })
+                expected,
+                found,
+            }) if expected.starts_with("3 entries") && found == "2 entries"
         ));
         assert!(matches!(
             dmp.rollout(&zeros, &[0.0; 4], &[0.0; 15]),
-            Err(Error::DmpJointCount {
+            Err(Error::ShapeMismatch {
                 what: "goal",
-                expected: 3,
-                got: 4
-            })
+                expected,
+                found,
+            }) if expected.starts_with("3 entries") && found == "4 entries"
         ));
         let mut weights = [0.0; 15];
         weights[7] = f64::NAN;
@@ -450,7 +453,7 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(
-            message.contains("expected 15") && message.contains("got 2"),
+            message.contains("expected 15") && message.contains("found 2"),
             "{message}"
         );
     }

@@ -149,7 +149,10 @@ fn gaussian_figures(w: &mut Writer<'_>, cells: &[CellData]) -> Result<()> {
         return Ok(());
     };
     let task_config: GaussianTaskConfig =
-        serde_json::from_value(any.task_config.clone()).unwrap_or_default();
+        serde_json::from_value(any.task_config.clone()).map_err(|e| Error::Serialization {
+            what: "gaussian task_config".into(),
+            reason: e.to_string(),
+        })?;
     let task = GaussianTask::new(task_config)?;
     let order = task.modes_by_height();
     for (name, k) in [("fig-5.1", 10), ("fig-5.3", 20)] {

@@ -121,9 +121,9 @@ fn draw<T: Task>(
         .zip(actions.par_chunks(chunk))
         .zip(pool.workers.par_iter())
         .map(|((ss, aa), slot)| -> Result<Vec<f64>> {
-            let mut guard = slot
-                .lock()
-                .map_err(|_| Error::invalid("task worker", task.name(), "a worker panicked"))?;
+            let mut guard = slot.lock().map_err(|_| Error::WorkerPanicked {
+                task: task.name().to_string(),
+            })?;
             if guard.is_none() {
                 *guard = Some(task.worker()?);
             }

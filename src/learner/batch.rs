@@ -54,7 +54,7 @@ impl Batch {
             return Err(Error::ShapeMismatch {
                 what: "batch",
                 expected: format!("{n} rows everywhere"),
-                got: format!(
+                found: format!(
                     "contexts {}, actions {}, options {}",
                     self.contexts.nrows(),
                     self.actions.nrows(),
@@ -69,7 +69,7 @@ impl Batch {
                     "{} columns (the policy's action dimension)",
                     policy.action_dim()
                 ),
-                got: format!("{}", self.actions.ncols()),
+                found: format!("{}", self.actions.ncols()),
             });
         }
         let width = self.contexts.ncols();
@@ -86,7 +86,7 @@ impl Batch {
                     policy.option_features(),
                     o.feature_dim()
                 ),
-                got: format!("{width} columns, which give {option_features}"),
+                found: format!("{width} columns, which give {option_features}"),
             });
         }
         let gating_features = policy.gating_features().dim(width);
@@ -98,7 +98,7 @@ impl Batch {
                     policy.gating_features(),
                     policy.gating().parameters().ncols()
                 ),
-                got: format!("{width} columns, which give {gating_features}"),
+                found: format!("{width} columns, which give {gating_features}"),
             });
         }
         let k = policy.len();
@@ -106,7 +106,7 @@ impl Batch {
             return Err(Error::ShapeMismatch {
                 what: "batch options",
                 expected: format!("option indices below K = {k}"),
-                got: format!("option {option} at sample {index}"),
+                found: format!("option {option} at sample {index}"),
             });
         }
         if let Some((index, &value)) = self

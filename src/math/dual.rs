@@ -27,11 +27,7 @@ fn check_length(what: &'static str, expected: usize, got: usize) -> Result<()> {
     if expected == got {
         Ok(())
     } else {
-        Err(Error::ShapeMismatch {
-            what,
-            expected: expected.to_string(),
-            got: got.to_string(),
-        })
+        Err(Error::length(what, expected, got))
     }
 }
 
@@ -206,7 +202,7 @@ impl DualProblem {
                 return Err(Error::ShapeMismatch {
                     what: "dual groups (a partition of the atoms, in order)",
                     expected: format!("group {g} to start at atom {next}"),
-                    got: format!("atoms {}..{}", group.start, group.end),
+                    found: format!("atoms {}..{}", group.start, group.end),
                 });
             }
             if !(group.weight.is_finite() && group.log_norm.is_finite()) {
@@ -239,7 +235,7 @@ impl DualProblem {
             return Err(Error::ShapeMismatch {
                 what: "dual multiplier index",
                 expected: format!("below {m}"),
-                got: index.to_string(),
+                found: index.to_string(),
             });
         };
         let raised = *term + delta;

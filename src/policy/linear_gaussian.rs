@@ -108,7 +108,7 @@ impl LinearGaussian {
             return Err(Error::ShapeMismatch {
                 what: "linear-Gaussian option",
                 expected: format!("bias {d}, gain {d}×k, covariance {d}×{d}"),
-                got: format!(
+                found: format!(
                     "gain {}×{}, covariance {}×{}",
                     gain.nrows(),
                     gain.ncols(),

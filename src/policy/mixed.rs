@@ -63,7 +63,7 @@ fn feature_context(features: Features, dim: usize, what: &'static str) -> Result
                 Err(Error::ShapeMismatch {
                     what,
                     expected: format!("{} entries for {features:?}", features.dim(0)),
-                    got: format!("{dim}"),
+                    found: format!("{dim}"),
                 })
             };
         }
@@ -76,7 +76,7 @@ fn feature_context(features: Features, dim: usize, what: &'static str) -> Result
         _ => Err(Error::ShapeMismatch {
             what,
             expected: format!("a number of entries that {features:?} features can have"),
-            got: format!("{dim}"),
+            found: format!("{dim}"),
         }),
     }
 }
@@ -106,7 +106,7 @@ impl MixedOptions {
             return Err(Error::ShapeMismatch {
                 what: "mixed-options policy",
                 expected: format!("every option with {da} actions and {df} features"),
-                got: format!(
+                found: format!(
                     "option {o} with {} actions and {} features",
                     bad.action_dim(),
                     bad.feature_dim()
@@ -118,7 +118,7 @@ impl MixedOptions {
             return Err(Error::ShapeMismatch {
                 what: "mixed-options gating",
                 expected: format!("one row per option ({k})"),
-                got: format!("{} rows", self.gating.parameters().nrows()),
+                found: format!("{} rows", self.gating.parameters().nrows()),
             });
         }
         let option_context = feature_context(self.option_features, df, "option features")?;
@@ -130,7 +130,7 @@ impl MixedOptions {
                     expected: format!(
                         "option and gating features of one context dimension (the options' imply {a})"
                     ),
-                    got: format!("gating features that imply {b}"),
+                    found: format!("gating features that imply {b}"),
                 });
             }
         }
@@ -185,7 +185,7 @@ impl MixedOptions {
             return Err(Error::ShapeMismatch {
                 what: "mixed-options policy",
                 expected: format!("option {o} with {da} actions and {df} features"),
-                got: format!(
+                found: format!(
                     "{} actions and {} features",
                     option.action_dim(),
                     option.feature_dim()
@@ -211,7 +211,7 @@ impl MixedOptions {
             return Err(Error::ShapeMismatch {
                 what: "mixed-options gating",
                 expected: format!("{} options × {} gating features", old.0, old.1),
-                got: format!("{} × {}", new.0, new.1),
+                found: format!("{} × {}", new.0, new.1),
             });
         }
         if !crate::math::simd::all_finite(gating.parameters().as_slice()) {
@@ -245,7 +245,7 @@ impl MixedOptions {
             return Err(Error::ShapeMismatch {
                 what: "mixed-options policy",
                 expected: format!("every option with {da} actions and {df} features"),
-                got: format!(
+                found: format!(
                     "{} actions and {} features",
                     bad.action_dim(),
                     bad.feature_dim()

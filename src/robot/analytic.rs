@@ -99,11 +99,7 @@ impl AnalyticArm {
         if x.len() == self.q.len() {
             Ok(())
         } else {
-            Err(Error::DimensionMismatch {
-                what,
-                expected: self.q.len(),
-                got: x.len(),
-            })
+            Err(Error::length(what, self.q.len(), x.len()))
         }
     }
 

@@ -105,11 +105,7 @@ impl<'a> JointReference<'a> {
             ("reference qdd", self.qdd),
         ] {
             if x.len() != dof {
-                return Err(Error::DimensionMismatch {
-                    what,
-                    expected: dof,
-                    got: x.len(),
-                });
+                return Err(Error::length(what, dof, x.len()));
             }
         }
         Ok(())

@@ -88,11 +88,7 @@ impl ChainDynamics {
         if x.len() == self.n {
             Ok(())
         } else {
-            Err(Error::DimensionMismatch {
-                what,
-                expected: self.n,
-                got: x.len(),
-            })
+            Err(Error::length(what, self.n, x.len()))
         }
     }
 
@@ -324,7 +320,7 @@ impl ChainDynamics {
     /// `gravity` is the in-plane gravity ([`PlanarChain::gravity_in_plane`]).
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] if a slice does not have one entry per DoF.
+    /// [`Error::ShapeMismatch`] if a slice does not have one entry per DoF.
     pub fn inverse_dynamics(
         &mut self,
         q: &[f64],
@@ -344,7 +340,7 @@ impl ChainDynamics {
     /// Bias forces `C(q, q̇) q̇ + g(q)` (inverse dynamics at zero acceleration) into `out`.
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] if a slice does not have one entry per DoF.
+    /// [`Error::ShapeMismatch`] if a slice does not have one entry per DoF.
     pub fn bias_forces(
         &mut self,
         q: &[f64],
@@ -362,7 +358,7 @@ impl ChainDynamics {
     /// The joint-space mass matrix M(q).
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] if `q` does not have one entry per DoF.
+    /// [`Error::ShapeMismatch`] if `q` does not have one entry per DoF.
     pub fn mass_matrix(&mut self, q: &[f64]) -> Result<DMatrix<f64>> {
         self.check("q", q)?;
         self.mass_matrix_raw(q);
@@ -372,7 +368,7 @@ impl ChainDynamics {
     /// Forward dynamics `q̈ = M⁻¹ (τ − C q̇ − g − D q̇)` into `qdd`.
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] for wrong lengths; [`Error::Simulation`] if M(q) is not positive definite.
+    /// [`Error::ShapeMismatch`] for wrong lengths; [`Error::Simulation`] if M(q) is not positive definite.
     pub fn forward_dynamics(
         &mut self,
         q: &[f64],
@@ -402,7 +398,7 @@ impl ChainDynamics {
     /// new velocity (implicit, so that large damping stays stable).
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] for wrong lengths; [`Error::Simulation`] if M(q) is not positive definite.
+    /// [`Error::ShapeMismatch`] for wrong lengths; [`Error::Simulation`] if M(q) is not positive definite.
     pub fn step_semi_implicit(
         &mut self,
         q: &mut [f64],

@@ -20,11 +20,7 @@ impl PlanarChain {
         if q.len() == self.dof() {
             Ok(())
         } else {
-            Err(Error::DimensionMismatch {
-                what,
-                expected: self.dof(),
-                got: q.len(),
-            })
+            Err(Error::length(what, self.dof(), q.len()))
         }
     }
 
@@ -39,15 +35,11 @@ impl PlanarChain {
     /// Plane poses of all bodies (base first) written into `out`, without allocating.
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] if `q` or `out` has the wrong length (`dof` and `dof + 1`).
+    /// [`Error::ShapeMismatch`] if `q` or `out` has the wrong length (`dof` and `dof + 1`).
     pub fn body_poses_into(&self, q: &[f64], out: &mut [PlanarPose]) -> Result<()> {
         self.check_q("q", q)?;
         if out.len() != self.dof() + 1 {
-            return Err(Error::DimensionMismatch {
-                what: "body poses",
-                expected: self.dof() + 1,
-                got: out.len(),
-            });
+            return Err(Error::length("body poses", self.dof() + 1, out.len()));
         }
         out[0] = PlanarPose::IDENTITY;
         for (i, &q_i) in q.iter().enumerate() {
@@ -59,7 +51,7 @@ impl PlanarChain {
     /// Plane poses of all bodies, base first.
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] if `q` does not have one entry per DoF.
+    /// [`Error::ShapeMismatch`] if `q` does not have one entry per DoF.
     pub fn body_poses(&self, q: &[f64]) -> Result<Vec<PlanarPose>> {
         let mut out = vec![PlanarPose::IDENTITY; self.dof() + 1];
         self.body_poses_into(q, &mut out)?;
@@ -69,7 +61,7 @@ impl PlanarChain {
     /// Pose of one frame (index into [`PlanarChain::frames`]), without allocating.
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] for a wrong `q`, [`Error::UnknownName`] for a bad index.
+    /// [`Error::ShapeMismatch`] for a wrong `q`, [`Error::UnknownName`] for a bad index.
     pub fn frame_pose(&self, q: &[f64], frame: usize) -> Result<PlanarPose> {
         self.check_q("q", q)?;
         let f = self.frames().get(frame).ok_or_else(|| Error::UnknownName {
@@ -86,7 +78,7 @@ impl PlanarChain {
     /// Plane poses of every URDF link frame, in URDF order.
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] if `q` does not have one entry per DoF.
+    /// [`Error::ShapeMismatch`] if `q` does not have one entry per DoF.
     pub fn frame_poses(&self, q: &[f64]) -> Result<Vec<NamedPose>> {
         let bodies = self.body_poses(q)?;
         Ok(self
@@ -102,7 +94,7 @@ impl PlanarChain {
     /// Pose of the tip frame.
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] if `q` does not have one entry per DoF.
+    /// [`Error::ShapeMismatch`] if `q` does not have one entry per DoF.
     pub fn tip_pose(&self, q: &[f64]) -> Result<PlanarPose> {
         self.frame_pose(q, self.tip_frame_index())
     }
@@ -110,7 +102,7 @@ impl PlanarChain {
     /// Position of the tip frame's origin in plane coordinates.
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] if `q` does not have one entry per DoF.
+    /// [`Error::ShapeMismatch`] if `q` does not have one entry per DoF.
     pub fn tip_position(&self, q: &[f64]) -> Result<[f64; 2]> {
         Ok(self.tip_pose(q)?.position())
     }

@@ -274,11 +274,7 @@ impl PlanarChain {
             return Err(Error::NoMovingJoint { robot: name });
         }
         if bodies.len() != joints.len() + 1 {
-            return Err(Error::DimensionMismatch {
-                what: "bodies",
-                expected: joints.len() + 1,
-                got: bodies.len(),
-            });
+            return Err(Error::length("bodies", joints.len() + 1, bodies.len()));
         }
         let chain = Self {
             name,

@@ -93,7 +93,7 @@ pub fn describe(chain: &PlanarChain) -> String {
 /// `{"frames": [{"name": LINK, "x": …, "y": …, "theta": …}, …], "tip": NAME}`.
 ///
 /// # Errors
-/// [`Error::DimensionMismatch`] if `q` does not have one entry per DoF,
+/// [`Error::ShapeMismatch`] if `q` does not have one entry per DoF,
 /// [`Error::InvalidParameter`] if an angle is not finite (JSON would print it as `null`).
 pub fn fk_json(chain: &PlanarChain, q: &[f64]) -> Result<serde_json::Value> {
     finite("q", q)?;
@@ -129,7 +129,7 @@ fn finite(name: &'static str, values: &[f64]) -> Result<()> {
 /// `out` as the steps are computed. Returns the number of steps.
 ///
 /// # Errors
-/// [`Error::DimensionMismatch`] for a wrong `q0`; [`Error::InvalidParameter`] for a non-finite
+/// [`Error::ShapeMismatch`] for a wrong `q0`; [`Error::InvalidParameter`] for a non-finite
 /// `q0` or gravity, a non-positive or non-finite `dt`, a negative or non-finite `seconds`, or
 /// more than [`MAX_SIMULATION_STEPS`] steps (checked before anything runs);
 /// [`Error::Io`] if writing fails; [`Error::Simulation`] if a step fails.

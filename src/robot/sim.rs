@@ -359,11 +359,7 @@ impl ArmSimulator for RapierArm {
         let n = self.q.len();
         for (what, x) in [("q0", q0), ("qd0", qd0)] {
             if x.len() != n {
-                return Err(Error::DimensionMismatch {
-                    what,
-                    expected: n,
-                    got: x.len(),
-                });
+                return Err(Error::length(what, n, x.len()));
             }
         }
         self.world.clone_from(&self.snapshot);
@@ -425,11 +421,7 @@ impl ArmSimulator for RapierArm {
 
     fn step_torque(&mut self, tau: &[f64]) -> Result<()> {
         if tau.len() != self.q.len() {
-            return Err(Error::DimensionMismatch {
-                what: "tau",
-                expected: self.q.len(),
-                got: tau.len(),
-            });
+            return Err(Error::length("tau", self.q.len(), tau.len()));
         }
         for ((f, &t), &e) in self.ff.iter_mut().zip(tau).zip(&self.effort) {
             *f = t.clamp(-e, e);

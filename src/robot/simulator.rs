@@ -192,12 +192,12 @@ pub trait ArmSimulator: Send {
     /// Starts an episode at `(q0, q̇0)`, time 0.
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] unless both have one entry per DoF.
+    /// [`Error::ShapeMismatch`] unless both have one entry per DoF.
     fn reset(&mut self, q0: &[f64], qd0: &[f64]) -> Result<()>;
     /// One step tracking `reference` (taken at the start of the step) with PD + feedforward.
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] for a reference of the wrong size; [`Error::Simulation`]
+    /// [`Error::ShapeMismatch`] for a reference of the wrong size; [`Error::Simulation`]
     /// if the dynamics cannot be solved.
     fn step_tracking(&mut self, reference: &JointReference<'_>) -> Result<()>;
     /// One step with given joint torques held over the step (clamped to the effort limits).

@@ -262,7 +262,7 @@ impl Task for GaussianTask {
             return Err(Error::ShapeMismatch {
                 what: "Gaussian Task action",
                 expected: "1".into(),
-                got: action.len().to_string(),
+                found: action.len().to_string(),
             });
         }
         Ok(Evaluation::from_terms(vec![RewardTerm {

@@ -32,10 +32,7 @@ use crate::{Error, Result};
 
 /// Writes `contents` to `path`, naming the path in the error.
 fn write_file(path: &Path, contents: &str) -> Result<()> {
-    std::fs::write(path, contents).map_err(|source| Error::PlotWrite {
-        path: path.to_path_buf(),
-        source,
-    })
+    std::fs::write(path, contents).map_err(|source| Error::io(path, source))
 }
 
 #[cfg(test)]

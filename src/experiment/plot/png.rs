@@ -83,10 +83,7 @@ pub fn svg_to_png_scaled(svg: &str, path: impl AsRef<Path>, scale: f32) -> Resul
     let png = pixmap
         .encode_png()
         .map_err(|e| fail(format!("PNG encoding failed: {e}")))?;
-    std::fs::write(path, png).map_err(|source| Error::PlotWrite {
-        path: path.to_path_buf(),
-        source,
-    })
+    std::fs::write(path, png).map_err(|source| Error::io(path, source))
 }
 
 #[cfg(test)]

@@ -228,7 +228,7 @@ impl ReachTask {
             return Err(Error::ShapeMismatch {
                 what: "reaching task context",
                 expected: "1".into(),
-                got: context.len().to_string(),
+                found: context.len().to_string(),
             });
         }
         if !context[0].is_finite() {

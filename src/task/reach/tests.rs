@@ -110,7 +110,10 @@ fn non_finite_and_misshaped_actions_are_typed_errors() {
     ));
     assert!(matches!(
         t.evaluate(&mut w, &s, &DVector::zeros(14)),
-        Err(Error::DmpWeightCount { .. })
+        Err(Error::ShapeMismatch {
+            what: "DMP weights",
+            ..
+        })
     ));
     assert!(matches!(
         t.evaluate(&mut w, &DVector::zeros(2), &DVector::zeros(15)),
