@@ -399,6 +399,23 @@ fn a_batch_whose_contexts_do_not_fit_the_policy_is_a_typed_error() {
 }
 
 #[test]
+fn a_batch_whose_actions_do_not_fit_the_policy_is_a_typed_error() {
+    for k in [1, 3] {
+        let (p, b) = setup(k, 16);
+        // The policy acts in 2-D: a batch of 3-D and of 1-D actions.
+        for width in [3, 1] {
+            let mut other = b.clone();
+            other.actions = DMatrix::zeros(b.len(), width);
+            every_learner_refuses(&p, &other, "batch actions", &width.to_string());
+        }
+        // One action row too few.
+        let mut short = b.clone();
+        short.actions = DMatrix::zeros(b.len() - 1, 2);
+        every_learner_refuses(&p, &short, "batch", &format!("actions {}", b.len() - 1));
+    }
+}
+
+#[test]
 fn a_batch_option_beyond_k_is_a_typed_error() {
     for k in [1, 3] {
         let (p, mut b) = setup(k, 15);
