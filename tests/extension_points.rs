@@ -66,9 +66,12 @@ impl Learner for EliteMean {
         }) / elite as f64;
         covariance *= self.widen;
         covariance += DMatrix::identity(d, d) * 1e-9;
-        let old = &policy.options[0];
+        let old = &policy.options()[0];
         let mut new = policy.clone();
-        new.options[0] = LinearGaussian::new(mean, old.gain().clone(), covariance)?;
+        new.set_option(
+            0,
+            LinearGaussian::new(mean, old.gain().clone(), covariance)?,
+        )?;
         Ok(Update {
             policy: new,
             report: UpdateReport::default(),
@@ -393,7 +396,7 @@ impl Task for TargetTask {
     }
     fn policy_metrics(&self, policy: &MixedOptions, live: &[bool]) -> Vec<versatile::task::Metric> {
         vec![
-            versatile::task::Metric::new("my_metric", policy.options[0].bias()[0]),
+            versatile::task::Metric::new("my_metric", policy.options()[0].bias()[0]),
             versatile::task::Metric::index("live_count", live.iter().filter(|l| **l).count()),
         ]
     }
@@ -548,7 +551,7 @@ fn fold_run(fold: bool) -> (f64, f64) {
     };
     let result = run_trial(&FoldTask { fold }, &config, 0, &NoObserver).unwrap();
     let last = result.rows.last().unwrap().mean_reward;
-    (last, result.policy.options[0].gain()[(0, 0)])
+    (last, result.policy.options()[0].gain()[(0, 0)])
 }
 
 #[test]

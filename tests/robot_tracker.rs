@@ -98,16 +98,16 @@ fn the_tracker_names_what_does_not_fit() {
     let three = [0.0; 3];
     let reference = JointReference::new(&three, &three, &three);
     match tracker.torque(&[0.0; 2], &three, &reference) {
-        Err(Error::DimensionMismatch {
+        Err(Error::ShapeMismatch {
             what: "simulator q",
-            expected: 3,
-            got: 2,
-        }) => {}
+            expected,
+            found,
+        }) if expected == "3 entries" && found == "2 entries" => {}
         other => panic!("expected a q size error, got {other:?}"),
     }
     let short = JointReference::new(&three, &three, &[0.0; 2]);
     match tracker.torque(&three, &three, &short) {
-        Err(Error::DimensionMismatch {
+        Err(Error::ShapeMismatch {
             what: "reference qdd",
             ..
         }) => {}

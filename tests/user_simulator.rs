@@ -338,7 +338,7 @@ fn a_simulator_that_does_not_fit_is_a_typed_error() {
         Ok(Box::new(TrackedArm::new(physics, sim)?) as Box<dyn ArmSimulator>)
     });
     match ReachTask::with_simulator(ReachTaskConfig::default(), wrong_arm) {
-        Err(Error::DimensionMismatch { expected: 3, .. }) => {}
+        Err(Error::ShapeMismatch { expected, .. }) if expected == "3 entries" => {}
         other => panic!("expected a DoF mismatch, got {other:?}"),
     }
     // The tracker refuses a simulator stepping at another dt than it predicts over.

@@ -15,9 +15,9 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use crate::math::{minimize, DualProblem, Group, NewtonOptions};
+use crate::math::{minimize, DualProblem, Group, NewtonOptions, NewtonOutcome, NotFiniteAtStart};
 use crate::policy::SoftmaxGating;
-use crate::{Error, Result};
+use crate::{DualFailure, Error, Result};
 
 /// Which gating dual to minimise.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -72,7 +72,7 @@ pub struct GatingProblem<'a> {
 }
 
 /// Builds the dual in (τ, β): `g = τε − (ε + α)β + Σ_g π_g τ LSE(m + (R − β log q)/τ)`.
-fn build(problem: &GatingProblem<'_>) -> DualProblem {
+fn build(problem: &GatingProblem<'_>) -> Result<DualProblem> {
     let GatingProblem {
         option_reward,
         features,
@@ -127,10 +127,8 @@ fn build(problem: &GatingProblem<'_>) -> DualProblem {
                     log_norm: 0.0,
                 });
             }
-            let mut p =
-                DualProblem::single_group(epsilon, vec![-(epsilon + alpha)], base, rewards, design);
-            p.groups = groups;
-            p
+            DualProblem::single_group(epsilon, vec![-(epsilon + alpha)], base, rewards, design)?
+                .with_groups(groups)
         }
         GatingDual::Sampled => {
             let rewards = (0..n).map(|i| reward(i, sampled_options[i])).collect();
@@ -154,7 +152,7 @@ fn solve(
     eta0: f64,
     beta0: f64,
     beta_free: bool,
-) -> Option<crate::math::NewtonOutcome> {
+) -> std::result::Result<NewtonOutcome, NotFiniteAtStart> {
     let objective = |x: &[f64]| {
         let (eta, beta) = (x[0], if beta_free { x[1] } else { 0.0 });
         let e = problem.evaluate(eta + beta, &[beta])?;
@@ -202,8 +200,9 @@ fn solve_beta_only(problem: &DualProblem) -> Option<f64> {
         &[1.0],
         &[true],
         NewtonOptions::default(),
-    )?;
-    (out.converged && !out.at_bound[0]).then_some(out.x[0])
+    )
+    .ok()?;
+    (out.converged() && !out.at_bound[0]).then_some(out.x[0])
 }
 
 /// The gating after the direct update, and its expected KL to `old` and expected entropy.
@@ -215,8 +214,8 @@ fn directly_updated(
     eta: f64,
     beta: f64,
 ) -> (SoftmaxGating, f64, f64) {
-    let parameters = (&old.parameters * eta + option_reward) / (eta + beta);
-    let new = SoftmaxGating { parameters };
+    let parameters = (old.parameters() * eta + option_reward) / (eta + beta);
+    let new = SoftmaxGating::from_parameters_unchecked(parameters);
     let n = features.nrows();
     let log_p = new.log_probabilities_batch(features);
     let mut p = log_p.clone();
@@ -298,10 +297,10 @@ pub fn gating_update(
         report.kept_old_gating = true;
         return Ok((old.clone(), report));
     }
-    let problem = build(step);
-    let first = solve(&problem, 1.0, 0.0, false).ok_or_else(|| Error::DualFailed {
+    let problem = build(step)?;
+    let first = solve(&problem, 1.0, 0.0, false).map_err(|_| Error::DualFailed {
         dual: "gating".into(),
-        reason: "not finite at the start".into(),
+        reason: DualFailure::NotFiniteAtStart,
     })?;
     let eta = first.x[0];
     let (gating, kl, h) = directly_updated(old, option_reward, features, log_gating, eta, 0.0);
@@ -319,7 +318,7 @@ pub fn gating_update(
         (kl <= epsilon).then_some((0.0, beta, true))
     });
     let solution = beta_only.or_else(|| match solve(&problem, eta, 0.1 * eta, true) {
-        Some(out) if out.converged && !out.at_bound[1] => {
+        Ok(out) if out.converged() && !out.at_bound[1] => {
             Some((out.x[0], out.x[1], out.at_bound[0]))
         }
         _ => None,
@@ -416,7 +415,8 @@ mod tests {
                 epsilon: 0.5,
                 alpha: 0.6,
                 dual,
-            });
+            })
+            .unwrap();
             for (eta, beta) in [(0.7, 0.3), (2.0, 0.05)] {
                 let value = problem.evaluate(eta + beta, &[beta]).unwrap().value;
                 let expected = direct(&p, &theta, eta, beta, 0.6, dual);

@@ -101,28 +101,20 @@ impl Reps {
             .map(|f| -f)
             .collect();
         let mean_features = prepared.weighted_baseline_mean(&vec![1.0; n]);
-        let mut problem = DualProblem::single_group_columns(
+        let problem = DualProblem::single_group_columns(
             self.config.epsilon,
             mean_features,
             vec![0.0; n],
             prepared.rewards.clone(),
             columns,
-        );
-        problem.ridge = vec![self.config.baseline_ridge; db];
+        )?
+        .with_ridge(vec![self.config.baseline_ridge; db])?;
         let mut start = vec![0.0; 1 + db];
         start[0] = 1.0;
         let mut positive = vec![false; 1 + db];
         positive[0] = true;
         let (x, outcome, _) = solve_dual(&problem, &start, &vec![true; 1 + db], &positive, "reps")?;
-        if !outcome.converged && outcome.gradient_norm > super::solve::ACCEPTABLE_GRADIENT {
-            return Err(Error::DualFailed {
-                dual: "reps".into(),
-                reason: format!(
-                    "gradient {:.3e} after {} iterations",
-                    outcome.gradient_norm, outcome.iterations
-                ),
-            });
-        }
+        super::solve::check_converged(&outcome, "reps")?;
         // KL(w ‖ uniform) = Σ w (log w + log N), from the log-weights (no logarithm per sample).
         let log_weights = problem.log_weights(x[0], &x[1..]);
         let mut weights = log_weights.clone();
@@ -177,7 +169,7 @@ impl Learner for Reps {
             eta_at_bound,
             kl: problem_kl,
         } = self.solve(&prepared)?;
-        let old = &policy.options[0];
+        let old = &policy.options()[0];
         let refit = old.refit(
             &prepared.option_features,
             &batch.actions,
@@ -188,7 +180,7 @@ impl Learner for Reps {
         let dead = refit.is_none();
         let mut new = policy.clone();
         if let Some(option) = refit {
-            new.options[0] = option;
+            new.set_option(0, option)?;
         }
         let mut report = UpdateReport {
             kl_weights: problem_kl,

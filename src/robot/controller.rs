@@ -107,7 +107,7 @@ impl<'a> JointReference<'a> {
     /// Fails unless every part has `dof` entries.
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] naming the part of the wrong length.
+    /// [`Error::ShapeMismatch`] naming the part of the wrong length.
     pub fn check(&self, dof: usize) -> Result<()> {
         for (what, x) in [
             ("reference q", self.q),
@@ -115,11 +115,7 @@ impl<'a> JointReference<'a> {
             ("reference qdd", self.qdd),
         ] {
             if x.len() != dof {
-                return Err(Error::DimensionMismatch {
-                    what,
-                    expected: dof,
-                    got: x.len(),
-                });
+                return Err(Error::length(what, dof, x.len()));
             }
         }
         Ok(())
@@ -264,7 +260,7 @@ impl Tracker {
     /// The joint torques that track `reference` from the state `(q, q̇)` over one step.
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] for a state or reference of the wrong size;
+    /// [`Error::ShapeMismatch`] for a state or reference of the wrong size;
     /// [`Error::Simulation`] if the chain's mass matrix is not positive definite at `q`.
     pub fn torque(
         &mut self,
@@ -275,11 +271,7 @@ impl Tracker {
         let n = self.tau.len();
         for (what, x) in [("simulator q", q), ("simulator qd", qd)] {
             if x.len() != n {
-                return Err(Error::DimensionMismatch {
-                    what,
-                    expected: n,
-                    got: x.len(),
-                });
+                return Err(Error::length(what, n, x.len()));
             }
         }
         reference.check(n)?;

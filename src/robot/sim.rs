@@ -333,11 +333,7 @@ impl ArmPhysics for RapierArm {
         let n = self.q.len();
         for (what, x) in [("q0", q0), ("qd0", qd0)] {
             if x.len() != n {
-                return Err(Error::DimensionMismatch {
-                    what,
-                    expected: n,
-                    got: x.len(),
-                });
+                return Err(Error::length(what, n, x.len()));
             }
         }
         self.world.clone_from(&self.snapshot);
@@ -372,11 +368,7 @@ impl ArmPhysics for RapierArm {
 
     fn step_torque(&mut self, tau: &[f64]) -> Result<()> {
         if tau.len() != self.q.len() {
-            return Err(Error::DimensionMismatch {
-                what: "tau",
-                expected: self.q.len(),
-                got: tau.len(),
-            });
+            return Err(Error::length("tau", self.q.len(), tau.len()));
         }
         let t = &mut self.tracker;
         for ((f, &x), &e) in t.ff.iter_mut().zip(tau).zip(&t.effort) {

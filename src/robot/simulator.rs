@@ -189,13 +189,13 @@ pub trait ArmPhysics: Send {
     /// Starts an episode at `(q0, q̇0)`, time 0.
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] unless both have one entry per DoF.
+    /// [`Error::ShapeMismatch`] unless both have one entry per DoF.
     fn reset(&mut self, q0: &[f64], qd0: &[f64]) -> Result<()>;
     /// One step with joint torques `tau` (N·m) held over the step. [`Tracker`] keeps its torques
     /// within the URDF effort limits; the built-in backends also clamp torques given here.
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] for a `tau` of the wrong size; [`Error::Simulation`] if the
+    /// [`Error::ShapeMismatch`] for a `tau` of the wrong size; [`Error::Simulation`] if the
     /// dynamics cannot be solved or the state is no longer finite.
     fn step_torque(&mut self, tau: &[f64]) -> Result<()>;
     /// Joint positions (rad).
@@ -244,7 +244,7 @@ pub trait ArmSimulator: ArmPhysics {
     /// One step tracking `reference` (taken at the start of the step) with PD + feedforward.
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] for a reference of the wrong size; [`Error::Simulation`]
+    /// [`Error::ShapeMismatch`] for a reference of the wrong size; [`Error::Simulation`]
     /// if the dynamics cannot be solved.
     fn step_tracking(&mut self, reference: &JointReference<'_>) -> Result<()>;
     /// Joint torques of the last step (N·m): for tracking, feedforward plus PD.
@@ -450,16 +450,16 @@ impl SimulatorFactory {
     /// A simulator of `chain` for `config`, checked to simulate that chain's DoFs at `config.dt`.
     ///
     /// # Errors
-    /// Whatever the closure reports; [`Error::DimensionMismatch`] or [`Error::InvalidParameter`]
+    /// Whatever the closure reports; [`Error::ShapeMismatch`] or [`Error::InvalidParameter`]
     /// (`dt`) if the simulator it built does not match `chain` and `config`.
     pub fn build(&self, chain: &PlanarChain, config: &SimConfig) -> Result<Box<dyn ArmSimulator>> {
         let sim = (self.build)(chain, config)?;
         if sim.dof() != chain.dof() {
-            return Err(Error::DimensionMismatch {
-                what: "simulator degrees of freedom",
-                expected: chain.dof(),
-                got: sim.dof(),
-            });
+            return Err(Error::length(
+                "simulator degrees of freedom",
+                chain.dof(),
+                sim.dof(),
+            ));
         }
         check_same_dt(sim.dt(), config.dt)?;
         Ok(sim)

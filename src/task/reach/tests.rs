@@ -112,7 +112,10 @@ fn non_finite_and_misshaped_actions_are_typed_errors() {
     ));
     assert!(matches!(
         t.evaluate(&mut w, &s, &DVector::zeros(14)),
-        Err(Error::DmpWeightCount { .. })
+        Err(Error::ShapeMismatch {
+            what: "DMP weights",
+            ..
+        })
     ));
     assert!(matches!(
         t.evaluate(&mut w, &DVector::zeros(2), &DVector::zeros(15)),
@@ -126,14 +129,14 @@ fn initial_policy_follows_the_spec() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let p = t.initial_policy(10, &mut rng).unwrap();
     assert_eq!(p.len(), 10);
-    assert_eq!(p.option_features, Features::Linear);
-    assert_eq!(p.gating_features, Features::Quadratic);
-    let o = &p.options[0];
+    assert_eq!(p.option_features(), Features::Linear);
+    assert_eq!(p.gating_features(), Features::Quadratic);
+    let o = &p.options()[0];
     assert_eq!((o.gain().nrows(), o.gain().ncols()), (15, 1));
     assert!(o.gain().iter().all(|g| *g == 0.0));
     assert!((o.covariance()[(3, 3)] - 62_500.0).abs() < 1e-9);
     let all: Vec<f64> = p
-        .options
+        .options()
         .iter()
         .flat_map(|o| o.bias().iter().copied())
         .collect();
