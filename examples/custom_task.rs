@@ -161,7 +161,7 @@ fn demo(out: &Path) -> Result<()> {
             reason: e.to_string(),
         })?;
         let it: usize = record[iteration].parse().unwrap_or(0);
-        if it % 8 == 0 || it + 1 == config.iterations {
+        if it.is_multiple_of(8) || it + 1 == config.iterations {
             println!(
                 "  trial {} iteration {:>2}: {}",
                 &record[trial], it, &record[reached]
