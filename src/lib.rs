@@ -16,14 +16,16 @@ pub use error::{DualFailure, Error, Result};
 pub mod prelude {
     pub use crate::error::{Error, Result};
     pub use crate::experiment::{
-        run_experiment, run_trial, NoObserver, Observer, Output, RunConfig,
+        run_experiment, run_trial, NoObserver, Observer, Observers, Output, RunConfig,
     };
     pub use crate::learner::{
         Algorithm, Batch, HiRepsConfig, LHiRepsConfig, LHiRepsVariant, Learner, RepsConfig,
         RunShape, Update,
     };
     pub use crate::policy::{Features, LinearGaussian, MixedOptions, SoftmaxGating};
+    pub use crate::robot::{ArmPhysics, ArmSimulator, SimulatorFactory, TrackedArm};
     pub use crate::task::{
-        Evaluation, GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig, Task,
+        Evaluation, GaussianTask, GaussianTaskConfig, Metric, ReachTask, ReachTaskConfig,
+        RewardTerm, Task,
     };
 }

@@ -135,7 +135,8 @@ pub(crate) fn check_task_columns<'a>(names: impl IntoIterator<Item = &'a str>) -
 ///
 /// # Errors
 /// [`Error::Serialization`] when a row's task metrics differ from the first row's, or
-/// [`Error::InvalidParameter`] for a name that is not a valid column ([`check_task_columns`]).
+/// [`Error::InvalidParameter`] for a name that is not a valid column: one of
+/// [`LOOP_COLUMNS`], the same name twice, or an empty name.
 pub fn metrics_csv(rows: &[&MetricsRow]) -> Result<Vec<u8>> {
     let serialization = |reason: String| Error::Serialization {
         what: "metrics.csv".into(),
