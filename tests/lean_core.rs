@@ -26,7 +26,14 @@ fn library_dependencies() -> Vec<String> {
 fn the_library_has_no_application_dependencies() {
     let deps = library_dependencies();
     assert!(deps.iter().any(|d| d == "nalgebra"), "parsed {deps:?}");
-    for app_only in ["clap", "indicatif", "mimalloc", "resvg", "statrs", "plotters"] {
+    for app_only in [
+        "clap",
+        "indicatif",
+        "mimalloc",
+        "resvg",
+        "statrs",
+        "plotters",
+    ] {
         assert!(
             !deps.iter().any(|d| d == app_only),
             "{app_only} is a library dependency: {deps:?}"
@@ -36,4 +43,55 @@ fn the_library_has_no_application_dependencies() {
         !include_str!("../Cargo.toml").contains("\n[features]"),
         "the library has no features to switch application parts on"
     );
+}
+
+/// No file of the repository refers to briefing files that are not part of it, or reads
+/// outside the repository.
+#[test]
+fn no_file_points_outside_the_repository() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    // Built by concatenation so that this file does not match itself.
+    let needles = [
+        ["SPEC", ".md"].concat(),
+        ["FACTS", ".md"].concat(),
+        ["issue", " note"].concat(),
+        ["../", "shared"].concat(),
+    ];
+    let mut stack: Vec<std::path::PathBuf> = [
+        "src", "app", "docs", "tests", "examples", "benches", "robots",
+    ]
+    .iter()
+    .map(|d| root.join(d))
+    .collect();
+    let mut files = vec![
+        root.join("README.md"),
+        root.join("REPRODUCTION.md"),
+        root.join("Cargo.toml"),
+    ];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).expect("read dir").flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                if !path.ends_with("target") {
+                    stack.push(path);
+                }
+            } else if matches!(
+                path.extension().and_then(|e| e.to_str()),
+                Some("rs" | "md" | "toml" | "urdf" | "json")
+            ) {
+                files.push(path);
+            }
+        }
+    }
+    assert!(files.len() > 50, "found {} files", files.len());
+    for path in files {
+        let text = std::fs::read_to_string(&path).unwrap_or_default();
+        for needle in &needles {
+            assert!(
+                !text.contains(needle.as_str()),
+                "{} mentions {needle}",
+                path.display()
+            );
+        }
+    }
 }
