@@ -2,8 +2,10 @@
 
 mod config;
 mod guard;
+mod iteration_records;
 pub mod records;
 mod runner;
+mod sampling;
 mod shard;
 mod summary;
 mod trial_files;

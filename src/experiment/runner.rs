@@ -2,16 +2,18 @@
 
 use std::path::PathBuf;
 
-use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use super::records::{
-    check_task_columns, metrics_csv, to_csv, to_json, write_atomic, MetricsRow, OptionRow,
+use super::iteration_records::{
+    self, fill_best_option_reward, live_options, metrics_row, task_columns, IterationView,
+    TrialLabels,
 };
+use super::records::{metrics_csv, to_csv, to_json, write_atomic, MetricsRow, OptionRow};
+use super::sampling::{draw, iteration_batch, Samples, WorkerPool};
 pub use super::summary::{summarize, Stat, Summary};
 pub use super::trial_files::check_output_dir;
 use super::trial_files::{
@@ -131,126 +133,6 @@ pub struct TrialResult {
     pub warnings: Vec<RunWarning>,
 }
 
-/// One iteration's new samples.
-struct Samples {
-    /// What the policy saw ([`Task::policy_context`]); the batch's contexts.
-    contexts: Vec<DVector<f64>>,
-    actions: Vec<DVector<f64>>,
-    options: Vec<usize>,
-    rewards: Vec<f64>,
-}
-
-/// Task workers kept for a whole trial (one per chunk of a batch), so that a simulator is built
-/// once per trial and thread instead of once per rayon job and iteration.
-struct WorkerPool<W> {
-    workers: Vec<std::sync::Mutex<Option<W>>>,
-}
-
-impl<W: Send> WorkerPool<W> {
-    fn new(size: usize) -> Self {
-        Self {
-            workers: (0..size.max(1))
-                .map(|_| std::sync::Mutex::new(None))
-                .collect(),
-        }
-    }
-}
-
-fn draw<T: Task>(
-    task: &T,
-    policy: &MixedOptions,
-    n: usize,
-    rng: &mut ChaCha8Rng,
-    pool: &WorkerPool<T::Worker>,
-) -> Result<Samples> {
-    let mut raw = Vec::with_capacity(n);
-    let mut contexts: Vec<DVector<f64>> = Vec::with_capacity(n);
-    let mut actions = Vec::with_capacity(n);
-    let mut options = Vec::with_capacity(n);
-    for _ in 0..n {
-        let s = task.sample_context(rng);
-        let x = task.policy_context(&s);
-        if let Some(first) = contexts.first().filter(|f| f.len() != x.len()) {
-            return Err(Error::invalid(
-                "policy context",
-                format!("{} values", x.len()),
-                format!(
-                    "the {} task's policy_context must return as many values for every \
-                     context (it returned {} before)",
-                    task.name(),
-                    first.len()
-                ),
-            ));
-        }
-        let (o, a) = policy.sample(x.as_slice(), rng);
-        raw.push(s);
-        contexts.push(x);
-        actions.push(a);
-        options.push(o);
-    }
-    // Episodes are deterministic given (s, a), so evaluating them in parallel keeps the bits.
-    // One contiguous chunk per pooled worker; each chunk locks its own worker.
-    let chunk = n.div_ceil(pool.workers.len()).max(1);
-    // The task evaluates the context it drew, not the policy's view of it.
-    let rewards = raw
-        .par_chunks(chunk)
-        .zip(actions.par_chunks(chunk))
-        .zip(pool.workers.par_iter())
-        .map(|((ss, aa), slot)| -> Result<Vec<f64>> {
-            let mut guard = slot.lock().map_err(|_| Error::WorkerPanicked {
-                task: task.name().to_string(),
-            })?;
-            if guard.is_none() {
-                *guard = Some(task.worker()?);
-            }
-            let worker = guard.as_mut().expect("just created");
-            ss.iter()
-                .zip(aa)
-                .map(|(s, a)| task.evaluate(worker, s, a).map(|e| e.reward))
-                .collect()
-        })
-        .collect::<Result<Vec<Vec<f64>>>>()?
-        .concat();
-    Ok(Samples {
-        contexts,
-        actions,
-        options,
-        rewards,
-    })
-}
-
-fn to_batch(parts: &[&Samples], action_dim: usize) -> Batch {
-    let n: usize = parts.iter().map(|p| p.rewards.len()).sum();
-    // The policy's context dimension (the task's featurisation of its contexts).
-    let context_dim = parts
-        .iter()
-        .find_map(|p| p.contexts.first())
-        .map_or(0, DVector::len);
-    let mut batch = Batch {
-        contexts: DMatrix::zeros(n, context_dim),
-        actions: DMatrix::zeros(n, action_dim),
-        rewards: Vec::with_capacity(n),
-        options: Vec::with_capacity(n),
-    };
-    let mut i = 0;
-    for p in parts {
-        for k in 0..p.rewards.len() {
-            batch
-                .contexts
-                .row_mut(i)
-                .copy_from(&p.contexts[k].transpose());
-            batch
-                .actions
-                .row_mut(i)
-                .copy_from(&p.actions[k].transpose());
-            i += 1;
-        }
-        batch.rewards.extend_from_slice(&p.rewards);
-        batch.options.extend_from_slice(&p.options);
-    }
-    batch
-}
-
 /// The value of the metric called `name`, NaN when there is none.
 pub(super) fn metric(metrics: &[Metric], name: &str) -> f64 {
     metrics
@@ -259,62 +141,17 @@ pub(super) fn metric(metrics: &[Metric], name: &str) -> f64 {
         .map_or(f64::NAN, |m| m.value)
 }
 
-/// The task's metrics of `policy` as `metrics.csv` columns; the names must be valid columns
-/// and the same, in the same order, as in the trial's earlier rows.
-fn task_columns<T: Task>(
-    task: &T,
+/// The learner's step on `batch`, or, when it fails on its batch and the run is not strict,
+/// the old policy kept with a warning that says why.
+fn update_or_keep<L: Learner>(
+    config: &RunConfig<L>,
     policy: &MixedOptions,
-    live: &[bool],
-    rows: &[MetricsRow],
-) -> Result<Vec<(String, f64)>> {
-    let columns: Vec<(String, f64)> = task
-        .policy_metrics(policy, live)
-        .into_iter()
-        .map(|m| (m.name.into_owned(), m.value))
-        .collect();
-    let names = || columns.iter().map(|(n, _)| n.as_str());
-    match rows.first() {
-        None => check_task_columns(names())?,
-        Some(first) if !names().eq(first.task_metrics.iter().map(|(n, _)| n.as_str())) => {
-            return Err(Error::invalid(
-                "task metrics",
-                format!("{:?}", names().collect::<Vec<_>>()),
-                format!(
-                    "the {} task reported {:?} in iteration 0 of this trial: a task must \
-                     report the same metrics, in the same order, every iteration (they are \
-                     the columns of metrics.csv)",
-                    task.name(),
-                    first
-                        .task_metrics
-                        .iter()
-                        .map(|(n, _)| n)
-                        .collect::<Vec<_>>()
-                ),
-            ))
-        }
-        Some(_) => {}
-    }
-    Ok(columns)
-}
-
-/// p(o) over `contexts` and which options are live (p(o) > 1e-10).
-fn live_options(policy: &MixedOptions, batch: &Batch) -> (Vec<f64>, Vec<bool>) {
-    let contexts: Vec<Vec<f64>> = (0..batch.len()).map(|i| batch.context(i)).collect();
-    let p = policy.option_probabilities(contexts.iter().map(Vec::as_slice));
-    let live = p.iter().map(|p| *p > 1e-10).collect();
-    (p, live)
-}
-
-fn mean_of(values: impl Iterator<Item = f64>) -> f64 {
-    let (mut sum, mut n) = (0.0, 0usize);
-    for v in values.filter(|v| v.is_finite()) {
-        sum += v;
-        n += 1;
-    }
-    if n == 0 {
-        f64::NAN
-    } else {
-        sum / n as f64
+    batch: &Batch,
+) -> Result<Update> {
+    match config.algorithm.update(policy, batch) {
+        Ok(update) => Ok(update),
+        Err(e) if e.is_update_failure() && !config.strict => Ok(kept_policy(policy, &e)),
+        Err(e) => Err(e),
     }
 }
 
@@ -334,6 +171,49 @@ fn kept_policy(policy: &MixedOptions, error: &Error) -> Update {
     }
 }
 
+/// Hands the update's warnings to the observer and keeps them for the trial's results.
+fn record_warnings(
+    report: &UpdateReport,
+    trial: usize,
+    iteration: usize,
+    observer: &dyn Observer,
+    warnings: &mut Vec<RunWarning>,
+) {
+    for message in &report.warnings {
+        let warning = RunWarning {
+            trial,
+            iteration,
+            message: message.clone(),
+        };
+        observer.warning(&warning);
+        warnings.push(warning);
+    }
+}
+
+/// The trained policy's metrics: the task's (on the options live in the last batch), then
+/// `active_options` and the last row's `best_option_reward`.
+fn trained_policy_metrics<T: Task>(
+    task: &T,
+    policy: &MixedOptions,
+    last_batch: &Batch,
+    rows: &[MetricsRow],
+    rng: &mut ChaCha8Rng,
+) -> Result<Vec<Metric>> {
+    let (_, live) = live_options(policy, last_batch);
+    let mut metrics = task.policy_metrics(policy, &live);
+    let mut worker = task.worker()?;
+    metrics.extend(task.final_metrics(&mut worker, policy, &live, rng)?);
+    metrics.push(Metric::new(
+        "active_options",
+        live.iter().filter(|l| **l).count() as f64,
+    ));
+    metrics.push(Metric::new(
+        "best_option_reward",
+        rows.last().map_or(f64::NAN, |r| r.best_option_reward),
+    ));
+    Ok(metrics)
+}
+
 /// Runs one trial: `config.iterations` updates from the task's initial policy.
 ///
 /// # Errors
@@ -349,7 +229,11 @@ pub fn run_trial<T: Task, L: Learner>(
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     rng.set_stream(trial as u64);
     let mut policy = task.initial_policy(config.options, &mut rng)?;
-    let algo = config.algorithm.name().to_string();
+    let labels = TrialLabels {
+        algo: config.algorithm.name().to_string(),
+        options: config.options,
+        trial,
+    };
     let scale = task.reward_normaliser().unwrap_or(1.0);
     let k = config.options;
     let pool = WorkerPool::new(rayon::current_num_threads());
@@ -360,78 +244,23 @@ pub fn run_trial<T: Task, L: Learner>(
     let mut warnings = Vec::new();
     for iteration in 0..config.iterations {
         let fresh = draw(task, &policy, config.samples, &mut rng, &pool)?;
-        let batch = match (&previous, config.reuse_previous) {
-            (Some(prev), true) => to_batch(&[prev, &fresh], task.action_dim()),
-            _ => to_batch(&[&fresh], task.action_dim()),
-        };
+        let reused = previous.as_ref().filter(|_| config.reuse_previous);
+        let batch = iteration_batch(reused, &fresh, task.action_dim());
         let (probabilities, live) = live_options(&policy, &batch);
         let task_metrics = task_columns(task, &policy, &live, &rows)?;
-        let update = match config.algorithm.update(&policy, &batch) {
-            Ok(update) => update,
-            Err(e) if e.is_update_failure() && !config.strict => kept_policy(&policy, &e),
-            Err(e) => return Err(e),
-        };
-        let report = &update.report;
-        for message in &report.warnings {
-            let warning = RunWarning {
-                trial,
-                iteration,
-                message: message.clone(),
-            };
-            observer.warning(&warning);
-            warnings.push(warning);
-        }
-        let live_reports: Vec<_> = report.options.iter().filter(|o| !o.dead).collect();
-        let gating = report.gating.as_ref();
-        for (o, &gating_probability) in probabilities.iter().enumerate().take(k) {
-            let mean_reward = mean_of(
-                fresh
-                    .rewards
-                    .iter()
-                    .zip(&fresh.options)
-                    .filter(|(_, oo)| **oo == o)
-                    .map(|(r, _)| r / scale),
-            );
-            let r = report.options.get(o);
-            option_rows.push(OptionRow {
-                algo: algo.clone(),
-                options: k,
-                trial,
-                iteration,
-                option: o,
-                mean_reward,
-                gating_probability,
-                effective_samples: r.map_or(batch.len(), |r| r.effective_samples),
-                eta: r.map_or(f64::NAN, |r| r.eta),
-                xi: r.map_or(f64::NAN, |r| r.xi),
-                kappa: r.map_or(f64::NAN, |r| r.kappa),
-                kl_weights: r.map_or(f64::NAN, |r| r.kl_weights),
-                dead: r.is_some_and(|r| r.dead),
-            });
-        }
-        let row = MetricsRow {
-            algo: algo.clone(),
-            options: k,
-            trial,
+        let update = update_or_keep(config, &policy, &batch)?;
+        record_warnings(&update.report, trial, iteration, observer, &mut warnings);
+        let view = IterationView {
             iteration,
-            best_option_reward: f64::NAN, // filled in once the last iteration names the best option
-            active_options: live.iter().filter(|l| **l).count(),
-            effective_samples: report.options.iter().map(|o| o.effective_samples).sum(),
-            mean_reward: mean_of(fresh.rewards.iter().map(|r| r / scale)),
-            kl_weights: report.kl_weights,
-            kl_policy: report.kl_policy,
-            kappa: report.kappa,
-            eta: mean_of(live_reports.iter().map(|o| o.eta)),
-            xi: mean_of(live_reports.iter().map(|o| o.xi)),
-            gating_eta: gating.map_or(f64::NAN, |g| g.eta),
-            gating_beta: gating.map_or(f64::NAN, |g| g.beta),
-            gating_kl: gating.map_or(f64::NAN, |g| g.kl),
-            gating_entropy: gating.map_or(f64::NAN, |g| g.entropy),
-            dead_options: report.dead_options,
-            at_bound: report.at_bound.join(";"),
-            warnings: report.warnings.len(),
-            task_metrics,
+            fresh: &fresh,
+            scale,
+            batch_len: batch.len(),
+            probabilities: &probabilities,
+            live: &live,
+            report: &update.report,
         };
+        option_rows.extend(iteration_records::option_rows(&labels, &view));
+        let row = metrics_row(&labels, &view, task_metrics);
         observer.iteration_options(&option_rows[iteration * k..]);
         observer.iteration(&row);
         rows.push(row);
@@ -439,30 +268,8 @@ pub fn run_trial<T: Task, L: Learner>(
         previous = Some(fresh);
         last_batch = batch;
     }
-    // The best option is the one with the highest mean reward in the last iteration.
-    let last = &option_rows[(config.iterations - 1) * k..];
-    let best = last
-        .iter()
-        .filter(|r| r.mean_reward.is_finite())
-        .max_by(|a, b| a.mean_reward.total_cmp(&b.mean_reward))
-        .map(|r| r.option);
-    if let Some(best) = best {
-        for (it, row) in rows.iter_mut().enumerate() {
-            row.best_option_reward = option_rows[it * k + best].mean_reward;
-        }
-    }
-    let (_, live) = live_options(&policy, &last_batch);
-    let mut final_metrics = task.policy_metrics(&policy, &live);
-    let mut worker = task.worker()?;
-    final_metrics.extend(task.final_metrics(&mut worker, &policy, &live, &mut rng)?);
-    final_metrics.push(Metric::new(
-        "active_options",
-        live.iter().filter(|l| **l).count() as f64,
-    ));
-    final_metrics.push(Metric::new(
-        "best_option_reward",
-        rows.last().map_or(f64::NAN, |r| r.best_option_reward),
-    ));
+    fill_best_option_reward(&mut rows, &option_rows, k, config.iterations);
+    let final_metrics = trained_policy_metrics(task, &policy, &last_batch, &rows, &mut rng)?;
     let result = TrialResult {
         trial,
         rows,
@@ -502,6 +309,46 @@ pub struct Output {
 /// (LHiREPS raises κ routinely, thesis §4.2: a grid would print thousands of lines).
 const MAX_LOGGED_WARNINGS: usize = 10;
 
+/// Passes a trial's hooks on to the run's observer, counting warnings so that only the first
+/// [`MAX_LOGGED_WARNINGS`] are printed (through the observer).
+struct WarningCounter<'a> {
+    inner: &'a dyn Observer,
+    log_warnings: bool,
+    label: &'a str,
+    warnings_seen: std::sync::atomic::AtomicUsize,
+}
+impl Observer for WarningCounter<'_> {
+    fn iteration(&self, row: &MetricsRow) {
+        self.inner.iteration(row);
+    }
+    fn iteration_options(&self, rows: &[OptionRow]) {
+        self.inner.iteration_options(rows);
+    }
+    fn trial_done(&self, trial: &TrialResult) {
+        self.inner.trial_done(trial);
+    }
+    fn warning(&self, w: &RunWarning) {
+        let seen = self
+            .warnings_seen
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        if self.log_warnings && seen < MAX_LOGGED_WARNINGS {
+            self.inner.message(&format!(
+                "warning: {} trial {} iteration {}: {}",
+                self.label, w.trial, w.iteration, w.message
+            ));
+        } else if self.log_warnings && seen == MAX_LOGGED_WARNINGS {
+            self.inner.message(&format!(
+                "warning: {}: more warnings follow; they are listed in warnings.csv",
+                self.label
+            ));
+        }
+        self.inner.warning(w);
+    }
+    fn message(&self, line: &str) {
+        self.inner.message(line);
+    }
+}
+
 /// Runs every trial (in parallel, one task worker per thread), writing each trial's results as
 /// it finishes, then `metrics.csv`, `options.csv`, `policies.json` and `summary.json`.
 ///
@@ -528,45 +375,7 @@ where
         config.algorithm.name(),
         config.options
     );
-    /// Counts warnings so that only the first ones are printed, through the observer.
-    struct Counting<'a> {
-        inner: &'a dyn Observer,
-        log_warnings: bool,
-        label: &'a str,
-        warnings_seen: std::sync::atomic::AtomicUsize,
-    }
-    impl Observer for Counting<'_> {
-        fn iteration(&self, row: &MetricsRow) {
-            self.inner.iteration(row);
-        }
-        fn iteration_options(&self, rows: &[OptionRow]) {
-            self.inner.iteration_options(rows);
-        }
-        fn trial_done(&self, trial: &TrialResult) {
-            self.inner.trial_done(trial);
-        }
-        fn warning(&self, w: &RunWarning) {
-            let seen = self
-                .warnings_seen
-                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            if self.log_warnings && seen < MAX_LOGGED_WARNINGS {
-                self.inner.message(&format!(
-                    "warning: {} trial {} iteration {}: {}",
-                    self.label, w.trial, w.iteration, w.message
-                ));
-            } else if self.log_warnings && seen == MAX_LOGGED_WARNINGS {
-                self.inner.message(&format!(
-                    "warning: {}: more warnings follow; they are listed in warnings.csv",
-                    self.label
-                ));
-            }
-            self.inner.warning(w);
-        }
-        fn message(&self, line: &str) {
-            self.inner.message(line);
-        }
-    }
-    let counting = Counting {
+    let counting = WarningCounter {
         inner: observer,
         log_warnings: output.log_warnings,
         label: &label,

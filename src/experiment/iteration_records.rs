@@ -1,0 +1,181 @@
+//! The run loop's recording pass: an iteration's `metrics.csv` and `options.csv` rows from its
+//! fresh samples and its update's report, and the best option traced back once a trial ends.
+
+use super::records::{check_task_columns, MetricsRow, OptionRow};
+use super::sampling::Samples;
+use crate::learner::{Batch, UpdateReport};
+use crate::policy::MixedOptions;
+use crate::task::Task;
+use crate::{Error, Result};
+
+/// What every row of a trial carries: the learner's label, K and the trial index.
+pub(super) struct TrialLabels {
+    pub(super) algo: String,
+    pub(super) options: usize,
+    pub(super) trial: usize,
+}
+
+/// One iteration as the rows see it: its fresh samples, the policy's p(o) and live options
+/// on the batch, and the update's report.
+pub(super) struct IterationView<'a> {
+    pub(super) iteration: usize,
+    pub(super) fresh: &'a Samples,
+    /// The task's reward normaliser (1 without one).
+    pub(super) scale: f64,
+    pub(super) batch_len: usize,
+    pub(super) probabilities: &'a [f64],
+    pub(super) live: &'a [bool],
+    pub(super) report: &'a UpdateReport,
+}
+
+/// The task's metrics of `policy` as `metrics.csv` columns; the names must be valid columns
+/// and the same, in the same order, as in the trial's earlier rows.
+pub(super) fn task_columns<T: Task>(
+    task: &T,
+    policy: &MixedOptions,
+    live: &[bool],
+    rows: &[MetricsRow],
+) -> Result<Vec<(String, f64)>> {
+    let columns: Vec<(String, f64)> = task
+        .policy_metrics(policy, live)
+        .into_iter()
+        .map(|m| (m.name.into_owned(), m.value))
+        .collect();
+    let names = || columns.iter().map(|(n, _)| n.as_str());
+    match rows.first() {
+        None => check_task_columns(names())?,
+        Some(first) if !names().eq(first.task_metrics.iter().map(|(n, _)| n.as_str())) => {
+            return Err(Error::invalid(
+                "task metrics",
+                format!("{:?}", names().collect::<Vec<_>>()),
+                format!(
+                    "the {} task reported {:?} in iteration 0 of this trial: a task must \
+                     report the same metrics, in the same order, every iteration (they are \
+                     the columns of metrics.csv)",
+                    task.name(),
+                    first
+                        .task_metrics
+                        .iter()
+                        .map(|(n, _)| n)
+                        .collect::<Vec<_>>()
+                ),
+            ))
+        }
+        Some(_) => {}
+    }
+    Ok(columns)
+}
+
+/// p(o) over `contexts` and which options are live (p(o) > 1e-10).
+pub(super) fn live_options(policy: &MixedOptions, batch: &Batch) -> (Vec<f64>, Vec<bool>) {
+    let contexts: Vec<Vec<f64>> = (0..batch.len()).map(|i| batch.context(i)).collect();
+    let p = policy.option_probabilities(contexts.iter().map(Vec::as_slice));
+    let live = p.iter().map(|p| *p > 1e-10).collect();
+    (p, live)
+}
+
+/// The mean of the finite values, NaN when there is none.
+fn mean_of(values: impl Iterator<Item = f64>) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for v in values.filter(|v| v.is_finite()) {
+        sum += v;
+        n += 1;
+    }
+    if n == 0 {
+        f64::NAN
+    } else {
+        sum / n as f64
+    }
+}
+
+/// The iteration's `options.csv` rows, one per option.
+pub(super) fn option_rows(labels: &TrialLabels, view: &IterationView<'_>) -> Vec<OptionRow> {
+    let fresh = view.fresh;
+    let report = view.report;
+    let k = labels.options;
+    let mut rows = Vec::with_capacity(k);
+    for (o, &gating_probability) in view.probabilities.iter().enumerate().take(k) {
+        let mean_reward = mean_of(
+            fresh
+                .rewards
+                .iter()
+                .zip(&fresh.options)
+                .filter(|(_, oo)| **oo == o)
+                .map(|(r, _)| r / view.scale),
+        );
+        let r = report.options.get(o);
+        rows.push(OptionRow {
+            algo: labels.algo.clone(),
+            options: k,
+            trial: labels.trial,
+            iteration: view.iteration,
+            option: o,
+            mean_reward,
+            gating_probability,
+            effective_samples: r.map_or(view.batch_len, |r| r.effective_samples),
+            eta: r.map_or(f64::NAN, |r| r.eta),
+            xi: r.map_or(f64::NAN, |r| r.xi),
+            kappa: r.map_or(f64::NAN, |r| r.kappa),
+            kl_weights: r.map_or(f64::NAN, |r| r.kl_weights),
+            dead: r.is_some_and(|r| r.dead),
+        });
+    }
+    rows
+}
+
+/// The iteration's `metrics.csv` row; its `best_option_reward` stays NaN until
+/// [`fill_best_option_reward`] knows the best option.
+pub(super) fn metrics_row(
+    labels: &TrialLabels,
+    view: &IterationView<'_>,
+    task_metrics: Vec<(String, f64)>,
+) -> MetricsRow {
+    let report = view.report;
+    let live_reports: Vec<_> = report.options.iter().filter(|o| !o.dead).collect();
+    let gating = report.gating.as_ref();
+    MetricsRow {
+        algo: labels.algo.clone(),
+        options: labels.options,
+        trial: labels.trial,
+        iteration: view.iteration,
+        best_option_reward: f64::NAN, // filled in once the last iteration names the best option
+        active_options: view.live.iter().filter(|l| **l).count(),
+        effective_samples: report.options.iter().map(|o| o.effective_samples).sum(),
+        mean_reward: mean_of(view.fresh.rewards.iter().map(|r| r / view.scale)),
+        kl_weights: report.kl_weights,
+        kl_policy: report.kl_policy,
+        kappa: report.kappa,
+        eta: mean_of(live_reports.iter().map(|o| o.eta)),
+        xi: mean_of(live_reports.iter().map(|o| o.xi)),
+        gating_eta: gating.map_or(f64::NAN, |g| g.eta),
+        gating_beta: gating.map_or(f64::NAN, |g| g.beta),
+        gating_kl: gating.map_or(f64::NAN, |g| g.kl),
+        gating_entropy: gating.map_or(f64::NAN, |g| g.entropy),
+        dead_options: report.dead_options,
+        at_bound: report.at_bound.join(";"),
+        warnings: report.warnings.len(),
+        task_metrics,
+    }
+}
+
+/// Traces the best option (the highest mean reward in the last of `iterations`) back over
+/// every row; the rows keep NaN when no option drew a finite reward then.
+pub(super) fn fill_best_option_reward(
+    rows: &mut [MetricsRow],
+    option_rows: &[OptionRow],
+    options: usize,
+    iterations: usize,
+) {
+    let k = options;
+    let last = &option_rows[(iterations - 1) * k..];
+    let best = last
+        .iter()
+        .filter(|r| r.mean_reward.is_finite())
+        .max_by(|a, b| a.mean_reward.total_cmp(&b.mean_reward))
+        .map(|r| r.option);
+    if let Some(best) = best {
+        for (it, row) in rows.iter_mut().enumerate() {
+            row.best_option_reward = option_rows[it * k + best].mean_reward;
+        }
+    }
+}

@@ -1,0 +1,146 @@
+//! The run loop's sampling pass: contexts and actions drawn from the policy, episodes evaluated
+//! in parallel on a trial's pooled task workers, and the samples gathered into a learner's batch.
+
+use nalgebra::{DMatrix, DVector};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+use crate::learner::Batch;
+use crate::policy::MixedOptions;
+use crate::task::Task;
+use crate::{Error, Result};
+
+/// One iteration's new samples.
+pub(super) struct Samples {
+    /// What the policy saw ([`Task::policy_context`]); the batch's contexts.
+    pub(super) contexts: Vec<DVector<f64>>,
+    pub(super) actions: Vec<DVector<f64>>,
+    pub(super) options: Vec<usize>,
+    pub(super) rewards: Vec<f64>,
+}
+
+/// Task workers kept for a whole trial (one per chunk of a batch), so that a simulator is built
+/// once per trial and thread instead of once per rayon job and iteration.
+pub(super) struct WorkerPool<W> {
+    workers: Vec<std::sync::Mutex<Option<W>>>,
+}
+
+impl<W: Send> WorkerPool<W> {
+    pub(super) fn new(size: usize) -> Self {
+        Self {
+            workers: (0..size.max(1))
+                .map(|_| std::sync::Mutex::new(None))
+                .collect(),
+        }
+    }
+}
+
+/// Draws `n` contexts and the policy's (option, action) for each from `rng`, then evaluates
+/// the episodes on the pool's workers.
+pub(super) fn draw<T: Task>(
+    task: &T,
+    policy: &MixedOptions,
+    n: usize,
+    rng: &mut ChaCha8Rng,
+    pool: &WorkerPool<T::Worker>,
+) -> Result<Samples> {
+    let mut raw = Vec::with_capacity(n);
+    let mut contexts: Vec<DVector<f64>> = Vec::with_capacity(n);
+    let mut actions = Vec::with_capacity(n);
+    let mut options = Vec::with_capacity(n);
+    for _ in 0..n {
+        let s = task.sample_context(rng);
+        let x = task.policy_context(&s);
+        if let Some(first) = contexts.first().filter(|f| f.len() != x.len()) {
+            return Err(Error::invalid(
+                "policy context",
+                format!("{} values", x.len()),
+                format!(
+                    "the {} task's policy_context must return as many values for every \
+                     context (it returned {} before)",
+                    task.name(),
+                    first.len()
+                ),
+            ));
+        }
+        let (o, a) = policy.sample(x.as_slice(), rng);
+        raw.push(s);
+        contexts.push(x);
+        actions.push(a);
+        options.push(o);
+    }
+    // Episodes are deterministic given (s, a), so evaluating them in parallel keeps the bits.
+    // One contiguous chunk per pooled worker; each chunk locks its own worker.
+    let chunk = n.div_ceil(pool.workers.len()).max(1);
+    // The task evaluates the context it drew, not the policy's view of it.
+    let rewards = raw
+        .par_chunks(chunk)
+        .zip(actions.par_chunks(chunk))
+        .zip(pool.workers.par_iter())
+        .map(|((ss, aa), slot)| -> Result<Vec<f64>> {
+            let mut guard = slot.lock().map_err(|_| Error::WorkerPanicked {
+                task: task.name().to_string(),
+            })?;
+            if guard.is_none() {
+                *guard = Some(task.worker()?);
+            }
+            let worker = guard.as_mut().expect("just created");
+            ss.iter()
+                .zip(aa)
+                .map(|(s, a)| task.evaluate(worker, s, a).map(|e| e.reward))
+                .collect()
+        })
+        .collect::<Result<Vec<Vec<f64>>>>()?
+        .concat();
+    Ok(Samples {
+        contexts,
+        actions,
+        options,
+        rewards,
+    })
+}
+
+/// The batch an update learns from: the fresh samples, after the previous iteration's when
+/// there are some to reuse.
+pub(super) fn iteration_batch(
+    previous: Option<&Samples>,
+    fresh: &Samples,
+    action_dim: usize,
+) -> Batch {
+    match previous {
+        Some(prev) => to_batch(&[prev, fresh], action_dim),
+        None => to_batch(&[fresh], action_dim),
+    }
+}
+
+fn to_batch(parts: &[&Samples], action_dim: usize) -> Batch {
+    let n: usize = parts.iter().map(|p| p.rewards.len()).sum();
+    // The policy's context dimension (the task's featurisation of its contexts).
+    let context_dim = parts
+        .iter()
+        .find_map(|p| p.contexts.first())
+        .map_or(0, DVector::len);
+    let mut batch = Batch {
+        contexts: DMatrix::zeros(n, context_dim),
+        actions: DMatrix::zeros(n, action_dim),
+        rewards: Vec::with_capacity(n),
+        options: Vec::with_capacity(n),
+    };
+    let mut i = 0;
+    for p in parts {
+        for k in 0..p.rewards.len() {
+            batch
+                .contexts
+                .row_mut(i)
+                .copy_from(&p.contexts[k].transpose());
+            batch
+                .actions
+                .row_mut(i)
+                .copy_from(&p.actions[k].transpose());
+            i += 1;
+        }
+        batch.rewards.extend_from_slice(&p.rewards);
+        batch.options.extend_from_slice(&p.options);
+    }
+    batch
+}
