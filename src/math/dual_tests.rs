@@ -1,4 +1,5 @@
 use super::*;
+use crate::{Error, Result};
 
 fn problem() -> DualProblem {
     // 5 atoms, 2 multipliers, two groups of unequal size and weight.

@@ -1,0 +1,274 @@
+//! The dual's group terms evaluated group by group: the general path (any group sizes), with
+//! one fused kernel per multiplier count up to four.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::DualProblem;
+use crate::math::{exp_in_place, simd};
+
+impl DualProblem {
+    /// Adds every group's term to the value, gradient and (upper) Hessian, group by group.
+    #[inline(always)]
+    pub(super) fn accumulate_groups(
+        &self,
+        eta: f64,
+        offsets: &[f64],
+        value: &mut f64,
+        gradient: &mut DVector<f64>,
+        hessian: &mut DMatrix<f64>,
+    ) -> Option<()> {
+        let m = self.multipliers();
+        // Per group, offsets are taken relative to the atom with the largest exponent and the
+        // moments are centred (two passes): near convergence η is often 1e-7 of the reward
+        // scale, and raw second moments would cancel to zero. Every pass runs down contiguous
+        // memory with independent partial sums, so it vectorises.
+        let longest = self
+            .groups
+            .iter()
+            .map(|g| g.end - g.start)
+            .max()
+            .unwrap_or(0);
+        let mut weight = vec![0.0; longest];
+        // Scratch of the general passes (more than four multipliers) only.
+        let general = if m > 4 { longest } else { 0 };
+        let mut gap = vec![0.0; general];
+        let mut weighted_gap = vec![0.0; general];
+        let mut centred = vec![0.0; general * m];
+        let mut mean_j = vec![0.0; m];
+        let mut cov_cj = vec![0.0; m];
+        let mut cov_jj = vec![0.0; m * m];
+        for g in &self.groups {
+            let len = g.end - g.start;
+            let base = &self.base[g.start..g.end];
+            let group_offsets = &offsets[g.start..g.end];
+            let w = &mut weight[..len];
+            for ((w, b), c) in w.iter_mut().zip(base).zip(group_offsets) {
+                *w = b + c / eta;
+            }
+            // The largest exponent by a vectorised maximum, then its first position (a
+            // compare-and-select scan would be one long dependency chain).
+            let top_value = simd::max(w);
+            if top_value == f64::NEG_INFINITY {
+                continue; // a group without mass contributes nothing
+            }
+            if !top_value.is_finite() {
+                return None;
+            }
+            let top = w.iter().position(|e| *e == top_value).unwrap_or(0);
+            let reference = group_offsets[top];
+            let columns = |a: usize| &self.column(a)[g.start..g.end];
+            let moments = GroupMoments {
+                mean_j: &mut mean_j,
+                cov_cj: &mut cov_cj,
+                cov_jj: &mut cov_jj,
+            };
+            // Up to four multipliers (every learner here) take one fused kernel; more take the
+            // general passes.
+            let (total, mean_d, var_c) = match m {
+                0 => fused_moments::<0>(w, top_value, group_offsets, reference, [], moments),
+                1 => fused_moments(
+                    w,
+                    top_value,
+                    group_offsets,
+                    reference,
+                    [columns(0)],
+                    moments,
+                ),
+                2 => fused_moments(
+                    w,
+                    top_value,
+                    group_offsets,
+                    reference,
+                    [columns(0), columns(1)],
+                    moments,
+                ),
+                3 => fused_moments(
+                    w,
+                    top_value,
+                    group_offsets,
+                    reference,
+                    [columns(0), columns(1), columns(2)],
+                    moments,
+                ),
+                4 => fused_moments(
+                    w,
+                    top_value,
+                    group_offsets,
+                    reference,
+                    [columns(0), columns(1), columns(2), columns(3)],
+                    moments,
+                ),
+                _ => {
+                    w.iter_mut().for_each(|e| *e -= top_value);
+                    exp_in_place(w);
+                    let total = simd::sum(w);
+                    w.iter_mut().for_each(|x| *x /= total);
+                    let w = &weight[..len];
+                    let d = &mut gap[..len];
+                    for (d, c) in d.iter_mut().zip(group_offsets) {
+                        *d = c - reference;
+                    }
+                    let mean_d = simd::dot(w, d);
+                    for (a, mj) in mean_j.iter_mut().enumerate() {
+                        *mj = simd::dot(w, columns(a));
+                    }
+                    d.iter_mut().for_each(|d| *d -= mean_d);
+                    let d = &gap[..len];
+                    let wd = &mut weighted_gap[..len];
+                    for ((x, w), d) in wd.iter_mut().zip(w).zip(d) {
+                        *x = w * d;
+                    }
+                    let wd = &weighted_gap[..len];
+                    let var_c = simd::dot(wd, d);
+                    for (a, mj) in mean_j.iter().enumerate() {
+                        for (x, j) in centred[a * len..(a + 1) * len].iter_mut().zip(columns(a)) {
+                            *x = j - mj;
+                        }
+                    }
+                    for a in 0..m {
+                        let ca = &centred[a * len..(a + 1) * len];
+                        cov_cj[a] = simd::dot(wd, ca);
+                        for b in a..m {
+                            let cb = &centred[b * len..(b + 1) * len];
+                            cov_jj[a * m + b] = simd::weighted_dot(w, ca, cb);
+                        }
+                    }
+                    (total, mean_d, var_c)
+                }
+            };
+            // LSE_k(m_k + (c_k − c_ref)/η) = m_top + log Σ.
+            let lse = base[top] + total.ln();
+            if !lse.is_finite() {
+                return None;
+            }
+            let pi = g.weight;
+            // η·LSE(m + c/η) = c_ref + η·LSE(m + (c − c_ref)/η).
+            *value += pi * (reference + eta * (lse - g.log_norm));
+            gradient[0] += pi * (lse - g.log_norm - mean_d / eta);
+            hessian[(0, 0)] += pi * var_c / (eta * eta * eta);
+            for a in 0..m {
+                gradient[a + 1] += pi * mean_j[a];
+                hessian[(0, a + 1)] -= pi * cov_cj[a] / (eta * eta);
+                for b in a..m {
+                    hessian[(a + 1, b + 1)] += pi * cov_jj[a * m + b] / eta;
+                }
+            }
+        }
+        Some(())
+    }
+}
+
+/// Where a group's first moments and centred second moments go (normalised by the weights).
+struct GroupMoments<'a> {
+    mean_j: &'a mut [f64],
+    cov_cj: &'a mut [f64],
+    /// Upper triangle, row-major m × m.
+    cov_jj: &'a mut [f64],
+}
+
+/// One group's weights and moments in two fused passes, for M multipliers.
+///
+/// On entry `weight` holds the exponents eₖ; on exit the unnormalised weights
+/// wₖ = exp(eₖ − e_top). Returns (Σw, mean of c − c_ref, variance of c). Blocks of four atoms
+/// with four partial sums per moment keep the adds independent, so the compiler packs them
+/// into vectors.
+// Index loops over lanes and multipliers are the shape the vectoriser handles.
+#[allow(clippy::needless_range_loop)]
+#[inline(always)]
+fn fused_moments<const M: usize>(
+    weight: &mut [f64],
+    top_value: f64,
+    offsets: &[f64],
+    reference: f64,
+    columns: [&[f64]; M],
+    out: GroupMoments<'_>,
+) -> (f64, f64, f64) {
+    const W: usize = 4;
+    let len = weight.len();
+    let offsets = &offsets[..len];
+    let columns: [&[f64]; M] = std::array::from_fn(|a| &columns[a][..len]);
+    weight.iter_mut().for_each(|e| *e -= top_value);
+    exp_in_place(weight);
+    let weight = &*weight;
+    let blocks = len / W;
+    let tail = blocks * W;
+    let mut s0 = [0.0; W];
+    let mut s1 = [0.0; W];
+    let mut sj = [[0.0; W]; M];
+    for b in 0..blocks {
+        let w: &[f64; W] = weight[b * W..b * W + W].try_into().expect("block");
+        let c: &[f64; W] = offsets[b * W..b * W + W].try_into().expect("block");
+        for l in 0..W {
+            s0[l] += w[l];
+            s1[l] += w[l] * (c[l] - reference);
+        }
+        for a in 0..M {
+            let j: &[f64; W] = columns[a][b * W..b * W + W].try_into().expect("block");
+            for l in 0..W {
+                sj[a][l] += w[l] * j[l];
+            }
+        }
+    }
+    for k in tail..len {
+        s0[0] += weight[k];
+        s1[0] += weight[k] * (offsets[k] - reference);
+        for a in 0..M {
+            sj[a][0] += weight[k] * columns[a][k];
+        }
+    }
+    let lanes = |x: [f64; W]| (x[0] + x[1]) + (x[2] + x[3]);
+    let total = lanes(s0);
+    let mean_d = lanes(s1) / total;
+    let mut mean_j = [0.0; M];
+    for a in 0..M {
+        mean_j[a] = lanes(sj[a]) / total;
+        out.mean_j[a] = mean_j[a];
+    }
+    let mut var = [0.0; W];
+    let mut cross = [[0.0; W]; M];
+    let mut second = [[[0.0; W]; M]; M];
+    for b in 0..blocks {
+        let w: &[f64; W] = weight[b * W..b * W + W].try_into().expect("block");
+        let c: &[f64; W] = offsets[b * W..b * W + W].try_into().expect("block");
+        let mut wd = [0.0; W];
+        for l in 0..W {
+            let dc = c[l] - reference - mean_d;
+            wd[l] = w[l] * dc;
+            var[l] += wd[l] * dc;
+        }
+        let mut cj = [[0.0; W]; M];
+        for a in 0..M {
+            let j: &[f64; W] = columns[a][b * W..b * W + W].try_into().expect("block");
+            for l in 0..W {
+                cj[a][l] = j[l] - mean_j[a];
+                cross[a][l] += wd[l] * cj[a][l];
+            }
+        }
+        for a in 0..M {
+            for bb in a..M {
+                for l in 0..W {
+                    second[a][bb][l] += w[l] * cj[a][l] * cj[bb][l];
+                }
+            }
+        }
+    }
+    for k in tail..len {
+        let w = weight[k];
+        let dc = offsets[k] - reference - mean_d;
+        var[0] += w * dc * dc;
+        let cj: [f64; M] = std::array::from_fn(|a| columns[a][k] - mean_j[a]);
+        for a in 0..M {
+            cross[a][0] += w * dc * cj[a];
+            for bb in a..M {
+                second[a][bb][0] += w * cj[a] * cj[bb];
+            }
+        }
+    }
+    for a in 0..M {
+        out.cov_cj[a] = lanes(cross[a]) / total;
+        for b in a..M {
+            out.cov_jj[a * M + b] = lanes(second[a][b]) / total;
+        }
+    }
+    (total, mean_d, lanes(var) / total)
+}
