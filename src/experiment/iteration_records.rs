@@ -89,7 +89,7 @@ fn mean_of(values: impl Iterator<Item = f64>) -> f64 {
 }
 
 /// The iteration's `options.csv` rows, one per option.
-pub(super) fn option_rows(labels: &TrialLabels, view: &IterationView<'_>) -> Vec<OptionRow> {
+pub(super) fn option_rows_of(labels: &TrialLabels, view: &IterationView<'_>) -> Vec<OptionRow> {
     let fresh = view.fresh;
     let report = view.report;
     let k = labels.options;
@@ -177,5 +177,94 @@ pub(super) fn fill_best_option_reward(
         for (it, row) in rows.iter_mut().enumerate() {
             row.best_option_reward = option_rows[it * k + best].mean_reward;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn samples(rewards: Vec<f64>, options: Vec<usize>) -> Samples {
+        Samples {
+            contexts: Vec::new(),
+            actions: Vec::new(),
+            options,
+            rewards,
+        }
+    }
+
+    #[test]
+    fn rows_normalise_rewards_and_trace_the_best_option_back() {
+        let labels = TrialLabels {
+            algo: "hireps".into(),
+            options: 2,
+            trial: 3,
+        };
+        let report = UpdateReport::default();
+        // Iteration 0: option 1 draws nothing; iteration 1: option 1 has the higher mean.
+        let iterations = [
+            samples(vec![2.0, 4.0], vec![0, 0]),
+            samples(vec![1.0, 3.0, 5.0], vec![0, 1, 1]),
+        ];
+        let (mut rows, mut option_rows) = (Vec::new(), Vec::new());
+        for (iteration, fresh) in iterations.iter().enumerate() {
+            let view = IterationView {
+                iteration,
+                fresh,
+                scale: 2.0,
+                batch_len: 7,
+                probabilities: &[0.25, 0.75],
+                live: &[true, false],
+                report: &report,
+            };
+            option_rows.extend(option_rows_of(&labels, &view));
+            rows.push(metrics_row(&labels, &view, vec![("diversity".into(), 0.5)]));
+        }
+        assert_eq!(option_rows.len(), 4);
+        assert_eq!(option_rows[0].mean_reward, 1.5);
+        assert!(option_rows[1].mean_reward.is_nan());
+        assert_eq!(
+            (option_rows[2].mean_reward, option_rows[3].mean_reward),
+            (0.5, 2.0)
+        );
+        assert_eq!(option_rows[3].gating_probability, 0.75);
+        // Without an option report the row counts the whole batch and has no multipliers.
+        assert_eq!(option_rows[3].effective_samples, 7);
+        assert!(option_rows[3].eta.is_nan() && !option_rows[3].dead);
+        assert_eq!((option_rows[3].trial, option_rows[3].iteration), (3, 1));
+        assert_eq!(rows[1].mean_reward, 1.5);
+        assert_eq!(rows[1].active_options, 1);
+        assert!(rows.iter().all(|r| r.best_option_reward.is_nan()));
+        fill_best_option_reward(&mut rows, &option_rows, 2, 2);
+        // Option 1 is best in the last iteration; it drew nothing in iteration 0.
+        assert!(rows[0].best_option_reward.is_nan());
+        assert_eq!(rows[1].best_option_reward, 2.0);
+    }
+
+    #[test]
+    fn an_option_without_finite_rewards_is_never_the_best() {
+        let labels = TrialLabels {
+            algo: "reps".into(),
+            options: 2,
+            trial: 0,
+        };
+        let report = UpdateReport::default();
+        // Option 0 draws nothing (its mean is NaN, which `total_cmp` ranks above every
+        // number); option 1's NaN reward is left out of its mean.
+        let fresh = samples(vec![f64::NAN, 3.0], vec![1, 1]);
+        let view = IterationView {
+            iteration: 0,
+            fresh: &fresh,
+            scale: 1.0,
+            batch_len: 2,
+            probabilities: &[0.5, 0.5],
+            live: &[true, true],
+            report: &report,
+        };
+        let option_rows = option_rows_of(&labels, &view);
+        let mut rows = vec![metrics_row(&labels, &view, Vec::new())];
+        assert_eq!(rows[0].mean_reward, 3.0);
+        fill_best_option_reward(&mut rows, &option_rows, 2, 1);
+        assert_eq!(rows[0].best_option_reward, 3.0);
     }
 }

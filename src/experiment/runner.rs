@@ -9,8 +9,8 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use super::iteration_records::{
-    self, fill_best_option_reward, live_options, metrics_row, task_columns, IterationView,
-    TrialLabels,
+    fill_best_option_reward, live_options, metrics_row, option_rows_of, task_columns,
+    IterationView, TrialLabels,
 };
 use super::records::{metrics_csv, to_csv, to_json, write_atomic, MetricsRow, OptionRow};
 use super::sampling::{draw, iteration_batch, Samples, WorkerPool};
@@ -259,7 +259,7 @@ pub fn run_trial<T: Task, L: Learner>(
             live: &live,
             report: &update.report,
         };
-        option_rows.extend(iteration_records::option_rows(&labels, &view));
+        option_rows.extend(option_rows_of(&labels, &view));
         let row = metrics_row(&labels, &view, task_metrics);
         observer.iteration_options(&option_rows[iteration * k..]);
         observer.iteration(&row);
