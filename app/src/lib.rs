@@ -6,6 +6,7 @@
 #![deny(unsafe_code)]
 
 pub mod arm_figure;
+pub mod claim_specs;
 pub mod claims;
 pub mod compare;
 pub mod figures;

@@ -2,7 +2,10 @@
 
 use std::path::Path;
 
-use versatile_app::claims::{gaussian_claims, reach_claims, Claim, Verdict};
+use versatile_app::claim_specs::Metric;
+use versatile_app::claims::{
+    gaussian_claims, reach_claims, Claim, Verdict, GAUSSIAN_CLAIMS, LOOP_COLUMNS_READ, REACH_CLAIMS,
+};
 use versatile_app::reproduce::{reproduce, GridTask, ReproduceConfig};
 use versatile_app::results::{load_cells, CellData};
 
@@ -57,6 +60,7 @@ fn with_one_trial_spread_and_frequency_claims_are_not_applicable() {
     let loo = claim(&reach, "5.14", "leave-one-out diversity: HiREPS");
     assert_eq!(loo.verdict, Verdict::TooFewTrials, "{loo:?}");
     let gaussian = gaussian_claims(&cells);
+    every_spec_metric_is_in_the_results(&cells);
     let often = claim(&gaussian, "5.8", "K=10, final reward ≥ 0.9 counts as found");
     assert_eq!(often.verdict, Verdict::TooFewTrials, "{often:?}");
     // Criteria on means and levels are still judged.
@@ -66,6 +70,31 @@ fn with_one_trial_spread_and_frequency_claims_are_not_applicable() {
     let active = claim(&gaussian, "5.2", "HiREPS K=10");
     assert_eq!(active.verdict, Verdict::NotRun);
     assert!(!active.ours.contains("NaN"), "{}", active.ours);
+}
+
+/// Every spec's metric is in the results a grid writes: a `metrics.csv` column of every
+/// configuration, or a final metric of its `summary.json` (so a renamed task metric fails here).
+fn every_spec_metric_is_in_the_results(cells: &[CellData]) {
+    for (task, specs) in [("gaussian", GAUSSIAN_CLAIMS), ("reach", REACH_CLAIMS)] {
+        for spec in specs {
+            for cell in cells.iter().filter(|c| c.task == task) {
+                let present = match spec.metric {
+                    Metric::Column(name) => {
+                        LOOP_COLUMNS_READ.contains(&name)
+                            || cell.rows.iter().all(|r| r.task_metric(name).is_some())
+                    }
+                    Metric::Final(name) => cell.summary.final_metrics.contains_key(name),
+                };
+                assert!(
+                    present,
+                    "{}: {:?} not in {}",
+                    spec.id,
+                    spec.metric,
+                    cell.dir.display()
+                );
+            }
+        }
+    }
 }
 
 #[test]
