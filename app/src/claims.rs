@@ -8,6 +8,7 @@ use crate::claim_specs::{Above, At, Bound, Cmp, Level, Metric, Missing, Rule, Va
 pub use crate::claim_specs::{ClaimSpec, GAUSSIAN_CLAIMS, REACH_CLAIMS};
 use crate::figures::{algo_name, curve, find, CellData};
 use crate::verdict::{above, enough_for_spread, Check, Stat};
+pub(super) use crate::verdict::{final_stat, pm};
 pub use crate::verdict::{Verdict, MIN_TRIALS_FOR_SPREAD};
 use versatile::experiment::records::MetricsRow;
 
@@ -40,27 +41,6 @@ fn column_value(row: &MetricsRow, name: &str) -> f64 {
         "effective_samples" => row.effective_samples as f64,
         _ => crate::results::task_value(row, name),
     }
-}
-
-/// `mean ± std`, or `—` when there is no value.
-pub(super) fn pm(s: Stat) -> String {
-    let (m, s) = (s.mean, s.std);
-    if !m.is_finite() {
-        "—".into()
-    } else if m.abs() >= 100.0 {
-        format!("{m:.0} ± {s:.0}")
-    } else {
-        format!("{m:.3} ± {s:.3}")
-    }
-}
-
-/// A final metric of `summary.json` (over the configuration's trials).
-pub(super) fn final_stat(c: &CellData, name: &str) -> Option<Stat> {
-    c.summary.final_metrics.get(name).map(|s| Stat {
-        mean: s.mean,
-        std: s.std,
-        n: c.summary.trials,
-    })
 }
 
 /// The report's short name of a learner in a comparison.

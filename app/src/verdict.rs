@@ -2,6 +2,7 @@
 //! above another, a spread compared) become a [`Verdict`], with ties and differences within
 //! noise counted as no support and spread criteria needing [`MIN_TRIALS_FOR_SPREAD`] trials.
 
+use crate::figures::CellData;
 use versatile::math::mean_std;
 
 /// A claim's outcome.
@@ -164,6 +165,27 @@ pub(super) fn enough_for_spread(stats: &[Stat]) -> Option<Check> {
         .iter()
         .any(|s| s.n < MIN_TRIALS_FOR_SPREAD)
         .then_some(Check::TooFewTrials)
+}
+
+/// `mean ± std`, or `—` when there is no value.
+pub(crate) fn pm(s: Stat) -> String {
+    let (m, s) = (s.mean, s.std);
+    if !m.is_finite() {
+        "—".into()
+    } else if m.abs() >= 100.0 {
+        format!("{m:.0} ± {s:.0}")
+    } else {
+        format!("{m:.3} ± {s:.3}")
+    }
+}
+
+/// A final metric of `summary.json` (over the configuration's trials).
+pub(crate) fn final_stat(c: &CellData, name: &str) -> Option<Stat> {
+    c.summary.final_metrics.get(name).map(|s| Stat {
+        mean: s.mean,
+        std: s.std,
+        n: c.summary.trials,
+    })
 }
 
 #[cfg(test)]

@@ -54,13 +54,13 @@ fn set_final_diversity(cells: &mut [CellData], k: usize, values: &[f64]) {
 fn with_one_trial_spread_and_frequency_claims_are_not_applicable() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let cells = grid(tmp.path(), vec![GridTask::Gaussian, GridTask::Reach], 1);
+    every_spec_metric_is_in_the_results(&cells);
     let reach = reach_claims(&cells);
     let std = claim(&reach, "5.14", "leave-one-out diversity std");
     assert_eq!(std.verdict, Verdict::TooFewTrials, "{std:?}");
     let loo = claim(&reach, "5.14", "leave-one-out diversity: HiREPS");
     assert_eq!(loo.verdict, Verdict::TooFewTrials, "{loo:?}");
     let gaussian = gaussian_claims(&cells);
-    every_spec_metric_is_in_the_results(&cells);
     let often = claim(&gaussian, "5.8", "K=10, final reward ≥ 0.9 counts as found");
     assert_eq!(often.verdict, Verdict::TooFewTrials, "{often:?}");
     // Criteria on means and levels are still judged.
