@@ -2,7 +2,10 @@
 
 use std::path::Path;
 
-use versatile_app::claims::{gaussian_claims, reach_claims, Claim, Verdict};
+use versatile_app::claim_specs::Metric;
+use versatile_app::claims::{
+    gaussian_claims, reach_claims, Claim, Verdict, GAUSSIAN_CLAIMS, LOOP_COLUMNS_READ, REACH_CLAIMS,
+};
 use versatile_app::reproduce::{reproduce, GridTask, ReproduceConfig};
 use versatile_app::results::{load_cells, CellData};
 
@@ -51,6 +54,7 @@ fn set_final_diversity(cells: &mut [CellData], k: usize, values: &[f64]) {
 fn with_one_trial_spread_and_frequency_claims_are_not_applicable() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let cells = grid(tmp.path(), vec![GridTask::Gaussian, GridTask::Reach], 1);
+    every_spec_metric_is_in_the_results(&cells);
     let reach = reach_claims(&cells);
     let std = claim(&reach, "5.14", "leave-one-out diversity std");
     assert_eq!(std.verdict, Verdict::TooFewTrials, "{std:?}");
@@ -66,6 +70,31 @@ fn with_one_trial_spread_and_frequency_claims_are_not_applicable() {
     let active = claim(&gaussian, "5.2", "HiREPS K=10");
     assert_eq!(active.verdict, Verdict::NotRun);
     assert!(!active.ours.contains("NaN"), "{}", active.ours);
+}
+
+/// Every spec's metric is in the results a grid writes: a `metrics.csv` column of every
+/// configuration, or a final metric of its `summary.json` (so a renamed task metric fails here).
+fn every_spec_metric_is_in_the_results(cells: &[CellData]) {
+    for (task, specs) in [("gaussian", GAUSSIAN_CLAIMS), ("reach", REACH_CLAIMS)] {
+        for spec in specs {
+            for cell in cells.iter().filter(|c| c.task == task) {
+                let present = match spec.metric {
+                    Metric::Column(name) => {
+                        LOOP_COLUMNS_READ.contains(&name)
+                            || cell.rows.iter().all(|r| r.task_metric(name).is_some())
+                    }
+                    Metric::Final(name) => cell.summary.final_metrics.contains_key(name),
+                };
+                assert!(
+                    present,
+                    "{}: {:?} not in {}",
+                    spec.id,
+                    spec.metric,
+                    cell.dir.display()
+                );
+            }
+        }
+    }
 }
 
 #[test]
