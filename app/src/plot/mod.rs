@@ -4,6 +4,46 @@
 //!
 //! Every plot is a by-value builder; `to_svg` never panics: NaN and infinite values are skipped,
 //! empty and constant data get a default or widened range, and all text is XML-escaped.
+//!
+//! # Why hand-written and not `plotters`
+//!
+//! Measured against plotters 0.3.7 with only its SVG backend (`default-features = false`,
+//! features `svg_backend`, `line_series`, `area_series`, `point_series`, `histogram`), by
+//! redrawing fig. 5.4 (linear) and fig. 5.13a (symlog) from the same `curve`s of the
+//! 20-trial results (`results/repro-rapier-i9`) and rendering both versions with `rsvg-convert`:
+//!
+//! - **Code.** The two figures took 139 lines in plotters (blank and comment lines not counted),
+//!   31 of them a symlog coordinate (plotters has linear and log axes, no symlog; a custom
+//!   `Ranged` mapping the values and giving ticks at 0 and ±threshold × 10ᵏ) and the ±std band a
+//!   `Polygon` of the upper edge and the reversed lower edge (its `AreaSeries` fills only down to
+//!   a baseline). Here they take `lines` in `figures.rs` (34 lines) plus the share of this
+//!   module they use (`line`, `axis`, `frame`, `legend`, `svg`, `color`: 1,193 lines without
+//!   tests). Plotters is less code, but it does not draw the same figures:
+//! - **Legend placement.** Plotters has nine fixed positions and explicit coordinates, default
+//!   middle right, with no placement that avoids the data. In fig. 5.13a its default box covers
+//!   339 points of the curves (sampled every 0.5 px) and 4,659 of its 7,560 pixels lie on ±std
+//!   bands; in fig. 5.4 the default is clear but upper right covers 807 points. Each figure would
+//!   need its corner chosen by hand, again whenever the data change; [`Legend::Auto`] picks the
+//!   first clear corner (lower right in fig. 5.13a) and the tests assert that it covers no data.
+//! - **NaN.** Plotters maps pixel coordinates to integers, and a NaN mean became a vertical
+//!   spike to the bottom of the plot area; here a NaN splits the curve into a gap.
+//! - **Axes.** Plotters' axis ends at the data's extent, not at a tick, and labels an `f64`
+//!   iteration axis `10.0`, `20.0`; both need code of their own (here `axis`).
+//! - **Size.** Fig. 5.4 is 22,706 bytes from plotters (default mesh with minor grid lines)
+//!   against 12,213 here; fig. 5.13a 24,230 against 17,206.
+//! - **Not reasons against it.** It adds 3 crates (`plotters`, `plotters-backend`,
+//!   `plotters-svg`; `num-traits` is already a dependency) and 8.5 s to a release build on
+//!   this 2-core machine. Its output was byte-identical over two runs, its text is XML-escaped,
+//!   and without its `ttf` feature text is laid out by a fixed estimate (0.7 em per byte of
+//!   UTF-8, so non-ASCII labels get wider boxes) that reads no font; fonts matter only when the
+//!   SVG is rendered, as here (see `png`).
+//! - **Bars and markers** (not redrawn): plotters has an `ErrorBar` element (feature
+//!   `errorbar`) and circle, cross and triangle markers, but no grouped bars; fig. 5.14 would
+//!   place each `Rectangle` itself.
+//!
+//! A replacement would keep the legend placement and the NaN splitting of this module on top of
+//! plotters' pixel mapping, add the symlog coordinate and the tick rounding, and rewrite the
+//! test helpers below for plotters' markup.
 
 mod axis;
 mod bar;
