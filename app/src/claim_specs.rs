@@ -92,7 +92,7 @@ pub enum Missing {
 }
 
 /// A comparison of two configurations' values: `a` above `b` by more than `margin` and more
-/// than the noise ([`crate::verdict`]).
+/// than the noise (the verdict module's noise rule).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Above {
     /// Learner and K of the higher one.
