@@ -13,7 +13,8 @@ fn check_length(what: &'static str, expected: usize, got: usize) -> Result<()> {
 }
 
 fn check_finite(what: &'static str, values: &[f64]) -> Result<()> {
-    if values.iter().all(|v| v.is_finite()) {
+    // Branch-free and vectorised: this runs on every dual a learner builds.
+    if crate::math::simd::all_finite(values) {
         Ok(())
     } else {
         Err(Error::NonFinite { what })
