@@ -369,6 +369,42 @@ where
     if let Some(dir) = &output.dir {
         prepare_results_dir(dir, task.name(), task_config, config)?;
     }
+    let all: Vec<usize> = (0..config.trials).collect();
+    let (trials, resumed) = run_or_load_trials(task, config, &all, output, observer)?;
+    let summary = summarize(task.name(), config, &trials);
+    if let Some(dir) = &output.dir {
+        let rows: Vec<&MetricsRow> = trials.iter().flat_map(|t| &t.rows).collect();
+        let option_rows: Vec<&OptionRow> = trials.iter().flat_map(|t| &t.option_rows).collect();
+        write_atomic(&dir.join("metrics.csv"), &metrics_csv(&rows)?)?;
+        write_atomic(&dir.join("options.csv"), &to_csv(&option_rows)?)?;
+        let warnings: Vec<&RunWarning> = trials.iter().flat_map(|t| &t.warnings).collect();
+        write_atomic(&dir.join("warnings.csv"), &warnings_csv(&warnings)?)?;
+        let policies: Vec<&MixedOptions> = trials.iter().map(|t| &t.policy).collect();
+        write_atomic(&dir.join("policies.json"), &to_json(&policies, "policies")?)?;
+        write_atomic(&dir.join("summary.json"), &to_json(&summary, "summary")?)?;
+    }
+    Ok(ExperimentResult {
+        trials,
+        summary,
+        resumed_trials: resumed,
+    })
+}
+
+/// Runs the trials `trials` of a run (in parallel), or with [`Output::resume`] loads those
+/// already finished in `output.dir`; saves each trial it runs as it finishes. Returns the trials
+/// in the order given and how many were loaded. The one place a trial is run or resumed, for
+/// [`run_experiment`] and for a shard's [`super::run_trials`].
+pub(super) fn run_or_load_trials<T, L>(
+    task: &T,
+    config: &RunConfig<L>,
+    trials: &[usize],
+    output: &Output,
+    observer: &dyn Observer,
+) -> Result<(Vec<TrialResult>, usize)>
+where
+    T: Task,
+    L: Learner,
+{
     let label = format!(
         "{} {} K={}",
         task.name(),
@@ -381,16 +417,16 @@ where
         label: &label,
         warnings_seen: std::sync::atomic::AtomicUsize::new(0),
     };
-    observer.run_started(config.trials * config.iterations, &label);
+    observer.run_started(trials.len() * config.iterations, &label);
     let resumed = std::sync::atomic::AtomicUsize::new(0);
     let shape = TrialShape {
         iterations: config.iterations,
         options: config.options,
         action_dim: task.action_dim(),
     };
-    let trials: Result<Vec<TrialResult>> = (0..config.trials)
-        .into_par_iter()
-        .map(|t| {
+    let results: Result<Vec<TrialResult>> = trials
+        .par_iter()
+        .map(|&t| {
             if let (Some(dir), true) = (&output.dir, output.resume) {
                 if let Some(done) = load_trial(dir, t, &shape) {
                     resumed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -411,24 +447,7 @@ where
             }
             Ok(result)
         })
-        .collect::<Result<_>>();
+        .collect();
     observer.run_finished();
-    let trials: Vec<TrialResult> = trials?;
-    let summary = summarize(task.name(), config, &trials);
-    if let Some(dir) = &output.dir {
-        let rows: Vec<&MetricsRow> = trials.iter().flat_map(|t| &t.rows).collect();
-        let option_rows: Vec<&OptionRow> = trials.iter().flat_map(|t| &t.option_rows).collect();
-        write_atomic(&dir.join("metrics.csv"), &metrics_csv(&rows)?)?;
-        write_atomic(&dir.join("options.csv"), &to_csv(&option_rows)?)?;
-        let warnings: Vec<&RunWarning> = trials.iter().flat_map(|t| &t.warnings).collect();
-        write_atomic(&dir.join("warnings.csv"), &warnings_csv(&warnings)?)?;
-        let policies: Vec<&MixedOptions> = trials.iter().map(|t| &t.policy).collect();
-        write_atomic(&dir.join("policies.json"), &to_json(&policies, "policies")?)?;
-        write_atomic(&dir.join("summary.json"), &to_json(&summary, "summary")?)?;
-    }
-    Ok(ExperimentResult {
-        trials,
-        summary,
-        resumed_trials: resumed.into_inner(),
-    })
+    Ok((results?, resumed.into_inner()))
 }

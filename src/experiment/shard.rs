@@ -11,8 +11,9 @@ use rayon::prelude::*;
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
-use super::trial_files::{load_trial, prepare_results_dir, save_trial, TrialShape};
-use super::{run_trial, Observer, Output, RunConfig};
+use super::runner::run_or_load_trials;
+use super::trial_files::{load_trial, prepare_results_dir, TrialShape};
+use super::{Observer, Output, RunConfig};
 use crate::learner::Learner;
 use crate::task::Task;
 use crate::{Error, Result};
@@ -57,26 +58,8 @@ where
         ));
     }
     prepare_results_dir(dir, task.name(), task_config, config)?;
-    let shape = TrialShape {
-        iterations: config.iterations,
-        options: config.options,
-        action_dim: task.action_dim(),
-    };
-    let loaded: Vec<bool> = trials
-        .par_iter()
-        .map(|&t| {
-            if output.resume {
-                if let Some(done) = load_trial(dir, t, &shape) {
-                    observer.trial_done(&done);
-                    return Ok(true);
-                }
-            }
-            let result = run_trial(task, config, t, observer)?;
-            save_trial(dir, &result)?;
-            Ok(false)
-        })
-        .collect::<Result<_>>()?;
-    Ok(loaded.into_iter().filter(|&l| l).count())
+    let (_, loaded) = run_or_load_trials(task, config, trials, output, observer)?;
+    Ok(loaded)
 }
 
 /// The trials of a run of `config` (with actions of `action_dim`) whose files in `dir` are
