@@ -159,6 +159,16 @@ pub enum Error {
         reason: String,
     },
 
+    /// A task file (JSON or TOML) that cannot be read or does not describe a task: unknown keys,
+    /// wrong types, an unknown extension.
+    #[error("task file `{path}`: {reason}")]
+    TaskFile {
+        /// The file.
+        path: String,
+        /// What is wrong with it, as the parser reported it (line and column where it gives them).
+        reason: String,
+    },
+
     // --- robot ---
     /// The URDF could not be read or is not well-formed XML.
     #[error("cannot read URDF `{path}`: {reason}")]

@@ -26,6 +26,11 @@ pub struct ReachTaskConfig {
     /// The arm. Default `robots/planar_3link.urdf`; a relative path that does not exist from the
     /// working directory is also looked up in the crate's source directory.
     pub urdf: PathBuf,
+    /// The link whose frame is the tip the via-points measure; `None` = the arm's own tip (the
+    /// deepest link of the last body, see [`PlanarChain::tip_frame`](crate::robot::PlanarChain::tip_frame)).
+    /// Default `None`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tip: Option<String>,
     /// Context s ~ U(lo, hi). Default (−0.5, 0.5).
     pub context_range: (f64, f64),
     /// First joint's start angle before the context is added: q₀ = (start_angle + s, 0, …).
@@ -60,6 +65,7 @@ impl Default for ReachTaskConfig {
     fn default() -> Self {
         Self {
             urdf: PathBuf::from("robots/planar_3link.urdf"),
+            tip: None,
             context_range: (-0.5, 0.5),
             start_angle: std::f64::consts::PI,
             goal: Vec::new(),

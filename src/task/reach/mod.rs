@@ -20,12 +20,14 @@ use crate::robot::{ArmSimulator, JointReference, PlanarChain, SimulatorFactory};
 use crate::{Error, Result};
 
 mod config;
+mod task_file;
 #[cfg(test)]
 mod tests;
 
 pub use config::{
     ReachTaskConfig, ViaPoint, MAX_BASIS_FUNCTIONS, MAX_DIVERSITY_SAMPLES, MAX_EPISODE_STEPS,
 };
+pub use task_file::{TaskFileFormat, MAX_TASK_FILE_BYTES};
 
 /// The name of the via-point term for `step` (`via_point_reward_50`, …): a reward, ≤ 0.
 fn term_name(step: usize) -> &'static str {
@@ -108,7 +110,10 @@ impl ReachTask {
     /// step do not match the arm and `config.sim.dt`.
     pub fn with_simulator(config: ReachTaskConfig, simulators: SimulatorFactory) -> Result<Self> {
         config.validate()?;
-        let chain = PlanarChain::from_urdf_file(&config.urdf)?;
+        let mut chain = PlanarChain::from_urdf_file(&config.urdf)?;
+        if let Some(tip) = &config.tip {
+            chain.set_tip_frame(tip)?;
+        }
         let dof = chain.dof();
         let goal = if config.goal.is_empty() {
             vec![0.0; dof]
