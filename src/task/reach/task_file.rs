@@ -72,7 +72,7 @@ impl ReachTaskConfig {
                 MAX_TASK_FILE_BYTES >> 10
             )));
         }
-        let mut config = Self::from_str_as(&text, format).map_err(|reason| fail(reason))?;
+        let mut config = Self::from_str_as(&text, format).map_err(fail)?;
         if config.urdf.is_relative() && config.urdf != Self::default().urdf {
             if let Some(dir) = path.parent() {
                 config.urdf = dir.join(&config.urdf);
