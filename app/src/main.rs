@@ -181,6 +181,8 @@ enum AlgoArg {
     LhirepsEm,
     /// LHiREPS, non-EM variant (thesis §4).
     Lhireps,
+    /// K independent REPS runs, one per option, sharing the episodes (a baseline for diversity).
+    RepsIndependent,
 }
 
 impl AlgoArg {
@@ -190,6 +192,7 @@ impl AlgoArg {
             Self::Hireps => "hireps",
             Self::LhirepsEm => "lhireps-em",
             Self::Lhireps => "lhireps",
+            Self::RepsIndependent => "reps-independent",
         }
     }
 }

@@ -8,6 +8,7 @@
 mod batch;
 mod gating_step;
 mod hireps;
+mod independent;
 mod lhireps;
 mod non_em;
 mod option_step;
@@ -17,6 +18,7 @@ mod solve;
 pub use batch::{Batch, PreparedBatch};
 pub use gating_step::{gating_update, GatingDual, GatingProblem, GatingReport};
 pub use hireps::{HiReps, HiRepsConfig, HiRepsWeights};
+pub use independent::IndependentReps;
 pub use lhireps::{LHiReps, LHiRepsConfig, LHiRepsVariant};
 pub use option_step::OptionReport;
 pub use reps::{Reps, RepsConfig};
@@ -134,6 +136,8 @@ pub enum Algorithm {
     Hireps(HiRepsConfig),
     /// LHiREPS, EM or non-EM.
     Lhireps(LHiRepsConfig),
+    /// K independent REPS runs, one per option, sharing the episode budget ([`IndependentReps`]).
+    RepsIndependent(RepsConfig),
 }
 
 impl Algorithm {
@@ -143,6 +147,7 @@ impl Algorithm {
             Self::Reps(c) => c.validate(),
             Self::Hireps(c) => c.validate(),
             Self::Lhireps(c) => c.validate(),
+            Self::RepsIndependent(c) => c.validate(),
         }
     }
 
@@ -150,7 +155,7 @@ impl Algorithm {
     #[must_use]
     pub fn kl_bounds(&self) -> Vec<(&'static str, f64)> {
         match self {
-            Self::Reps(c) => vec![("epsilon", c.epsilon)],
+            Self::Reps(c) | Self::RepsIndependent(c) => vec![("epsilon", c.epsilon)],
             Self::Hireps(c) => vec![("epsilon", c.epsilon)],
             Self::Lhireps(c) => vec![
                 ("option_epsilon", c.option_epsilon),
@@ -164,6 +169,7 @@ impl Algorithm {
     pub fn with_epsilon(self, epsilon: f64) -> Self {
         match self {
             Self::Reps(c) => Self::Reps(RepsConfig { epsilon, ..c }),
+            Self::RepsIndependent(c) => Self::RepsIndependent(RepsConfig { epsilon, ..c }),
             Self::Hireps(c) => Self::Hireps(HiRepsConfig { epsilon, ..c }),
             Self::Lhireps(c) => Self::Lhireps(LHiRepsConfig {
                 option_epsilon: epsilon,
@@ -173,7 +179,7 @@ impl Algorithm {
         }
     }
 
-    /// The name used on the command line and in results (`reps`, `hireps`, `lhireps-em`, `lhireps`).
+    /// The name used on the command line and in results (`reps`, `hireps`, `lhireps-em`, `lhireps`, `reps-independent`).
     #[must_use]
     pub fn label(&self) -> &'static str {
         match self {
@@ -183,6 +189,7 @@ impl Algorithm {
                 LHiRepsVariant::Em => "lhireps-em",
                 LHiRepsVariant::NonEm => "lhireps",
             },
+            Self::RepsIndependent(_) => "reps-independent",
         }
     }
 
@@ -196,11 +203,12 @@ impl Algorithm {
                 ..LHiRepsConfig::default()
             }),
             "lhireps" => Self::Lhireps(LHiRepsConfig::default()),
+            "reps-independent" => Self::RepsIndependent(RepsConfig::default()),
             other => {
                 return Err(crate::Error::invalid(
                     "algo",
                     other,
-                    "one of reps, hireps, lhireps-em, lhireps",
+                    "one of reps, hireps, lhireps-em, lhireps, reps-independent",
                 ))
             }
         })
@@ -217,6 +225,9 @@ impl Learner for Algorithm {
     /// from the uniform ones); LHiREPS's α below log K (the gating's largest entropy).
     fn check(&self, shape: &RunShape) -> Result<()> {
         self.validate()?;
+        if let Self::RepsIndependent(c) = self {
+            return IndependentReps::new(*c).check(shape);
+        }
         if matches!(self, Self::Reps(_)) && shape.options != 1 {
             return Err(crate::Error::invalid(
                 "options",
@@ -256,6 +267,7 @@ impl Learner for Algorithm {
             Self::Reps(c) => Reps::new(*c).update(policy, batch),
             Self::Hireps(c) => HiReps::new(*c).update(policy, batch),
             Self::Lhireps(c) => LHiReps::new(*c).update(policy, batch),
+            Self::RepsIndependent(c) => IndependentReps::new(*c).update(policy, batch),
         }
     }
 }
