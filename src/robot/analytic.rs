@@ -9,6 +9,10 @@
 //! Position limits are an inelastic stop: the position is clamped and the velocity into the
 //! limit removed by a joint-space impulse through M⁻¹ (the other joints react). Rapier uses a
 //! soft velocity constraint solved with the motors instead, so the backends differ at a limit.
+//! A locked joint (lower = upper, e.g. `versatile damage --lock`) is clamped the same way, and its
+//! velocity is then held at zero against the other joints' stops too: the impulses of later
+//! joints would otherwise give it speed again (Gauss–Seidel over the locked joints, see
+//! `hold_locked`), so its q̇ is 0 after every step.
 //! After construction, steps do not allocate.
 
 use super::controller::{pd_torque, JointReference, Tracker, TrackingGains};
@@ -37,6 +41,8 @@ pub struct AnalyticArm {
     /// smaller, a numerical safeguard (see `integrate`).
     speed: Vec<f64>,
     upper: Vec<f64>,
+    /// Joints with lower = upper (position limits enforced): held at q̇ = 0 after every step.
+    locked: Vec<bool>,
     q: Vec<f64>,
     qd: Vec<f64>,
     tau: Vec<f64>,
@@ -58,8 +64,16 @@ impl AnalyticArm {
                 .map(|j| if on { f(&j.limits) } else { off })
                 .collect::<Vec<f64>>()
         };
+        let locked = joints
+            .iter()
+            .map(|j| {
+                let l = &j.limits;
+                config.enforce_position_limits && l.lower == l.upper && l.lower.is_finite()
+            })
+            .collect();
         Ok(Self {
             chain: chain.clone(),
+            locked,
             tracker: Tracker::new(chain, config)?,
             dt: config.dt,
             lower: pick(
@@ -130,8 +144,56 @@ impl AnalyticArm {
                 self.qd[i] = 0.0;
             }
         }
+        if self.locked.contains(&true) {
+            self.hold_locked();
+        }
         self.time += dt;
         super::simulator::check_finite_state(&self.q, &self.qd, self.time)
+    }
+}
+
+impl AnalyticArm {
+    /// Zeroes the velocity of every locked joint by joint-space impulses through M⁻¹ (as the
+    /// stops of `integrate` do), repeated until none is left: an impulse on one locked joint
+    /// moves the others, and a stop of a later joint moves them all. Gauss–Seidel on the SPD
+    /// system `Eᵀ M⁻¹ E λ = −q̇_L` converges; after at most `MAX_PASSES` passes the remainder
+    /// (below `RESIDUAL` rad/s) is set to zero.
+    fn hold_locked(&mut self) {
+        /// Passes over the locked joints (our choice, because one pass is exact for a single
+        /// locked joint and a few reach 1e-12 for the chains we simulate).
+        const MAX_PASSES: usize = 100;
+        /// A locked joint's speed below this (rad/s) counts as zero.
+        const RESIDUAL: f64 = 1e-12;
+        let n = self.q.len();
+        let t = &mut self.tracker;
+        t.dynamics.mass_matrix_raw(&self.q);
+        for _ in 0..MAX_PASSES {
+            let mut moved = false;
+            for i in 0..n {
+                if !self.locked[i] || self.qd[i].abs() <= RESIDUAL {
+                    continue;
+                }
+                t.system.copy_from_slice(t.dynamics.matrix());
+                t.acc.iter_mut().for_each(|a| *a = 0.0);
+                t.acc[i] = 1.0;
+                if ChainDynamics::solve_spd(n, &mut t.system, &mut t.acc) && t.acc[i] > 0.0 {
+                    let lambda = -self.qd[i] / t.acc[i];
+                    for k in 0..n {
+                        self.qd[k] += lambda * t.acc[k];
+                    }
+                }
+                self.qd[i] = 0.0;
+                moved = true;
+            }
+            if !moved {
+                break;
+            }
+        }
+        for (qd, &locked) in self.qd.iter_mut().zip(&self.locked) {
+            if locked {
+                *qd = 0.0;
+            }
+        }
     }
 }
 

@@ -10,6 +10,12 @@
 //! `assembly_id()` of each link, looked up after `forward_kinematics` (the fixed root collapses
 //! from 3 DoFs to 0 then). An episode starts from a clone of a snapshot taken at q = 0.
 //!
+//! A joint with lower = upper (a locked joint, e.g. `versatile damage --lock`) is rigid when
+//! position limits are enforced: a joint with all axes locked whose `local_frame1` is the origin
+//! turned by the lock angle, so it has no multibody DoF (rapier's soft limit would give way under
+//! a large torque). The chain keeps the DoF: [`ArmPhysics::q`] reports the lock angle, q̇ 0,
+//! `reset` ignores the start angle and speed given for it, and no motor or torque acts on it.
+//!
 //! Control: force-based motors (`MotorModel::ForceBased`, true N·m gains) on `(q_r, q̇_r)` at the
 //! start of the step, clamped by `set_motor_max_force`, plus the feedforward torque applied as
 //! equal and opposite body torques on the joint's child and parent (not on the fixed base).
@@ -57,6 +63,8 @@ pub struct RapierArm {
     links: Vec<RigidBodyHandle>,
     joints: Vec<MultibodyJointHandle>,
     sign: Vec<f64>,
+    /// The angle of each rigidly locked joint (lower = upper, limits enforced), in joint coordinates.
+    locked: Vec<Option<f64>>,
     q: Vec<f64>,
     qd: Vec<f64>,
     tau: Vec<f64>,
@@ -107,6 +115,15 @@ impl RapierArm {
         let poses = chain.body_poses(&zero_q)?;
         let mut links = Vec::with_capacity(n);
         let mut joints = Vec::with_capacity(n);
+        let locked: Vec<Option<f64>> = chain
+            .joints()
+            .iter()
+            .map(|j| {
+                let l = &j.limits;
+                (config.enforce_position_limits && l.lower == l.upper && l.lower.is_finite())
+                    .then_some(l.lower)
+            })
+            .collect();
         let mut parent = base;
         for (i, joint) in chain.joints().iter().enumerate() {
             let body = &chain.bodies()[i + 1];
@@ -126,23 +143,15 @@ impl RapierArm {
                     .can_sleep(false),
             );
             let o = joint.origin;
-            let mut builder = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
-                .local_frame1(Pose::new(
-                    Vector::new(o.x as f32, o.y as f32),
-                    o.theta as f32,
-                ))
-                .local_frame2(Pose::IDENTITY)
-                .motor_model(JointAxis::AngX, MotorModel::ForceBased);
-            if config.enforce_position_limits && joint.limits.has_position_limits() {
-                let (a, b) = (
-                    joint.axis_sign * joint.limits.lower,
-                    joint.axis_sign * joint.limits.upper,
-                );
-                builder = builder.limits(
-                    JointAxis::AngX,
-                    [finite_f32(a.min(b)), finite_f32(a.max(b))],
-                );
-            }
+            let builder = match locked[i] {
+                Some(angle) => GenericJointBuilder::new(JointAxesMask::LOCKED_FIXED_AXES)
+                    .local_frame1(Pose::new(
+                        Vector::new(o.x as f32, o.y as f32),
+                        (o.theta + joint.axis_sign * angle) as f32,
+                    ))
+                    .local_frame2(Pose::IDENTITY),
+                None => Self::hinge(joint, config),
+            };
             let jh = world
                 .multibody_joints
                 .insert(parent, handle, builder.build(), true)
@@ -173,6 +182,7 @@ impl RapierArm {
             links,
             joints,
             sign: chain.joints().iter().map(|j| j.axis_sign).collect(),
+            locked,
             q: vec![0.0; n],
             qd: vec![0.0; n],
             tau: vec![0.0; n],
@@ -187,19 +197,51 @@ impl RapierArm {
         let (mb, _) = arm.world.multibody_joints.get_mut(first).ok_or_else(lost)?;
         mb.forward_kinematics(&arm.world.bodies, true);
         mb.update_rigid_bodies(&mut arm.world.bodies, true);
-        if mb.ndofs() != n {
+        let free = arm.locked.iter().filter(|l| l.is_none()).count();
+        if mb.ndofs() != free {
             return Err(Error::Simulation {
-                reason: format!("rapier multibody has {} DoFs, expected {n}", mb.ndofs()),
+                reason: format!(
+                    "rapier multibody has {} DoFs, expected {free} ({n} joints, {} locked)",
+                    mb.ndofs(),
+                    n - free
+                ),
             });
         }
-        arm.disp = vec![0.0; n];
+        arm.disp = vec![0.0; free];
         for (i, &jh) in arm.joints.iter().enumerate() {
+            if arm.locked[i].is_some() {
+                continue;
+            }
             let (mb, link_id) = arm.world.multibody_joints.get_mut(jh).ok_or_else(lost)?;
             let offset = mb.link(link_id).ok_or_else(lost)?.assembly_id();
             mb.damping_mut()[offset] = damping[i] as f32;
         }
         arm.snapshot = arm.world.clone();
         Ok(arm)
+    }
+
+    /// A hinge: translations locked, `local_frame1` the joint origin, a force-based motor, and
+    /// the position limits when they are enforced.
+    fn hinge(joint: &super::model::PlanarJoint, config: &SimConfig) -> GenericJointBuilder {
+        let o = joint.origin;
+        let mut builder = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+            .local_frame1(Pose::new(
+                Vector::new(o.x as f32, o.y as f32),
+                o.theta as f32,
+            ))
+            .local_frame2(Pose::IDENTITY)
+            .motor_model(JointAxis::AngX, MotorModel::ForceBased);
+        if config.enforce_position_limits && joint.limits.has_position_limits() {
+            let (a, b) = (
+                joint.axis_sign * joint.limits.lower,
+                joint.axis_sign * joint.limits.upper,
+            );
+            builder = builder.limits(
+                JointAxis::AngX,
+                [finite_f32(a.min(b)), finite_f32(a.max(b))],
+            );
+        }
+        builder
     }
 
     /// Measure the wall time spent inside `PhysicsPipeline::step` (off by default).
@@ -242,6 +284,10 @@ impl RapierArm {
             }
         }
         for i in 0..self.links.len() {
+            if self.locked[i].is_some() {
+                // Rigid: a motor or a torque pair across it would move nothing.
+                continue;
+            }
             let torque = (self.sign[i] * self.tracker.ff[i]) as f32;
             if let Some(rb) = self.world.bodies.get_mut(self.links[i]) {
                 rb.add_torque(torque, false);
@@ -307,6 +353,11 @@ impl RapierArm {
 
     fn read_state(&mut self) -> Result<()> {
         for (i, &jh) in self.joints.iter().enumerate() {
+            if let Some(angle) = self.locked[i] {
+                self.q[i] = angle;
+                self.qd[i] = 0.0;
+                continue;
+            }
             let (mb, link_id) = self.world.multibody_joints.get(jh).ok_or_else(lost)?;
             let link = mb.link(link_id).ok_or_else(lost)?;
             self.q[i] = self.sign[i] * f64::from(link.joint().coords()[2]);
@@ -339,6 +390,9 @@ impl ArmPhysics for RapierArm {
         self.world.clone_from(&self.snapshot);
         let first = self.joints[0];
         for (i, &jh) in self.joints.iter().enumerate() {
+            if self.locked[i].is_some() {
+                continue;
+            }
             let (mb, link_id) = self.world.multibody_joints.get(jh).ok_or_else(lost)?;
             let offset = mb.link(link_id).ok_or_else(lost)?.assembly_id();
             self.disp[offset] = (self.sign[i] * q0[i]) as f32;
@@ -350,6 +404,9 @@ impl ArmPhysics for RapierArm {
             .ok_or_else(lost)?;
         mb.apply_displacements(&self.disp);
         for (i, &jh) in self.joints.iter().enumerate() {
+            if self.locked[i].is_some() {
+                continue;
+            }
             let (mb, link_id) = self.world.multibody_joints.get_mut(jh).ok_or_else(lost)?;
             let offset = mb.link(link_id).ok_or_else(lost)?.assembly_id();
             mb.generalized_velocity_mut()[offset] = (self.sign[i] * qd0[i]) as f32;
