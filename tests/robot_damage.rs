@@ -1,5 +1,6 @@
-//! Damaged arms: a locked joint held rigidly by both backends, and (in the rest of the file) the
-//! damages of `versatile::robot::damage` against closed forms.
+//! Damaged arms: a locked joint held rigidly by both backends, the tip of an arm without a tip
+//! link placed at the end of its geometry, and the damages of `versatile::robot::damage`
+//! against closed forms.
 
 use std::path::PathBuf;
 
@@ -175,4 +176,94 @@ fn an_arm_with_every_joint_locked_still_simulates() {
     for (i, angle) in expected.iter().enumerate() {
         assert!(wrap(rapier_joint_angle(&rapier, i) - angle).abs() < 1e-5);
     }
+}
+
+// --- the tip from geometry ---
+
+/// The far end of `wrist_link`'s visual cylinder in `tests/data/ros_3link_no_tip.urdf`, in the
+/// link frame: centre (0.5, 0, 0) plus half the length along the cylinder's z axis turned by
+/// rpy = (1.57, 0, 1.57), i.e. Rz(ψ) Rx(φ) z = (sin ψ sin φ, −cos ψ sin φ, cos φ).
+fn ros_wrist_end(half_length: f64, centre: f64) -> [f64; 2] {
+    let (phi, psi) = (1.57_f64, 1.57_f64);
+    [
+        centre + half_length * psi.sin() * phi.sin(),
+        -half_length * psi.cos() * phi.sin(),
+    ]
+}
+
+/// Closed-form FK of the ROS-style arm: 1 m links, the tip `end` (link frame) on the third.
+fn ros_tip(q: &[f64], end: [f64; 2]) -> [f64; 2] {
+    let (a1, a2, a3) = (q[0], q[0] + q[1], q[0] + q[1] + q[2]);
+    [
+        a1.cos() + a2.cos() + a3.cos() * end[0] - a3.sin() * end[1],
+        a1.sin() + a2.sin() + a3.sin() * end[0] + a3.cos() * end[1],
+    ]
+}
+
+#[test]
+fn an_arm_without_a_tip_link_gets_its_tip_at_the_end_of_the_last_links_geometry() {
+    let chain = PlanarChain::from_urdf_file(manifest("tests/data/ros_3link_no_tip.urdf")).unwrap();
+    assert_eq!(chain.tip_frame().name, "wrist_link_end");
+    assert!(
+        chain
+            .notes()
+            .iter()
+            .any(|n| n.contains("wrist_link_end") && n.contains("visual")),
+        "{:?}",
+        chain.notes()
+    );
+    // The visual (1 m) is used, not the longer collision (1.2 m).
+    let end = ros_wrist_end(0.5, 0.5);
+    assert!(
+        (end[0] - 1.0).abs() < 1e-6 && end[1].abs() < 1e-3,
+        "{end:?}"
+    );
+    let mut state = 12345_u64;
+    let mut uniform = || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64 * 8.0 - 4.0
+    };
+    for trial in 0..20 {
+        let q = if trial == 0 {
+            [0.0; 3]
+        } else {
+            [uniform(), uniform(), uniform()]
+        };
+        let tip = chain.tip_position(&q).unwrap();
+        let expected = ros_tip(&q, end);
+        assert!(
+            (tip[0] - expected[0]).abs() < 1e-12 && (tip[1] - expected[1]).abs() < 1e-12,
+            "q {q:?}: tip {tip:?}, closed form {expected:?}"
+        );
+    }
+    // Without the visual, the collision cylinder (1.2 m, centred at 0.6) marks the end.
+    let text = std::fs::read_to_string(manifest("tests/data/ros_3link_no_tip.urdf")).unwrap();
+    let last_visual = text.rfind("<visual>").unwrap();
+    let end_visual = text.rfind("</visual>").unwrap() + "</visual>".len();
+    let collision_only = format!("{}{}", &text[..last_visual], &text[end_visual..]);
+    let chain = PlanarChain::from_urdf_str(&collision_only).unwrap();
+    assert_eq!(chain.tip_frame().name, "wrist_link_end");
+    let tip = chain.tip_position(&[0.0; 3]).unwrap();
+    let end = ros_wrist_end(0.6, 0.6);
+    assert!((tip[0] - 2.0 - end[0]).abs() < 1e-12 && (tip[1] - end[1]).abs() < 1e-12);
+    assert!(chain.notes().iter().any(|n| n.contains("collision")));
+}
+
+#[test]
+fn arms_with_a_tip_link_or_no_geometry_keep_their_tip() {
+    for file in [
+        "robots/planar_2link.urdf",
+        "robots/planar_3link.urdf",
+        "robots/planar_5link.urdf",
+    ] {
+        let chain = PlanarChain::from_urdf_file(manifest(file)).unwrap();
+        assert_eq!(chain.tip_frame().name, "tip", "{file}");
+        assert!(chain.frames().iter().all(|f| !f.name.ends_with("_end")));
+    }
+    // `hand` has no geometry: its frame stays the tip.
+    let chain =
+        PlanarChain::from_urdf_file(manifest("tests/data/ros_3link_continuous.urdf")).unwrap();
+    assert_eq!(chain.tip_frame().name, "hand");
 }

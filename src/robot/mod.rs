@@ -18,6 +18,7 @@ pub mod report;
 pub mod urdf;
 mod urdf_chain;
 pub mod urdf_checks;
+mod urdf_geometry;
 
 pub use fk::NamedPose;
 pub use model::{

@@ -198,10 +198,11 @@ pub struct PlanarBody {
     pub inertia: PlanarInertia,
 }
 
-/// A named frame (one per URDF link) rigidly attached to a body.
+/// A named frame (one per URDF link, plus the loader's `<link>_end` tip frame where it adds one)
+/// rigidly attached to a body.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlanarFrame {
-    /// The URDF link name.
+    /// The URDF link name (or `<link>_end` for a tip frame placed from geometry).
     pub name: String,
     /// The body the link belongs to (0 = base).
     pub body: usize,
@@ -387,7 +388,8 @@ impl PlanarChain {
         &self.joints
     }
 
-    /// One frame per URDF link, in URDF order.
+    /// One frame per URDF link, in URDF order, then the `<link>_end` tip frame if the loader
+    /// placed the tip at the end of the last link's geometry (see [`super::urdf`]).
     #[must_use]
     pub fn frames(&self) -> &[PlanarFrame] {
         &self.frames
@@ -399,7 +401,8 @@ impl PlanarChain {
         self.tip_frame
     }
 
-    /// The tip frame: the deepest link of the last body (a fixed child such as `tip` if any).
+    /// The tip frame: the deepest link of the last body (a fixed child such as `tip` if any), or
+    /// the end of the last link's geometry when nothing is fixed to it (see [`super::urdf`]).
     #[must_use]
     pub fn tip_frame(&self) -> &PlanarFrame {
         &self.frames[self.tip_frame]

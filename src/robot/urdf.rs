@@ -23,7 +23,14 @@
 //!   the centre of mass, `nᵀ R I Rᵀ n` with the inertial origin's rotation `R` (any rotation).
 //! - `<limit>` lower/upper/effort/velocity, `<dynamics damping>` (friction is recorded only).
 //! - The tip frame is the deepest link of the last body (e.g. a fixed `tip` link after the last
-//!   joint); [`PlanarChain::set_tip_frame`] picks another.
+//!   joint); [`PlanarChain::set_tip_frame`] picks another. When nothing is fixed to the last
+//!   moving link (a ROS arm ending in `wrist_link` with a 1 m visual cylinder and no tip link),
+//!   that link's frame sits at its joint, not at the arm's end: if the link has visual (else
+//!   collision) geometry, a frame `<link>_end` is added at the far end of it and made the tip,
+//!   with a note. The far end is the candidate point farthest from the link origin in the
+//!   plane: a cylinder's two end-cap centres (after the origin's rotation), a capsule's two
+//!   extreme points along its axis, a box's corners, a sphere's centre moved by its radius away
+//!   from the link origin; meshes have no known extent and are skipped.
 //!
 //! # What is rejected, with a typed [`Error`] naming the joint or link
 //! An empty file, malformed or truncated XML (with the parser's line and column, or the element
@@ -59,7 +66,7 @@
 //!   cannot be expressed.
 //! - Velocity limits and `<dynamics friction>` are recorded but not enforced by the simulators;
 //!   `<safety_controller>`, `<calibration>`, `<transmission>`, `<gazebo>`, visuals and
-//!   collisions are ignored.
+//!   collisions are ignored (but for the tip from geometry above).
 //! - An origin rotation that flips the plane (180° about an in-plane axis) counts as a tilt and
 //!   is rejected, even though the motion would stay planar; so is a fixed joint that tilts the
 //!   whole arm: express the URDF so that the root frame contains the plane's normal unchanged.
@@ -76,6 +83,7 @@ use nalgebra::{Rotation3, Vector3};
 use super::model::{PlanarChain, Plane};
 use super::urdf_chain::{build_chain, frames_and_tip, whole_robot_notes};
 use super::urdf_checks::{check_numbers, raw_joints, RawJoint};
+use super::urdf_geometry::tip_from_geometry;
 use crate::{Error, Result};
 
 /// The largest URDF file read: 64 MB. Our choice, because the largest public robot
@@ -237,8 +245,18 @@ fn load(text: &str, path: &str) -> Result<PlanarChain> {
     check_planarity(&tree, &plane, &moving, common)?;
     let mut notes = Vec::new();
     let chain = build_chain(&tree, &raw, &plane, &frame_rot, &mut notes)?;
-    let (frames, tip) = frames_and_tip(&tree, &chain);
-    whole_robot_notes(&robot, &mut notes);
+    let (mut frames, mut tip) = frames_and_tip(&tree, &chain);
+    let last = chain.bodies.len() - 1;
+    let geometric_tip = chain.bodies[last].merged_links.is_empty()
+        && tip_from_geometry(
+            &robot.links[tree.link_index[chain.bodies[last].link.as_str()]],
+            &plane,
+            last,
+            &mut frames,
+            &mut tip,
+            &mut notes,
+        );
+    whole_robot_notes(&robot, geometric_tip, &mut notes);
     PlanarChain::new(
         robot.name.clone(),
         plane,

@@ -227,8 +227,13 @@ pub(super) fn frames_and_tip(tree: &Tree<'_>, chain: &BuiltChain) -> (Vec<Planar
     (frames, tip.unwrap_or(chain.last_head))
 }
 
-/// The notes about the robot as a whole: massless links and what is ignored.
-pub(super) fn whole_robot_notes(robot: &urdf_rs::Robot, notes: &mut Vec<String>) {
+/// The notes about the robot as a whole: massless links and what is ignored (the geometry but
+/// for the tip frame, when `geometric_tip` says the loader placed it there).
+pub(super) fn whole_robot_notes(
+    robot: &urdf_rs::Robot,
+    geometric_tip: bool,
+    notes: &mut Vec<String>,
+) {
     if robot.links.iter().any(|l| l.inertial.mass.value == 0.0) {
         let massless: Vec<&str> = robot
             .links
@@ -238,7 +243,13 @@ pub(super) fn whole_robot_notes(robot: &urdf_rs::Robot, notes: &mut Vec<String>)
             .collect();
         notes.push(format!("massless links: {}", massless.join(", ")));
     }
-    notes.push("visual and collision geometry, transmissions and gazebo tags ignored".into());
+    notes.push(if geometric_tip {
+        "visual and collision geometry (but for the tip frame), transmissions and gazebo tags \
+         ignored"
+            .into()
+    } else {
+        "visual and collision geometry, transmissions and gazebo tags ignored".into()
+    });
 }
 
 /// Mass properties of one URDF link in its own frame, reduced to the plane.
