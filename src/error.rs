@@ -323,6 +323,28 @@ pub enum Error {
         /// The links of the body between it and the previous joint.
         links: Vec<String>,
     },
+    /// A lock angle (`versatile damage --lock`) outside the joint's original limits.
+    #[error(
+        "cannot lock joint `{joint}` at {angle} rad: outside its limits [{lower}, {upper}] rad"
+    )]
+    LockOutsideLimits {
+        /// The joint's name.
+        joint: String,
+        /// The angle asked for (rad).
+        angle: f64,
+        /// The joint's lower limit in the undamaged URDF (rad).
+        lower: f64,
+        /// The joint's upper limit in the undamaged URDF (rad).
+        upper: f64,
+    },
+    /// A joint to weaken (`versatile damage --weaken`) has no effort limit.
+    #[error("joint `{joint}` has no effort limit (its <limit effort> is {effort}; absent or 0 is read as unlimited): nothing to weaken; give it an effort limit first")]
+    NoEffortLimit {
+        /// The joint's name.
+        joint: String,
+        /// The effort the URDF gives (0 when absent).
+        effort: f64,
+    },
     /// A simulation step failed (a singular mass matrix, a rejected joint, a non-finite state).
     #[error("simulation failed: {reason}")]
     Simulation {

@@ -1,181 +1,37 @@
-//! Damaged arms: a locked joint held rigidly by both backends, the tip of an arm without a tip
-//! link placed at the end of its geometry, and the damages of `versatile::robot::damage`
-//! against closed forms.
+//! Damaged arms as URDF files (`versatile::robot::damage`): each damage against closed forms
+//! (FK, mass matrix, gravity torque, the parallel-axis theorem), every bad input a typed error,
+//! the output plain URDF; and the tip of an arm without a tip link placed at the end of its
+//! geometry. The simulators on damaged arms: `robot_damage_sim.rs`.
 
-use std::path::PathBuf;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use versatile::robot::{damage_urdf, describe, ChainDynamics, Damage, JointKind, PlanarChain};
+use versatile::Error;
 
-use versatile::robot::{
-    AnalyticArm, ArmPhysics, ArmSimulator, JointReference, PlanarChain, RapierArm, SimConfig,
-};
+#[path = "support/damaged_arms.rs"]
+mod damaged_arms;
 
-fn manifest(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
-}
+use damaged_arms::*;
 
-fn shipped_3link() -> String {
-    std::fs::read_to_string(manifest("robots/planar_3link.urdf")).unwrap()
-}
-
-fn wrap(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
-}
-
-/// The shipped 3-link arm with `joint2`'s limits collapsed to `angle` (written by hand, so that
-/// the simulators are tested independently of the damage code).
-fn locked_joint2(angle: f64) -> PlanarChain {
-    let text = shipped_3link().replacen(
-        r#"<limit lower="-3.1" upper="3.1""#,
-        &format!(r#"<limit lower="{angle}" upper="{angle}""#),
-        1,
-    );
-    let chain = PlanarChain::from_urdf_str(&text).unwrap();
-    assert_eq!(chain.joints()[1].limits.lower, angle);
-    assert_eq!(chain.joints()[1].limits.upper, angle);
-    chain
-}
-
-/// The physical angle of joint `i` as the rapier bodies hold it (not the reported q).
-fn rapier_joint_angle(arm: &RapierArm, i: usize) -> f64 {
-    let poses = arm.body_poses().unwrap();
-    let joint = &arm.chain().joints()[i];
-    joint.axis_sign * wrap(poses[i + 1].theta - poses[i].theta - joint.origin.theta)
-}
-
-/// The physical angle of joint `i` on a simulator: the rapier bodies' relative angle (not the
-/// reported q), or the analytic state.
-trait PhysicalAngle: ArmSimulator {
-    fn physical_angle(&self, i: usize) -> f64;
-}
-
-impl PhysicalAngle for RapierArm {
-    fn physical_angle(&self, i: usize) -> f64 {
-        rapier_joint_angle(self, i)
+/// Closed-form FK of a planar chain of hinges about z with links `l` along x from the origin:
+/// the joint positions, then the tip.
+fn chain_points(q: &[f64], l: &[f64]) -> Vec<[f64; 2]> {
+    let (mut x, mut y, mut a) = (0.0, 0.0, 0.0);
+    let mut points = vec![[0.0, 0.0]];
+    for (qi, li) in q.iter().zip(l) {
+        a += qi;
+        x += li * a.cos();
+        y += li * a.sin();
+        points.push([x, y]);
     }
+    points
 }
 
-impl PhysicalAngle for AnalyticArm {
-    fn physical_angle(&self, i: usize) -> f64 {
-        self.q()[i]
-    }
-}
-
-/// The largest distance of joint `joint` from `angle` over `steps` steps of `step`, reported
-/// and physical.
-fn lock_drift<S: PhysicalAngle>(
-    sim: &mut S,
-    joint: usize,
-    angle: f64,
-    steps: usize,
-    mut step: impl FnMut(&mut S, usize),
-) -> f64 {
-    let mut worst: f64 = 0.0;
-    for k in 0..steps {
-        step(sim, k);
-        assert_eq!(
-            sim.qd()[joint],
-            0.0,
-            "{}: a locked joint does not move",
-            sim.name()
-        );
-        worst = worst
-            .max((sim.q()[joint] - angle).abs())
-            .max(wrap(sim.physical_angle(joint) - angle).abs());
-    }
-    worst
-}
-
-fn full_effort<S: PhysicalAngle>(mut sim: S, angle: f64) {
-    let effort = sim.chain().joints()[1].limits.effort;
-    assert_eq!(effort, 10_000.0);
-    for sign in [1.0, -1.0] {
-        sim.reset(&[0.0, angle, 0.0], &[0.0; 3]).unwrap();
-        let tau = [sign * effort; 3];
-        let worst = lock_drift(&mut sim, 1, angle, 200, |s, _| s.step_torque(&tau).unwrap());
-        // The free joints did move (the torque was applied).
-        assert!(sim.q()[0].abs() > 1.0, "{}: {:?}", sim.name(), sim.q());
-        assert!(
-            worst < 1e-3,
-            "{} ±effort: joint2 left its lock by {worst} rad",
-            sim.name()
-        );
-    }
-}
-
-#[test]
-fn a_locked_joint_holds_under_full_effort_on_both_backends() {
-    let angle = 0.7;
-    let chain = locked_joint2(angle);
-    let config = SimConfig::default().with_gravity([0.0, -9.81, 0.0]);
-    full_effort(RapierArm::new(&chain, &config).unwrap(), angle);
-    full_effort(AnalyticArm::new(&chain, &config).unwrap(), angle);
-}
-
-fn driven_away<S: PhysicalAngle>(mut sim: S, angle: f64) {
-    sim.reset(&[0.0, angle, 0.0], &[0.0; 3]).unwrap();
-    let dt = sim.dt();
-    let mut tracked: f64 = 0.0;
-    let worst = lock_drift(&mut sim, 1, angle, 300, |s, k| {
-        let t = k as f64 * dt;
-        // Joint 2's reference swings 2 rad away from the lock.
-        let q = [0.5 * t.sin(), angle + 2.0 * (3.0 * t).sin(), 0.3 * t];
-        let qd = [0.5 * t.cos(), 6.0 * (3.0 * t).cos(), 0.3];
-        let qdd = [-0.5 * t.sin(), -18.0 * (3.0 * t).sin(), 0.0];
-        s.step_tracking(&JointReference::new(&q, &qd, &qdd))
-            .unwrap();
-        tracked = tracked.max((s.q()[2] - 0.3 * (t + dt)).abs());
-    });
+fn assert_close(a: [f64; 2], b: [f64; 2], tol: f64, what: &str) {
     assert!(
-        worst < 1e-3,
-        "{}: joint2 left its lock by {worst} rad",
-        sim.name()
+        (a[0] - b[0]).abs() < tol && (a[1] - b[1]).abs() < tol,
+        "{what}: {a:?} vs {b:?}"
     );
-    // The other joints still track (the lock does not stop the arm).
-    // (Loosely: the feedforward is computed for the swinging reference, not the locked arm.)
-    assert!(
-        tracked < 0.3,
-        "{}: joint3 tracking error {tracked}",
-        sim.name()
-    );
-}
-
-#[test]
-fn a_locked_joint_holds_while_the_reference_drives_it_away() {
-    let angle = -0.4;
-    let chain = locked_joint2(angle);
-    let config = SimConfig::default().with_gravity([0.0, -9.81, 0.0]);
-    driven_away(RapierArm::new(&chain, &config).unwrap(), angle);
-    driven_away(AnalyticArm::new(&chain, &config).unwrap(), angle);
-}
-
-/// With every joint locked rapier's multibody has no DoF at all; both backends still build,
-/// step and report the lock angles.
-#[test]
-fn an_arm_with_every_joint_locked_still_simulates() {
-    let text = shipped_3link()
-        .replace(
-            r#"<limit lower="-3.1" upper="3.1""#,
-            r#"<limit lower="0.25" upper="0.25""#,
-        )
-        .replace(
-            r#"<limit lower="-6.283185307179586" upper="6.283185307179586""#,
-            r#"<limit lower="-1" upper="-1""#,
-        );
-    let chain = PlanarChain::from_urdf_str(&text).unwrap();
-    let config = SimConfig::default().with_gravity([0.0, -9.81, 0.0]);
-    let mut rapier = RapierArm::new(&chain, &config).unwrap();
-    let mut analytic = AnalyticArm::new(&chain, &config).unwrap();
-    let expected = [-1.0, 0.25, 0.25];
-    rapier.reset(&expected, &[0.0; 3]).unwrap();
-    analytic.reset(&expected, &[0.0; 3]).unwrap();
-    for _ in 0..50 {
-        rapier.step_torque(&[1e4, -1e4, 1e4]).unwrap();
-        analytic.step_torque(&[1e4, -1e4, 1e4]).unwrap();
-    }
-    assert_eq!(rapier.q(), expected);
-    assert_eq!(analytic.q(), expected);
-    for (i, angle) in expected.iter().enumerate() {
-        assert!(wrap(rapier_joint_angle(&rapier, i) - angle).abs() < 1e-5);
-    }
 }
 
 // --- the tip from geometry ---
@@ -266,4 +122,330 @@ fn arms_with_a_tip_link_or_no_geometry_keep_their_tip() {
     let chain =
         PlanarChain::from_urdf_file(manifest("tests/data/ros_3link_continuous.urdf")).unwrap();
     assert_eq!(chain.tip_frame().name, "hand");
+}
+
+// --- the damages ---
+
+#[test]
+fn no_damage_round_trips_every_arm_exactly() {
+    for file in [
+        "robots/planar_2link.urdf",
+        "robots/planar_3link.urdf",
+        "robots/planar_5link.urdf",
+        "tests/data/ros_3link_continuous.urdf",
+        "tests/data/ros_3link_no_tip.urdf",
+        "tests/data/rrbot_like.urdf",
+        "tests/data/locked_wrist_3link.urdf",
+    ] {
+        let original = intact(file);
+        let out = damaged(file, &[]);
+        let chain = &out.chain;
+        assert_eq!(chain.joints(), original.joints(), "{file}");
+        assert_eq!(chain.bodies(), original.bodies(), "{file}");
+        assert_eq!(chain.frames(), original.frames(), "{file}");
+        assert_eq!(chain.plane(), original.plane(), "{file}");
+        assert_eq!(chain.tip_frame(), original.tip_frame(), "{file}");
+        assert!(out.changes.is_empty());
+        assert!(out.urdf.contains("damages applied in this order: none"));
+    }
+}
+
+#[test]
+fn lock_collapses_the_limits_and_keeps_the_dof() {
+    let out = damaged(ARM, &[lock("joint2", 0.5)]);
+    let chain = &out.chain;
+    assert_eq!(chain.dof(), 3);
+    let limits = chain.joints()[1].limits;
+    assert_eq!((limits.lower, limits.upper), (0.5, 0.5));
+    assert_eq!(chain.joints()[0].limits, intact(ARM).joints()[0].limits);
+    assert_eq!(out.changes.len(), 1);
+    assert!(out.changes[0].contains("[0.5, 0.5]"), "{:?}", out.changes);
+    // A continuous joint becomes a revolute one, at any finite angle.
+    let out = damaged(
+        "tests/data/ros_3link_continuous.urdf",
+        &[lock("elbow", -7.0)],
+    );
+    let elbow = &out.chain.joints()[1];
+    assert_eq!(elbow.kind, JointKind::Revolute);
+    assert_eq!((elbow.limits.lower, elbow.limits.upper), (-7.0, -7.0));
+    // A second lock of one joint replaces the first (damages apply in order).
+    let out = damaged(ARM, &[lock("joint2", 0.5), lock("joint2", -0.25)]);
+    let limits = out.chain.joints()[1].limits;
+    assert_eq!((limits.lower, limits.upper), (-0.25, -0.25));
+}
+
+#[test]
+fn offset_shifts_the_zero_of_the_joint() {
+    let delta = 0.3;
+    let chain = damaged(ARM, &[offset("joint2", delta)]).chain;
+    assert_eq!(chain.joints()[1].limits, intact(ARM).joints()[1].limits);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for _ in 0..20 {
+        let q = random_q(&mut rng);
+        let physical = [q[0], q[1] + delta, q[2]];
+        let expected = chain_points(&physical, &[1.0, 1.0, 1.0]);
+        assert_close(chain.tip_position(&q).unwrap(), expected[3], 1e-12, "tip");
+        let theta = chain.tip_pose(&q).unwrap().theta;
+        assert!((theta - (q[0] + q[1] + q[2] + delta)).abs() < 1e-12);
+    }
+    // On an arm turning about −y (axis sign −1, a vertical plane) the physical angle is still
+    // q + RAD: the damaged arm at q is the intact arm at q + RAD on that joint.
+    let file = "tests/data/rrbot_like.urdf";
+    let original = intact(file);
+    let chain = damaged(file, &[offset("joint2", -0.8)]).chain;
+    for _ in 0..20 {
+        let q = [rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0)];
+        let shifted = [q[0], q[1] - 0.8];
+        assert_close(
+            chain.tip_position(&q).unwrap(),
+            original.tip_position(&shifted).unwrap(),
+            1e-12,
+            "rrbot tip",
+        );
+    }
+}
+
+#[test]
+fn scale_link_scales_its_length_centre_of_mass_geometry_and_inertia() {
+    let f = 1.5;
+    // FK: the second link is 1.5 m long.
+    let out = damaged(ARM, &[scale("link2", f)]);
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    for _ in 0..20 {
+        let q = random_q(&mut rng);
+        let expected = chain_points(&q, &[1.0, f, 1.0]);
+        assert_close(
+            out.chain.tip_position(&q).unwrap(),
+            expected[3],
+            1e-12,
+            "tip",
+        );
+    }
+    let robot = urdf_rs::read_from_string(&out.urdf).unwrap();
+    let link2 = robot.links.iter().find(|l| l.name == "link2").unwrap();
+    assert_eq!(link2.visual[0].origin.xyz.0, [0.75, 0.0, 0.0]);
+    match link2.visual[0].geometry {
+        urdf_rs::Geometry::Cylinder { length, radius } => {
+            assert_eq!((length, radius), (f, 0.03));
+        }
+        ref other => panic!("{other:?}"),
+    }
+    // Dynamics: a 1 kg rod of length F about its end, M₃₃ = m F²/12 + m (F/2)² = m F²/3, and
+    // the torque that holds it against gravity, m g (F/2) cos(θ₁ + θ₂ + θ₃).
+    let chain = damaged(ARM, &[scale("link3", f)]).chain;
+    let body = &chain.bodies()[3];
+    assert_eq!((body.inertia.mass, body.inertia.com), (1.0, [0.75, 0.0]));
+    let mut dynamics = ChainDynamics::new(&chain);
+    for _ in 0..10 {
+        let q = random_q(&mut rng);
+        let m = dynamics.mass_matrix(&q).unwrap();
+        assert!((m[(2, 2)] - f * f / 3.0).abs() < 1e-12, "{}", m[(2, 2)]);
+        let mut tau = [0.0; 3];
+        dynamics
+            .inverse_dynamics(&q, &[0.0; 3], &[0.0; 3], [0.0, -G], &mut tau)
+            .unwrap();
+        let hold = G * (f / 2.0) * (q[0] + q[1] + q[2]).cos();
+        assert!((tau[2] - hold).abs() < 1e-9, "{} vs {hold}", tau[2]);
+    }
+}
+
+/// The tip Jacobian of `chain` at `q` by the planar closed form: column i is the tip's offset
+/// from joint i turned by 90°.
+fn tip_jacobian(chain: &PlanarChain, q: &[f64]) -> Vec<[f64; 2]> {
+    let tip = chain.tip_position(q).unwrap();
+    let bodies = chain.body_poses(q).unwrap();
+    (0..chain.dof())
+        .map(|i| {
+            let joint = bodies[i].compose(&chain.joints()[i].origin);
+            [-(tip[1] - joint.y), tip[0] - joint.x]
+        })
+        .collect()
+}
+
+/// A point mass p at the tip adds p JᵀJ to the mass matrix and p g J_yᵀ to the torque that
+/// holds the arm (its potential is p g y_tip).
+fn assert_payload_at_tip(original: &PlanarChain, chain: &PlanarChain, p: f64) {
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let n = chain.dof();
+    let (mut before, mut after) = (ChainDynamics::new(original), ChainDynamics::new(chain));
+    for _ in 0..10 {
+        let q = random_q(&mut rng);
+        let j = tip_jacobian(original, &q);
+        let (m0, m1) = (
+            before.mass_matrix(&q).unwrap(),
+            after.mass_matrix(&q).unwrap(),
+        );
+        let (mut t0, mut t1) = ([0.0; 3], [0.0; 3]);
+        let zero = [0.0; 3];
+        before
+            .inverse_dynamics(&q, &zero, &zero, [0.0, -G], &mut t0)
+            .unwrap();
+        after
+            .inverse_dynamics(&q, &zero, &zero, [0.0, -G], &mut t1)
+            .unwrap();
+        for r in 0..n {
+            for c in 0..n {
+                let expected = p * (j[r][0] * j[c][0] + j[r][1] * j[c][1]);
+                let got = m1[(r, c)] - m0[(r, c)];
+                assert!(
+                    (got - expected).abs() < 1e-9,
+                    "ΔM[{r},{c}] {got} vs {expected}"
+                );
+            }
+            let expected = p * G * j[r][1];
+            assert!((t1[r] - t0[r] - expected).abs() < 1e-9, "Δτ[{r}]");
+        }
+    }
+}
+
+#[test]
+fn payload_adds_a_point_mass_at_the_end_of_the_link() {
+    let p = 0.7;
+    let original = intact(ARM);
+    let out = damaged(ARM, &[payload("link3", p)]);
+    // At the end of link 3 (distance 1 from joint 3): M₃₃ grows by p · 1².
+    let mut dynamics = ChainDynamics::new(&out.chain);
+    let m = dynamics.mass_matrix(&[0.3, -1.0, 2.0]).unwrap();
+    assert!((m[(2, 2)] - (1.0 / 3.0 + p)).abs() < 1e-12, "{}", m[(2, 2)]);
+    assert_payload_at_tip(&original, &out.chain, p);
+    // The link's inertial, by the parallel-axis theorem: c = (0.5 + p)/(1 + p),
+    // I = 1/12 + (0.5 − c)² + p (1 − c)².
+    let body = &out.chain.bodies()[3].inertia;
+    let c = (0.5 + p) / (1.0 + p);
+    assert!((body.mass - (1.0 + p)).abs() < 1e-15);
+    assert!((body.com[0] - c).abs() < 1e-15 && body.com[1] == 0.0);
+    let i = 1.0 / 12.0 + (0.5 - c).powi(2) + p * (1.0 - c).powi(2);
+    assert!((body.inertia - i).abs() < 1e-15);
+    assert!(out.changes[0].contains("tip_joint"), "{:?}", out.changes);
+    // On a link with no child the end is the far end of its geometry: the ROS arm's
+    // `wrist_link`, whose tip frame is there too.
+    let file = "tests/data/ros_3link_no_tip.urdf";
+    let out = damaged(file, &[payload("wrist_link", p)]);
+    assert_eq!(out.chain.tip_frame().name, "wrist_link_end");
+    assert_payload_at_tip(&intact(file), &out.chain, p);
+    assert!(
+        out.changes[0].contains("visual geometry"),
+        "{:?}",
+        out.changes
+    );
+}
+
+#[test]
+fn bad_damages_are_typed_errors_naming_what_is_wrong() {
+    let name_err = |d: Damage, what: &str, name: &str| match damage(ARM, std::slice::from_ref(&d)) {
+        Err(Error::UnknownName { what: w, name: n }) => assert_eq!((w, n.as_str()), (what, name)),
+        other => panic!("{d:?}: {other:?}"),
+    };
+    name_err(lock("elbow", 0.0), "joint", "elbow");
+    name_err(offset("tip_joint", 0.1), "moving joint", "tip_joint");
+    name_err(weaken("nope", 0.5), "joint", "nope");
+    name_err(scale("link9", 2.0), "link", "link9");
+    name_err(payload("hand", 1.0), "link", "hand");
+    let invalid = |d: Damage, flag: &str| match damage(ARM, std::slice::from_ref(&d)) {
+        Err(Error::InvalidParameter { name, value, .. }) => {
+            assert_eq!(name, flag, "{d:?}");
+            assert!(value.starts_with(d.target()), "{value}");
+        }
+        other => panic!("{d:?}: {other:?}"),
+    };
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        invalid(scale("link2", bad), "scale-link");
+        invalid(weaken("joint2", bad), "weaken");
+        invalid(payload("link3", bad), "payload");
+    }
+    for bad in [f64::NAN, f64::NEG_INFINITY] {
+        invalid(lock("joint2", bad), "lock");
+        invalid(offset("joint2", bad), "offset");
+    }
+    match damage(ARM, &[lock("joint2", 3.2)]) {
+        Err(e @ Error::LockOutsideLimits { .. }) => {
+            let Error::LockOutsideLimits {
+                ref joint,
+                angle,
+                lower,
+                upper,
+            } = e
+            else {
+                unreachable!()
+            };
+            assert_eq!(
+                (joint.as_str(), angle, lower, upper),
+                ("joint2", 3.2, -3.1, 3.1)
+            );
+            let text = e.to_string();
+            assert!(text.contains("joint2") && text.contains("3.2") && text.contains("-3.1"));
+        }
+        other => panic!("{other:?}"),
+    }
+    // The limits that count are the original ones, even after a lock.
+    assert!(damage(ARM, &[lock("joint2", 0.5), lock("joint2", 3.0)]).is_ok());
+    match damage(
+        "tests/data/ros_3link_continuous.urdf",
+        &[weaken("shoulder", 0.5)],
+    ) {
+        Err(Error::NoEffortLimit { joint, effort }) => {
+            assert_eq!((joint.as_str(), effort), ("shoulder", 0.0));
+        }
+        other => panic!("{other:?}"),
+    }
+    // `hand` has no child and no geometry: its end is unknown.
+    match damage(
+        "tests/data/ros_3link_continuous.urdf",
+        &[payload("hand", 1.0)],
+    ) {
+        Err(Error::InvalidParameter { name, reason, .. }) => {
+            assert_eq!(name, "payload");
+            assert!(reason.contains("hand"), "{reason}");
+        }
+        other => panic!("{other:?}"),
+    }
+    // A damage that makes the chain unloadable gives the loader's own error.
+    match damage(ARM, &[scale("link1", 2e6)]) {
+        Err(Error::InvalidOrigin { joint, .. }) => assert_eq!(joint, "joint2"),
+        other => panic!("{other:?}"),
+    }
+    match damage(ARM, &[weaken("joint3", 1e3)]) {
+        Err(Error::InvalidLimit { joint, .. }) => assert_eq!(joint, "joint3"),
+        other => panic!("{other:?}"),
+    }
+    // So does an input the loader rejects.
+    assert!(matches!(
+        damage_urdf("<robot name=\"x\">", "broken.urdf", &[]),
+        Err(Error::Urdf { path, .. }) if path == "broken.urdf"
+    ));
+}
+
+#[test]
+fn the_damaged_urdf_loads_inspects_and_records_its_damages() {
+    let damages = [
+        lock("joint2", 0.5),
+        offset("joint1", 0.1),
+        scale("link3", 1.2),
+        weaken("joint3", 0.5),
+        payload("link3", 0.3),
+    ];
+    let out = damaged(ARM, &damages);
+    assert_eq!(out.changes.len(), damages.len());
+    for (change, d) in out.changes.iter().zip(&damages) {
+        assert!(change.starts_with(&d.to_string()), "{change}");
+    }
+    // The provenance comment, near the top, lists them in order.
+    let head: String = out.urdf.lines().take(3).collect::<Vec<_>>().join("\n");
+    assert!(
+        head.contains("<!--")
+            && head.contains("robots/planar_3link.urdf")
+            && head.contains(
+                "lock joint2=0.5; offset joint1=0.1; scale-link link3=1.2; weaken joint3=0.5; \
+                 payload link3=0.3"
+            ),
+        "{head}"
+    );
+    // Plain URDF: it loads like any other, to the chain returned.
+    let reloaded = PlanarChain::from_urdf_str(&out.urdf).unwrap();
+    assert_eq!(reloaded.joints(), out.chain.joints());
+    assert_eq!(reloaded.bodies(), out.chain.bodies());
+    let text = describe(&reloaded);
+    assert!(text.contains("limits [0.5, 0.5] rad"), "{text}");
+    assert!(text.contains("effort 5000 N·m"), "{text}");
+    assert!((reloaded.joints()[0].origin.theta - 0.1).abs() < 1e-15);
 }

@@ -9,9 +9,13 @@
 //!   physics by [`TrackedArm`]. The built-in backends are [`RapierArm`] (rapier2d multibody, the
 //!   reference) and [`AnalyticArm`] (the fast analytic integrator); [`SimulatorFactory`] plugs
 //!   any simulator into the reaching task.
+//! - [`damage`] turns a URDF into a damaged one (a stuck or offset joint, a longer link, a
+//!   weaker motor, a payload), as URDF text again.
 //! - [`report`] renders a chain for people (check_urdf style), FK as JSON and passive
 //!   simulations as CSV.
 
+pub mod damage;
+mod damage_links;
 pub mod fk;
 pub mod model;
 pub mod report;
@@ -20,6 +24,7 @@ mod urdf_chain;
 pub mod urdf_checks;
 mod urdf_geometry;
 
+pub use damage::{damage_urdf, Damage, DamagedUrdf};
 pub use fk::NamedPose;
 pub use model::{
     JointKind, JointLimits, PlanarBody, PlanarChain, PlanarFrame, PlanarInertia, PlanarJoint,

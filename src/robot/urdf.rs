@@ -232,7 +232,7 @@ fn topology(robot: &urdf_rs::Robot) -> Result<(usize, Vec<Option<usize>>)> {
 }
 
 /// The loader's passes, in the order their errors are reported.
-fn load(text: &str, path: &str) -> Result<PlanarChain> {
+pub(super) fn load(text: &str, path: &str) -> Result<PlanarChain> {
     let (raw, robot) = parse(text, path)?;
     let tree = Tree::new(&robot)?;
     let (moving, frame_rot) = moving_axes(&tree, &raw)?;
