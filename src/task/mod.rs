@@ -80,6 +80,14 @@ pub trait Task: Sync {
     /// The policy learning starts from (the task's initial options, docs/defaults.md).
     fn initial_policy<R: Rng + ?Sized>(&self, options: usize, rng: &mut R) -> Result<MixedOptions>;
 
+    /// Whether an episode achieved what the task asks, for tasks that define it (the reaching
+    /// task: every via-point within [`reach::SUCCESS_DISTANCE`]); `None` when the task has no
+    /// such notion or cannot tell from `evaluation`. Default: `None`. Evaluations report the
+    /// share of successful episodes ([`crate::experiment::evaluate_options`]).
+    fn success(&self, _evaluation: &Evaluation) -> Option<bool> {
+        None
+    }
+
     /// Divides rewards for reporting (the task's maximum reward), when the task knows it.
     fn reward_normaliser(&self) -> Option<f64> {
         None

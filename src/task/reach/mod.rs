@@ -20,6 +20,7 @@ use crate::robot::{ArmSimulator, JointReference, PlanarChain, SimulatorFactory};
 use crate::{Error, Result};
 
 mod config;
+mod success;
 mod task_file;
 #[cfg(test)]
 mod tests;
@@ -27,6 +28,7 @@ mod tests;
 pub use config::{
     ReachTaskConfig, ViaPoint, MAX_BASIS_FUNCTIONS, MAX_DIVERSITY_SAMPLES, MAX_EPISODE_STEPS,
 };
+pub use success::SUCCESS_DISTANCE;
 pub use task_file::{TaskFileFormat, MAX_TASK_FILE_BYTES};
 
 /// The name of the via-point term for `step` (`via_point_reward_50`, …): a reward, ≤ 0.
@@ -506,6 +508,12 @@ impl Task for ReachTask {
         action: &DVector<f64>,
     ) -> Result<Evaluation> {
         self.run(worker, context, action, true, |_, _| {})
+    }
+
+    /// Every via-point within [`SUCCESS_DISTANCE`] (unknown with a via-point weight of 0).
+    fn success(&self, evaluation: &Evaluation) -> Option<bool> {
+        let weight = self.config.via_point_weight;
+        success::via_points_within(&self.term_names, weight, evaluation, SUCCESS_DISTANCE)
     }
 
     fn initial_policy<R: Rng + ?Sized>(&self, options: usize, rng: &mut R) -> Result<MixedOptions> {
