@@ -16,7 +16,9 @@ pub use error::{DualFailure, Error, Result};
 pub mod prelude {
     pub use crate::error::{Error, Result};
     pub use crate::experiment::{
-        run_experiment, run_trial, NoObserver, Observer, Observers, Output, RunConfig,
+        adapt, evaluate_options, run_experiment, run_trial, run_trial_from, AdaptConfig,
+        AdaptReport, EvalConfig, FineTune, NoObserver, Observer, Observers, OptionsReport, Output,
+        RunConfig,
     };
     pub use crate::learner::{
         Algorithm, Batch, HiRepsConfig, LHiRepsConfig, LHiRepsVariant, Learner, RepsConfig,

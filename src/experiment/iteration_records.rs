@@ -66,11 +66,28 @@ pub(super) fn task_columns<T: Task>(
     Ok(columns)
 }
 
-/// p(o) over `contexts` and which options are live (p(o) > 1e-10).
+/// The run loop's rule for a live option: its gating probability p(o), averaged over the
+/// batch's contexts, exceeds this (docs/defaults.md; our choice: the thesis's Fig. 5.2 and
+/// 5.15 count options "with non-zero probability", and 1e-10 is far below any probability a
+/// live option has and far above rounding).
+pub const LIVE_PROBABILITY: f64 = 1e-10;
+
+/// p(o) over the batch's contexts and which options are live ([`option_liveness`]).
 pub(super) fn live_options(policy: &MixedOptions, batch: &Batch) -> (Vec<f64>, Vec<bool>) {
     let contexts: Vec<Vec<f64>> = (0..batch.len()).map(|i| batch.context(i)).collect();
-    let p = policy.option_probabilities(contexts.iter().map(Vec::as_slice));
-    let live = p.iter().map(|p| *p > 1e-10).collect();
+    option_liveness(policy, contexts.iter().map(Vec::as_slice))
+}
+
+/// p(o) = the mean of π(o|s) over `contexts` (the policy's view of them,
+/// [`Task::policy_context`]) and which options are live, p(o) > [`LIVE_PROBABILITY`]: the rule
+/// the run loop applies to every batch.
+#[must_use]
+pub fn option_liveness<'a>(
+    policy: &MixedOptions,
+    contexts: impl IntoIterator<Item = &'a [f64]>,
+) -> (Vec<f64>, Vec<bool>) {
+    let p = policy.option_probabilities(contexts);
+    let live = p.iter().map(|p| *p > LIVE_PROBABILITY).collect();
     (p, live)
 }
 

@@ -228,7 +228,48 @@ pub fn run_trial<T: Task, L: Learner>(
     config.validate()?;
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     rng.set_stream(trial as u64);
-    let mut policy = task.initial_policy(config.options, &mut rng)?;
+    let policy = task.initial_policy(config.options, &mut rng)?;
+    train_trial(task, config, trial, policy, rng, observer)
+}
+
+/// Runs one trial as [`run_trial`] does, but from `policy` instead of the task's initial
+/// policy (e.g. to fine-tune a trained policy on a changed task). Trial t draws from the same
+/// stream as in [`run_trial`], minus the draws of [`Task::initial_policy`].
+///
+/// # Errors
+/// As [`run_trial`]; [`Error::ShapeMismatch`] when `policy` does not have `config.options`
+/// options or does not fit the task ([`super::check_policy_fits`]).
+pub fn run_trial_from<T: Task, L: Learner>(
+    task: &T,
+    config: &RunConfig<L>,
+    trial: usize,
+    policy: MixedOptions,
+    observer: &dyn Observer,
+) -> Result<TrialResult> {
+    config.validate()?;
+    if policy.len() != config.options {
+        return Err(Error::ShapeMismatch {
+            what: "starting policy",
+            expected: format!("{} options (the run's `options`)", config.options),
+            found: format!("{} options", policy.len()),
+        });
+    }
+    super::check_policy_fits(task, &policy)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    rng.set_stream(trial as u64);
+    train_trial(task, config, trial, policy, rng, observer)
+}
+
+/// The iterations of a trial from `policy`, drawing from `rng`, and the trained policy's
+/// metrics.
+fn train_trial<T: Task, L: Learner>(
+    task: &T,
+    config: &RunConfig<L>,
+    trial: usize,
+    mut policy: MixedOptions,
+    mut rng: ChaCha8Rng,
+    observer: &dyn Observer,
+) -> Result<TrialResult> {
     let labels = TrialLabels {
         algo: config.algorithm.name().to_string(),
         options: config.options,

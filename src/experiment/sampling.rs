@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use crate::learner::Batch;
 use crate::policy::MixedOptions;
-use crate::task::Task;
+use crate::task::{Evaluation, Task};
 use crate::{Error, Result};
 
 /// One iteration's new samples.
@@ -35,6 +35,27 @@ impl<W: Send> WorkerPool<W> {
     }
 }
 
+/// Refuses a policy context `x` of another length than the `first` one of its batch.
+pub(super) fn check_policy_context_len<T: Task>(
+    task: &T,
+    first: Option<&DVector<f64>>,
+    x: &DVector<f64>,
+) -> Result<()> {
+    match first.filter(|f| f.len() != x.len()) {
+        Some(first) => Err(Error::invalid(
+            "policy context",
+            format!("{} values", x.len()),
+            format!(
+                "the {} task's policy_context must return as many values for every \
+                 context (it returned {} before)",
+                task.name(),
+                first.len()
+            ),
+        )),
+        None => Ok(()),
+    }
+}
+
 /// Draws `n` contexts and the policy's (option, action) for each from `rng`, then evaluates
 /// the episodes on the pool's workers.
 pub(super) fn draw<T: Task>(
@@ -51,33 +72,40 @@ pub(super) fn draw<T: Task>(
     for _ in 0..n {
         let s = task.sample_context(rng);
         let x = task.policy_context(&s);
-        if let Some(first) = contexts.first().filter(|f| f.len() != x.len()) {
-            return Err(Error::invalid(
-                "policy context",
-                format!("{} values", x.len()),
-                format!(
-                    "the {} task's policy_context must return as many values for every \
-                     context (it returned {} before)",
-                    task.name(),
-                    first.len()
-                ),
-            ));
-        }
+        check_policy_context_len(task, contexts.first(), &x)?;
         let (o, a) = policy.sample(x.as_slice(), rng);
         raw.push(s);
         contexts.push(x);
         actions.push(a);
         options.push(o);
     }
+    // The task evaluates the context it drew, not the policy's view of it.
+    let rewards = evaluate_on_pool(task, &raw, &actions, pool, |e| e.reward)?;
+    Ok(Samples {
+        contexts,
+        actions,
+        options,
+        rewards,
+    })
+}
+
+/// Evaluates episode i on (`contexts[i]`, `actions[i]`) on the pool's workers and keeps
+/// `keep(evaluation)` of each, in order.
+pub(super) fn evaluate_on_pool<T: Task, O: Send>(
+    task: &T,
+    contexts: &[DVector<f64>],
+    actions: &[DVector<f64>],
+    pool: &WorkerPool<T::Worker>,
+    keep: impl Fn(Evaluation) -> O + Sync,
+) -> Result<Vec<O>> {
     // Episodes are deterministic given (s, a), so evaluating them in parallel keeps the bits.
     // One contiguous chunk per pooled worker; each chunk locks its own worker.
-    let chunk = n.div_ceil(pool.workers.len()).max(1);
-    // The task evaluates the context it drew, not the policy's view of it.
-    let rewards = raw
+    let chunk = contexts.len().div_ceil(pool.workers.len()).max(1);
+    Ok(contexts
         .par_chunks(chunk)
         .zip(actions.par_chunks(chunk))
         .zip(pool.workers.par_iter())
-        .map(|((ss, aa), slot)| -> Result<Vec<f64>> {
+        .map(|((ss, aa), slot)| -> Result<Vec<O>> {
             let mut guard = slot.lock().map_err(|_| Error::WorkerPanicked {
                 task: task.name().to_string(),
             })?;
@@ -87,17 +115,13 @@ pub(super) fn draw<T: Task>(
             let worker = guard.as_mut().expect("just created");
             ss.iter()
                 .zip(aa)
-                .map(|(s, a)| task.evaluate(worker, s, a).map(|e| e.reward))
+                .map(|(s, a)| task.evaluate(worker, s, a).map(&keep))
                 .collect()
         })
-        .collect::<Result<Vec<Vec<f64>>>>()?
-        .concat();
-    Ok(Samples {
-        contexts,
-        actions,
-        options,
-        rewards,
-    })
+        .collect::<Result<Vec<Vec<O>>>>()?
+        .into_iter()
+        .flatten()
+        .collect())
 }
 
 /// The batch an update learns from: the fresh samples, after the previous iteration's when
