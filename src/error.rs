@@ -305,7 +305,7 @@ pub enum Error {
         problem: &'static str,
     },
     /// A task's start pose lies outside a joint's position limits for some context.
-    #[error("the start angle of joint `{joint}` ranges over [{}, {}] (start angle + context range), outside its limits [{}, {}]", start[0], start[1], limits[0], limits[1])]
+    #[error("the start angle of joint `{joint}` ranges over [{}, {}] (start pose + context range), outside its limits [{}, {}]", start[0], start[1], limits[0], limits[1])]
     StartOutsideLimits {
         /// The joint's name.
         joint: String,
@@ -313,6 +313,13 @@ pub enum Error {
         start: [f64; 2],
         /// The joint's lower and upper limit (rad).
         limits: [f64; 2],
+    },
+    /// A task that cannot be learnt as configured (a via-point out of the arm's reach, a locked
+    /// joint): refused before training; evaluating a trained policy on it is allowed.
+    #[error("infeasible task: {problem}")]
+    Infeasible {
+        /// What is wrong, naming the via-point or the joint.
+        problem: Infeasibility,
     },
     /// The mass matrix is singular at q = 0: a joint adds no motion independent of the joints
     /// before it (e.g. two coincident joints with massless links between them).
@@ -440,6 +447,43 @@ impl DualFailure {
             iterations: outcome.iterations,
         }
     }
+}
+
+/// Why a reaching task cannot be learnt as configured ([`Error::Infeasible`]).
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum Infeasibility {
+    /// A via-point candidate farther from the first joint than the arm's reach: the tip can
+    /// never touch it.
+    #[error(
+        "via-point set {set} (step {step}), point {index} ({}, {}): {distance:.4} m from joint \
+         `{joint}`, beyond the arm's reach of {reach:.4} m",
+        point[0], point[1]
+    )]
+    UnreachablePoint {
+        /// Index of the set in `via_points`.
+        set: usize,
+        /// The set's step.
+        step: usize,
+        /// Index of the point in its set.
+        index: usize,
+        /// The point (plane coordinates, m).
+        point: [f64; 2],
+        /// The first joint, from which distance and reach are measured.
+        joint: String,
+        /// The point's distance from the first joint (m).
+        distance: f64,
+        /// The arm's reach from the first joint (m).
+        reach: f64,
+    },
+    /// A joint whose position limits are equal (a stuck joint of a damaged arm).
+    #[error("joint `{joint}` is locked at {angle} rad (lower = upper): the task cannot move it")]
+    LockedJoint {
+        /// The joint's name.
+        joint: String,
+        /// Its lock angle (rad).
+        angle: f64,
+    },
 }
 
 /// Shorthand for `Result<T, versatile::Error>`.

@@ -10,7 +10,7 @@ pub mod policy;
 pub mod robot;
 pub mod task;
 
-pub use error::{DualFailure, Error, Result};
+pub use error::{DualFailure, Error, Infeasibility, Result};
 
 /// The types most programs need.
 pub mod prelude {

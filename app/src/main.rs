@@ -435,6 +435,11 @@ fn reach(args: &ReachArgs) -> Result<()> {
     for w in task.warnings() {
         eprintln!("warning: {w}");
     }
+    // Training cannot succeed on these; the first is the error, the others are listed.
+    for problem in task.feasibility().iter().skip(1) {
+        eprintln!("also infeasible: {problem}");
+    }
+    task.check_feasible()?;
     let task_json = json_value(&task_config, "task configuration")?;
     train(
         &task,

@@ -190,9 +190,12 @@ fn tiny_gaussian_run_writes_the_documented_files() {
     );
 }
 
+/// A locked joint is reported, and `reach` refuses to train on it (it is infeasible); the
+/// nothing-written check: no results directory appears.
 #[test]
-fn reach_says_when_a_joint_is_locked() {
+fn reach_refuses_to_train_with_a_locked_joint() {
     let dir = tempfile::tempdir().expect("tempdir");
+    let run = dir.path().join("run");
     let out = versatile(&[
         "reach",
         "--urdf",
@@ -209,14 +212,16 @@ fn reach_says_when_a_joint_is_locked() {
         "2",
         "--quiet",
         "--out",
-        dir.path().join("run").to_str().unwrap(),
+        run.to_str().unwrap(),
     ]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    assert!(err.contains("warning: joint `joint3` is locked"), "{err}");
     assert!(
-        stderr(&out).contains("warning: joint `joint3` is locked"),
-        "{}",
-        stderr(&out)
+        err.contains("infeasible task: joint `joint3` is locked at 0 rad"),
+        "{err}"
     );
+    assert!(!run.exists());
 }
 
 /// A relative URDF path is taken from the working directory: run from elsewhere, the default

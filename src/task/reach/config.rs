@@ -34,9 +34,16 @@ pub struct ReachTaskConfig {
     /// Context s ~ U(lo, hi). Default (−0.5, 0.5).
     pub context_range: (f64, f64),
     /// First joint's start angle before the context is added: q₀ = (start_angle + s, 0, …).
-    /// Default π (pointing left).
+    /// Default π (pointing left). Used only while `start_pose` is empty.
     pub start_angle: f64,
-    /// DMP goal, one entry per joint; empty = all zeros (pointing right). Default empty.
+    /// The full start pose, one entry per joint, to which the context is added on joint 1:
+    /// q₀ = (start_pose₁ + s, start_pose₂, …). Empty = (start_angle, 0, …). A locked joint
+    /// (lower = upper, with position limits enforced) starts at its lock angle whatever this
+    /// says. Default empty.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub start_pose: Vec<f64>,
+    /// DMP goal, one entry per joint; empty = all zeros (pointing right), a locked joint's at
+    /// its lock angle. Default empty.
     pub goal: Vec<f64>,
     /// The movement primitive. Default: 100 steps of 0.01 s, 5 basis functions per joint.
     pub dmp: DmpConfig,
@@ -68,6 +75,7 @@ impl Default for ReachTaskConfig {
             tip: None,
             context_range: (-0.5, 0.5),
             start_angle: std::f64::consts::PI,
+            start_pose: Vec::new(),
             goal: Vec::new(),
             dmp: DmpConfig::default(),
             via_points: vec![
@@ -156,6 +164,21 @@ impl ReachTaskConfig {
                 "start_angle",
                 self.start_angle,
                 "must be finite",
+            ));
+        }
+        if self.start_pose.iter().any(|q| !q.is_finite()) {
+            return Err(Error::invalid(
+                "start_pose",
+                format!("{:?}", self.start_pose),
+                "must be finite",
+            ));
+        }
+        // Both set: one of them would be silently ignored.
+        if !self.start_pose.is_empty() && self.start_angle != Self::default().start_angle {
+            return Err(Error::invalid(
+                "start_angle",
+                self.start_angle,
+                "is not used when start_pose is given: put the first joint's angle in start_pose",
             ));
         }
         if self.goal.iter().any(|g| !g.is_finite()) {

@@ -18,8 +18,11 @@ use crate::dmp::{Dmp, Trajectory};
 use crate::policy::{LinearGaussian, MixedOptions};
 use crate::robot::{ArmSimulator, JointReference, PlanarChain, SimulatorFactory};
 use crate::{Error, Result};
+use start::StartAndGoal;
 
 mod config;
+mod feasibility;
+mod start;
 mod task_file;
 #[cfg(test)]
 mod tests;
@@ -27,6 +30,7 @@ mod tests;
 pub use config::{
     ReachTaskConfig, ViaPoint, MAX_BASIS_FUNCTIONS, MAX_DIVERSITY_SAMPLES, MAX_EPISODE_STEPS,
 };
+pub use feasibility::arm_reach;
 pub use task_file::{TaskFileFormat, MAX_TASK_FILE_BYTES};
 
 /// The name of the via-point term for `step` (`via_point_reward_50`, …): a reward, ≤ 0.
@@ -47,7 +51,7 @@ pub const ACCELERATION_TERM: &str = "acceleration_penalty";
 pub struct ReachTask {
     config: ReachTaskConfig,
     chain: PlanarChain,
-    goal: Vec<f64>,
+    start: StartAndGoal,
     term_names: Vec<&'static str>,
     warnings: Vec<String>,
     simulators: SimulatorFactory,
@@ -89,9 +93,11 @@ impl ReachTask {
     /// Loads the URDF once and checks the configuration against the arm.
     ///
     /// With position limits enforced (`sim.enforce_position_limits`), every start pose
-    /// q₀(s) = (start_angle + s, 0, …) for s in the context range must lie within the joints'
-    /// limits; locked joints (lower = upper) and a goal beyond a limit are allowed but reported
-    /// by [`Self::warnings`].
+    /// q₀(s) ([`Self::start_pose`]) for s in the context range must lie within the joints'
+    /// limits; a locked joint (lower = upper) starts at its lock angle. Locked joints and a goal
+    /// beyond a limit are accepted but reported by [`Self::warnings`]; so are via-points beyond
+    /// the arm's reach (not reported): a damaged arm evaluated with a trained policy is exactly
+    /// that case. Training should first ask [`Self::check_feasible`].
     ///
     /// # Errors
     /// Any URDF error ([`Error::Urdf`] naming the path, …), [`Error::InvalidParameter`] for a bad
@@ -114,20 +120,9 @@ impl ReachTask {
         if let Some(tip) = &config.tip {
             chain.set_tip_frame(tip)?;
         }
-        let dof = chain.dof();
-        let goal = if config.goal.is_empty() {
-            vec![0.0; dof]
-        } else if config.goal.len() == dof {
-            config.goal.clone()
-        } else {
-            return Err(Error::invalid(
-                "goal",
-                format!("{:?}", config.goal),
-                format!("one entry per joint ({dof}) or empty"),
-            ));
-        };
+        let start = StartAndGoal::new(&chain, &config)?;
         let warnings = if config.sim.enforce_position_limits {
-            check_start_and_goal(&chain, &config, &goal)?
+            start.check(&chain, &config)?
         } else {
             Vec::new()
         };
@@ -139,7 +134,7 @@ impl ReachTask {
         let task = Self {
             config,
             chain,
-            goal,
+            start,
             term_names,
             warnings,
             simulators,
@@ -195,7 +190,7 @@ impl ReachTask {
         Ok(Self {
             config,
             chain: self.chain.clone(),
-            goal: self.goal.clone(),
+            start: self.start.clone(),
             term_names,
             warnings: self.warnings.clone(),
             simulators: self.simulators.clone(),
@@ -219,18 +214,17 @@ impl ReachTask {
         &self.warnings
     }
 
-    /// The start pose q₀(s) = (start_angle + s, 0, …).
+    /// The start pose q₀(s): `start_pose` (or (start_angle, 0, …)) with the context s added to
+    /// joint 1; a locked joint at its lock angle (joint 1 locked: the context moves nothing).
     #[must_use]
     pub fn start_pose(&self, s: f64) -> Vec<f64> {
-        let mut q = vec![0.0; self.chain.dof()];
-        q[0] = self.config.start_angle + s;
-        q
+        self.start.at(s)
     }
 
-    /// The DMP goal.
+    /// The DMP goal (`goal`, or zeros with each locked joint at its lock angle).
     #[must_use]
     pub fn goal(&self) -> &[f64] {
-        &self.goal
+        &self.start.goal
     }
 
     /// Runs the episode, calling `visit` with the simulated state after each step (and with step
@@ -240,7 +234,7 @@ impl ReachTask {
         worker: &mut ReachWorker,
         context: &DVector<f64>,
         action: &DVector<f64>,
-        with_acceleration: bool,
+        all_terms: bool,
         mut visit: impl FnMut(usize, &dyn ArmSimulator),
     ) -> Result<Evaluation> {
         if context.len() != 1 {
@@ -263,7 +257,7 @@ impl ReachTask {
             dmp,
             tips,
         } = worker;
-        dmp.rollout_into(&q0, &self.goal, action.as_slice(), trajectory)?;
+        dmp.rollout_into(&q0, &self.start.goal, action.as_slice(), trajectory)?;
         let zeros = vec![0.0; q0.len()];
         simulator.reset(&q0, &zeros)?;
         visit(0, simulator.as_ref());
@@ -307,7 +301,7 @@ impl ReachTask {
                 value: -self.config.via_point_weight * nearest_squared_distance(*tip, &via.points),
             })
             .collect();
-        if with_acceleration {
+        if all_terms {
             terms.push(RewardTerm {
                 name: ACCELERATION_TERM,
                 value: -self.config.acceleration_weight * trajectory.acceleration_penalty(),
@@ -420,46 +414,6 @@ impl ReachTask {
         }
         Ok((per_point.iter().sum(), per_point))
     }
-}
-
-/// The start poses over the context range against the joint limits (an error), locked joints
-/// and the goal (warnings).
-fn check_start_and_goal(
-    chain: &PlanarChain,
-    config: &ReachTaskConfig,
-    goal: &[f64],
-) -> Result<Vec<String>> {
-    let (lo, hi) = config.context_range;
-    let mut warnings = Vec::new();
-    for (i, joint) in chain.joints().iter().enumerate() {
-        let l = &joint.limits;
-        // q₀(s) = (start_angle + s, 0, …): joint 0 sweeps the context range, the others sit at 0.
-        let start = if i == 0 {
-            [config.start_angle + lo, config.start_angle + hi]
-        } else {
-            [0.0, 0.0]
-        };
-        if start[0] < l.lower || start[1] > l.upper {
-            return Err(Error::StartOutsideLimits {
-                joint: joint.name.clone(),
-                start,
-                limits: [l.lower, l.upper],
-            });
-        }
-        if l.lower == l.upper {
-            warnings.push(format!(
-                "joint `{}` is locked (lower = upper = {}): the reaching task cannot move it",
-                joint.name, l.lower
-            ));
-        }
-        if !(l.lower..=l.upper).contains(&goal[i]) {
-            warnings.push(format!(
-                "the goal of joint `{}` ({}) is outside its limits [{}, {}]: the arm stops at the limit",
-                joint.name, goal[i], l.lower, l.upper
-            ));
-        }
-    }
-    Ok(warnings)
 }
 
 /// min_p ‖tip − p‖².
