@@ -129,17 +129,23 @@ struct ReproduceArgs {
     samples: usize,
 }
 
-/// `versatile reach`: the training options plus the arm and the simulator.
+/// `versatile reach`: the training options plus the task, the arm and the simulator.
 #[derive(Args)]
 struct ReachArgs {
     #[command(flatten)]
     run: RunArgs,
-    /// The arm's URDF.
-    #[arg(long, default_value = "robots/planar_3link.urdf")]
-    urdf: PathBuf,
-    /// Simulator: rapier (reference) or analytic (fast).
-    #[arg(long, default_value = "rapier")]
-    backend: Backend,
+    /// A task file (TOML or JSON, e.g. robots/planar_2link.task.toml); keys it omits take
+    /// their defaults (docs/defaults.md).
+    #[arg(long)]
+    task: Option<PathBuf>,
+    /// The arm's URDF; replaces the task file's `urdf` [default: the task file's, else
+    /// robots/planar_3link.urdf]
+    #[arg(long)]
+    urdf: Option<PathBuf>,
+    /// Simulator: rapier (reference) or analytic (fast); replaces the task file's
+    /// `sim.backend` [default: the task file's, else rapier]
+    #[arg(long)]
+    backend: Option<Backend>,
 }
 
 /// `versatile robot PATH`.
@@ -426,11 +432,16 @@ impl AfterTraining<ReachTask> for ArmFigure {
 }
 
 fn reach(args: &ReachArgs) -> Result<()> {
-    let mut task_config = ReachTaskConfig {
-        urdf: args.urdf.clone(),
-        ..ReachTaskConfig::default()
+    let mut task_config = match &args.task {
+        Some(path) => ReachTaskConfig::from_file(path)?,
+        None => ReachTaskConfig::default(),
     };
-    task_config.sim.backend = args.backend;
+    if let Some(urdf) = &args.urdf {
+        task_config.urdf.clone_from(urdf);
+    }
+    if let Some(backend) = args.backend {
+        task_config.sim.backend = backend;
+    }
     let task = ReachTask::new(task_config.clone())?;
     for w in task.warnings() {
         eprintln!("warning: {w}");

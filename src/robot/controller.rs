@@ -26,6 +26,7 @@ use crate::{Error, Result};
 
 /// PD gains and whether to add the inverse-dynamics feedforward.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct TrackingGains {
     /// Proportional gain (N·m/rad), the same for every joint.
     pub kp: f64,

@@ -57,7 +57,7 @@ pub const MAX_SUBSTEPS: usize = 1000;
 
 /// Simulation settings shared by both backends.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct SimConfig {
     /// Which simulator.
     pub backend: Backend,

@@ -1,0 +1,130 @@
+//! `versatile reach --task FILE`: the shipped task files run, `--urdf` and `--backend` replace
+//! the file's values, and an infeasible task is refused before training with what is wrong.
+
+use std::process::{Command, Output};
+
+fn versatile(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_versatile"))
+        .args(args)
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+        .output()
+        .expect("run versatile")
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+const SMALL: [&str; 7] = [
+    "--trials",
+    "1",
+    "--samples",
+    "20",
+    "--options",
+    "2",
+    "--quiet",
+];
+
+fn run_json(dir: &std::path::Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("run.json")).expect("run.json");
+    serde_json::from_str(&text).expect("run.json is JSON")
+}
+
+/// The task's configuration as `run.json` records it.
+fn task_of(run: &serde_json::Value) -> &serde_json::Value {
+    run.get("task_config")
+        .or_else(|| run.get("task"))
+        .unwrap_or_else(|| panic!("no task configuration in {run}"))
+}
+
+#[test]
+fn reach_runs_the_2_link_task_file() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out_dir = dir.path().join("run");
+    let mut args = vec![
+        "reach",
+        "--task",
+        "robots/planar_2link.task.toml",
+        "--backend",
+        "analytic",
+        "--iterations",
+        "5",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ];
+    args.extend(SMALL);
+    let out = versatile(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let csv = std::fs::read_to_string(out_dir.join("metrics.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 5, "{csv}");
+    let run = run_json(&out_dir);
+    let task = task_of(&run);
+    assert!(
+        task["urdf"]
+            .as_str()
+            .unwrap()
+            .ends_with("robots/planar_2link.urdf"),
+        "{task}"
+    );
+    // --backend replaced the file's (default) rapier; the file's via-points were used.
+    assert_eq!(task["sim"]["backend"], "analytic", "{task}");
+    assert_eq!(task["via_points"][0]["points"][1][1], 1.15, "{task}");
+    assert!(out_dir.join("arm.svg").exists());
+}
+
+#[test]
+fn reach_refuses_an_infeasible_task_before_training() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out_dir = dir.path().join("run");
+    // The 3-link task's via-points on the 2-link arm (--urdf replaces the file's arm).
+    let mut args = vec![
+        "reach",
+        "--task",
+        "robots/planar_3link.task.toml",
+        "--urdf",
+        "robots/planar_2link.urdf",
+        "--backend",
+        "analytic",
+        "--iterations",
+        "1",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ];
+    args.extend(SMALL);
+    let out = versatile(&args);
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    assert!(
+        err.contains("infeasible task: via-point set 0 (step 50), point 0 (-1, 2)"),
+        "{err}"
+    );
+    assert!(err.contains("beyond the arm's reach of 1.4000 m"), "{err}");
+    // The other four points are listed too.
+    assert_eq!(
+        err.matches("also infeasible: via-point set").count(),
+        4,
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(!out_dir.exists(), "nothing is written for a refused task");
+}
+
+#[test]
+fn reach_names_a_bad_task_file() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("typo.task.toml");
+    std::fs::write(&path, "[sim]\ngravity = [0, -9.81, 0]\n").unwrap();
+    let out = versatile(&[
+        "reach",
+        "--task",
+        path.to_str().unwrap(),
+        "--iterations",
+        "1",
+    ]);
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    assert!(
+        err.contains("typo.task.toml") && err.contains("gravity"),
+        "{err}"
+    );
+}
