@@ -9,6 +9,7 @@ pub mod arm_figure;
 pub mod claim_specs;
 pub mod claims;
 pub mod compare;
+pub mod damage_cmd;
 pub mod figures;
 pub mod grid;
 pub mod merge;

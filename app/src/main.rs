@@ -45,6 +45,9 @@ enum Command {
     Reach(ReachArgs),
     /// Load a planar URDF and describe it; optionally print FK or a passive simulation.
     Robot(RobotArgs),
+    /// Write a damaged copy of a planar URDF: stuck or offset joints, longer links, weaker
+    /// motors, payloads.
+    Damage(versatile_app::damage_cmd::DamageArgs),
     /// Run the thesis's §5 grids and write their figures and REPRODUCTION.md.
     Reproduce(ReproduceArgs),
     /// Compare two `reproduce` results directories (e.g. the two backends) configuration by
@@ -745,6 +748,7 @@ fn main() -> ExitCode {
         Command::Gaussian(args) => gaussian(args),
         Command::Reach(args) => reach(args),
         Command::Robot(args) => robot(args),
+        Command::Damage(args) => versatile_app::damage_cmd::run(args),
         Command::Reproduce(args) => reproduce(args),
         Command::Compare(args) => compare(args),
     };
