@@ -1,14 +1,15 @@
 //! Task files: the shipped ones per arm (load, feasible, trainable), and the TOML spelling of
 //! the keys a user needs to point the task at an arm (gravity, weights, via-points, context
-//! range, tip, start pose).
+//! range, tip, start pose, obstacles).
 
 use std::path::Path;
 
 use versatile::experiment::{run_trial, NoObserver, RunConfig};
 use versatile::learner::Algorithm;
 use versatile::robot::Backend;
-use versatile::task::reach::TaskFileFormat;
+use versatile::task::reach::{Obstacle, TaskFileFormat};
 use versatile::task::{ReachTask, ReachTaskConfig};
+use versatile::Error;
 
 const SHIPPED: [&str; 3] = [
     "robots/planar_3link.task.toml",
@@ -100,6 +101,14 @@ fn the_keys_a_user_needs_have_their_toml_spelling() {
         start_pose = [3.0, 0.5, -0.5]
         via_point_weight = 2e4
         acceleration_weight = 0.5
+        link_radius = 0
+        obstacle_weight = 1e3
+        obstacle_clearance = 0.1
+        obstacles = [
+          { shape = "circle", center = [0, 1.5], radius = 0.2 },
+          { shape = "box", center = [1, -1], half_extents = [0.3, 0.1], angle = 0.5 },
+          { shape = "capsule", a = [-2, -1], b = [-1, -1.5], radius = 0.1 },
+        ]
         [[via_points]]
         step = 60
         points = [[1, 1], [-1, 1]]
@@ -124,7 +133,52 @@ fn the_keys_a_user_needs_have_their_toml_spelling() {
     assert_eq!(config.sim.backend, Backend::Analytic);
     assert_eq!(config.sim.gains.kp, 300.0);
     assert_eq!(config.sim.gains.kd, 20.0, "an unset gain keeps its default");
+    assert_eq!(
+        (
+            config.link_radius,
+            config.obstacle_weight,
+            config.obstacle_clearance
+        ),
+        (0.0, 1e3, 0.1)
+    );
+    assert_eq!(
+        config.obstacles,
+        [
+            Obstacle::Circle {
+                center: [0.0, 1.5],
+                radius: 0.2
+            },
+            Obstacle::Box {
+                center: [1.0, -1.0],
+                half_extents: [0.3, 0.1],
+                angle: 0.5
+            },
+            Obstacle::Capsule {
+                a: [-2.0, -1.0],
+                b: [-1.0, -1.5],
+                radius: 0.1
+            },
+        ]
+    );
     config.validate().unwrap();
+    // The same as JSON, and `[[obstacles]]` tables work too.
+    let json = ReachTaskConfig::from_str_as(
+        r#"{"obstacles": [{"shape": "box", "center": [1, 2], "half_extents": [0.5, 0.5]}]}"#,
+        TaskFileFormat::Json,
+    )
+    .unwrap();
+    let tables =
+        toml("[[obstacles]]\nshape = \"box\"\ncenter = [1, 2]\nhalf_extents = [0.5, 0.5]\n")
+            .unwrap();
+    assert_eq!(json, tables);
+    assert_eq!(
+        tables.obstacles,
+        [Obstacle::Box {
+            center: [1.0, 2.0],
+            half_extents: [0.5, 0.5],
+            angle: 0.0
+        }]
+    );
 }
 
 #[test]
@@ -132,11 +186,46 @@ fn misspelt_keys_are_named_at_every_level() {
     for (text, key) in [
         ("[sim]\ngravity = [0, -9.81, 0]\n", "gravity"),
         ("[sim.gains]\nkp = 1\nki = 2\n", "ki"),
+        (
+            "obstacles = [{shape = \"circle\", centre = [0, 1], radius = 1}]\n",
+            "centre",
+        ),
+        (
+            "obstacles = [{shape = \"disc\", center = [0, 1], radius = 1}]\n",
+            "disc",
+        ),
         ("startpose = [0, 0, 0]\n", "startpose"),
     ] {
         let err = toml(text).unwrap_err();
         assert!(err.contains(key), "{key}: {err}");
     }
+}
+
+#[test]
+fn bad_obstacles_are_named() {
+    let named = |text: &str| -> String {
+        match toml(text).unwrap().validate() {
+            Err(Error::InvalidParameter { name, value, .. }) => format!("{name}: {value}"),
+            other => panic!("{text}: {other:?}"),
+        }
+    };
+    let message = named("obstacles = [{shape = \"circle\", center = [0, 1], radius = 1}, {shape = \"circle\", center = [0, 1], radius = 0}]\n");
+    assert!(
+        message.contains("obstacles") && message.contains("#1 (circle) radius = 0"),
+        "{message}"
+    );
+    let message =
+        named("obstacles = [{shape = \"box\", center = [0, 1e9], half_extents = [1, 1]}]\n");
+    assert!(message.contains("#0 (box) center"), "{message}");
+    let message =
+        named("obstacles = [{shape = \"box\", center = [0, 1], half_extents = [1, -1]}]\n");
+    assert!(message.contains("half_extents = -1"), "{message}");
+    let message =
+        named("obstacles = [{shape = \"capsule\", a = [0, 1], b = [1, 1], radius = -0.1}]\n");
+    assert!(message.contains("#0 (capsule) radius"), "{message}");
+    assert!(named("link_radius = -0.01\n").starts_with("link_radius"));
+    assert!(named("obstacle_weight = -1\n").starts_with("obstacle_weight"));
+    assert!(named("obstacle_clearance = 1e9\n").starts_with("obstacle_clearance"));
 }
 
 #[test]

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use super::obstacles::{Obstacle, MAX_OBSTACLES, MAX_OBSTACLE_SIZE};
 use crate::dmp::DmpConfig;
 use crate::policy::Features;
 use crate::robot::SimConfig;
@@ -66,6 +67,43 @@ pub struct ReachTaskConfig {
     /// Index into `via_points` of the set whose points the diversity metric removes in turn.
     /// Default 0 (the time-50 points).
     pub diversity_via_point: usize,
+    /// Static obstacles (circles, boxes, capsules). With any, the reward gains the term
+    /// `obstacle_penalty` (see [`super::obstacles`]); without, the terms are the via-points'
+    /// and the acceleration penalty only. Default none.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub obstacles: Vec<Obstacle>,
+    /// Radius of every link's capsule for the obstacle penalty (m); 0 = a segment. Default
+    /// 0.03 (the shipped URDFs' visual cylinders).
+    #[serde(skip_serializing_if = "is_default_link_radius")]
+    pub link_radius: f64,
+    /// w_obs, the weight of the obstacle penalty. Default 1e5.
+    #[serde(skip_serializing_if = "is_default_obstacle_weight")]
+    pub obstacle_weight: f64,
+    /// The distance (m) below which a link is penalised for nearing an obstacle. Default 0.05.
+    #[serde(skip_serializing_if = "is_default_obstacle_clearance")]
+    pub obstacle_clearance: f64,
+}
+
+/// Default `link_radius` (m): the radius of the shipped URDFs' visual cylinders.
+pub const DEFAULT_LINK_RADIUS: f64 = 0.03;
+/// Default `obstacle_weight`: ten times `via_point_weight`, because a link swings through an
+/// obstacle in about 0.1 s (10 steps), so that a penetration p held that long costs about as
+/// much as missing a via-point by p (docs/defaults.md).
+pub const DEFAULT_OBSTACLE_WEIGHT: f64 = 1e5;
+/// Default `obstacle_clearance` (m): a margin a little under a link's diameter, so that the
+/// penalty starts before contact and points away from the obstacle (docs/defaults.md).
+pub const DEFAULT_OBSTACLE_CLEARANCE: f64 = 0.05;
+
+// The obstacle settings are written to `run.json` only when they differ from their defaults,
+// so that a run without obstacles records exactly what it did before they existed.
+fn is_default_link_radius(v: &f64) -> bool {
+    *v == DEFAULT_LINK_RADIUS
+}
+fn is_default_obstacle_weight(v: &f64) -> bool {
+    *v == DEFAULT_OBSTACLE_WEIGHT
+}
+fn is_default_obstacle_clearance(v: &f64) -> bool {
+    *v == DEFAULT_OBSTACLE_CLEARANCE
 }
 
 impl Default for ReachTaskConfig {
@@ -96,6 +134,10 @@ impl Default for ReachTaskConfig {
             gating_features: Features::Quadratic,
             diversity_samples: 20,
             diversity_via_point: 0,
+            obstacles: Vec::new(),
+            link_radius: DEFAULT_LINK_RADIUS,
+            obstacle_weight: DEFAULT_OBSTACLE_WEIGHT,
+            obstacle_clearance: DEFAULT_OBSTACLE_CLEARANCE,
         }
     }
 }
@@ -273,6 +315,36 @@ impl ReachTaskConfig {
                 "diversity_via_point",
                 self.diversity_via_point,
                 format!("only {} via-point sets", self.via_points.len()),
+            ));
+        }
+        self.validate_obstacles()
+    }
+
+    /// The obstacles and their settings.
+    fn validate_obstacles(&self) -> Result<()> {
+        if self.obstacles.len() > MAX_OBSTACLES {
+            return Err(Error::invalid(
+                "obstacles",
+                format!("{} obstacles", self.obstacles.len()),
+                format!("at most {MAX_OBSTACLES}"),
+            ));
+        }
+        for (i, obstacle) in self.obstacles.iter().enumerate() {
+            obstacle.validate(i)?;
+        }
+        for (name, value) in [
+            ("link_radius", self.link_radius),
+            ("obstacle_clearance", self.obstacle_clearance),
+        ] {
+            if !(value.is_finite() && (0.0..=MAX_OBSTACLE_SIZE).contains(&value)) {
+                return Err(Error::invalid(name, value, "must be between 0 and 1000 m"));
+            }
+        }
+        if !(self.obstacle_weight.is_finite() && self.obstacle_weight >= 0.0) {
+            return Err(Error::invalid(
+                "obstacle_weight",
+                self.obstacle_weight,
+                "must be finite and ≥ 0",
             ));
         }
         Ok(())

@@ -16,21 +16,25 @@ use serde::Serialize;
 use super::{Evaluation, Metric, RewardTerm, Task};
 use crate::dmp::{Dmp, Trajectory};
 use crate::policy::{LinearGaussian, MixedOptions};
-use crate::robot::{ArmSimulator, JointReference, PlanarChain, SimulatorFactory};
+use crate::robot::{ArmSimulator, JointReference, PlanarChain, PlanarPose, SimulatorFactory};
 use crate::{Error, Result};
+use obstacles::ObstacleField;
 use start::StartAndGoal;
 
 mod config;
 mod feasibility;
+pub mod obstacles;
 mod start;
 mod task_file;
 #[cfg(test)]
 mod tests;
 
 pub use config::{
-    ReachTaskConfig, ViaPoint, MAX_BASIS_FUNCTIONS, MAX_DIVERSITY_SAMPLES, MAX_EPISODE_STEPS,
+    ReachTaskConfig, ViaPoint, DEFAULT_LINK_RADIUS, DEFAULT_OBSTACLE_CLEARANCE,
+    DEFAULT_OBSTACLE_WEIGHT, MAX_BASIS_FUNCTIONS, MAX_DIVERSITY_SAMPLES, MAX_EPISODE_STEPS,
 };
 pub use feasibility::arm_reach;
+pub use obstacles::Obstacle;
 pub use task_file::{TaskFileFormat, MAX_TASK_FILE_BYTES};
 
 /// The name of the via-point term for `step` (`via_point_reward_50`, …): a reward, ≤ 0.
@@ -46,12 +50,16 @@ fn term_name(step: usize) -> &'static str {
 /// The term name of the acceleration penalty.
 pub const ACCELERATION_TERM: &str = "acceleration_penalty";
 
+/// The term name of the obstacle penalty (present only when the task has obstacles).
+pub const OBSTACLE_TERM: &str = "obstacle_penalty";
+
 /// The reaching task on a URDF arm.
 #[derive(Debug, Clone)]
 pub struct ReachTask {
     config: ReachTaskConfig,
     chain: PlanarChain,
     start: StartAndGoal,
+    obstacles: Option<ObstacleField>,
     term_names: Vec<&'static str>,
     warnings: Vec<String>,
     simulators: SimulatorFactory,
@@ -67,6 +75,8 @@ pub struct ReachWorker {
     pub dmp: Dmp,
     /// Tip positions at the via-point steps, in `via_points` order.
     tips: Vec<[f64; 2]>,
+    /// Body poses for the obstacle penalty (dof + 1).
+    bodies: Vec<PlanarPose>,
 }
 
 impl std::fmt::Debug for ReachWorker {
@@ -87,6 +97,10 @@ pub struct Rollout {
     pub joints: Vec<Vec<f64>>,
     /// The episode's reward and its terms.
     pub evaluation: Evaluation,
+    /// With obstacles: the smallest signed distance between a link and an obstacle over steps
+    /// 0..=steps (m; negative = the deepest penetration).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub smallest_obstacle_distance: Option<f64>,
 }
 
 impl ReachTask {
@@ -131,10 +145,17 @@ impl ReachTask {
             .iter()
             .map(|v| term_name(v.step))
             .collect();
+        let obstacles = ObstacleField::new(
+            &chain,
+            &config.obstacles,
+            config.link_radius,
+            config.obstacle_clearance,
+        );
         let task = Self {
             config,
             chain,
             start,
+            obstacles,
             term_names,
             warnings,
             simulators,
@@ -191,6 +212,7 @@ impl ReachTask {
             config,
             chain: self.chain.clone(),
             start: self.start.clone(),
+            obstacles: self.obstacles.clone(),
             term_names,
             warnings: self.warnings.clone(),
             simulators: self.simulators.clone(),
@@ -256,7 +278,10 @@ impl ReachTask {
             trajectory,
             dmp,
             tips,
+            bodies,
         } = worker;
+        let obstacles = self.obstacles.as_ref().filter(|_| all_terms);
+        let mut obstacle_sum = 0.0;
         dmp.rollout_into(&q0, &self.start.goal, action.as_slice(), trajectory)?;
         let zeros = vec![0.0; q0.len()];
         simulator.reset(&q0, &zeros)?;
@@ -286,6 +311,9 @@ impl ReachTask {
                 })?;
             let after = k + 1;
             visit(after, simulator.as_ref());
+            if let Some(field) = obstacles {
+                obstacle_sum += field.penalty_at(&self.chain, simulator.q(), bodies)?;
+            }
             for (i, via) in vias.iter().enumerate() {
                 if via.step == after {
                     tips[i] = simulator.tip_position();
@@ -301,6 +329,12 @@ impl ReachTask {
                 value: -self.config.via_point_weight * nearest_squared_distance(*tip, &via.points),
             })
             .collect();
+        if obstacles.is_some() {
+            terms.push(RewardTerm {
+                name: OBSTACLE_TERM,
+                value: -self.config.obstacle_weight * obstacle_sum * self.config.dmp.dt,
+            });
+        }
         if all_terms {
             terms.push(RewardTerm {
                 name: ACCELERATION_TERM,
@@ -332,14 +366,16 @@ impl ReachTask {
             tip.push(sim.tip_position());
             joints.push(sim.q().to_vec());
         })?;
+        let smallest_obstacle_distance = self.smallest_obstacle_distance(&joints)?;
         Ok(Rollout {
             tip,
             joints,
             evaluation,
+            smallest_obstacle_distance,
         })
     }
 
-    /// The episode's via-point terms only (no acceleration penalty), as the diversity
+    /// The episode's via-point terms only (no obstacle or acceleration penalty), as the diversity
     /// evaluation of thesis Fig. 5.14 uses.
     ///
     /// # Errors
@@ -445,6 +481,7 @@ impl Task for ReachTask {
             trajectory: Trajectory::new(),
             dmp: Dmp::new(self.chain.dof(), self.config.dmp)?,
             tips: Vec::with_capacity(self.config.via_points.len()),
+            bodies: vec![PlanarPose::IDENTITY; self.chain.dof() + 1],
         })
     }
 
