@@ -118,6 +118,32 @@ impl<L> AdaptConfig<L> {
     }
 }
 
+impl<L: Learner> AdaptConfig<L> {
+    /// Checks the fine-tuning of a policy of `options` options as the run loop will
+    /// ([`RunConfig::validate`]), so that a bad setting is refused before any episode runs.
+    /// Nothing to check without fine-tuning or with 0 iterations.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming the setting: `samples` below 2 or below the number
+    /// of options (most options would never be sampled), or the learner's own refusal.
+    pub fn validate_finetune(&self, options: usize) -> Result<()> {
+        let Some(finetune) = self.finetune.as_ref().filter(|f| f.iterations > 0) else {
+            return Ok(());
+        };
+        if finetune.samples < options.max(2) {
+            return Err(Error::invalid(
+                "samples",
+                finetune.samples,
+                format!(
+                    "at least 2 new samples per fine-tuning iteration, and at least the \
+                     policy's {options} options (or most options would never be sampled)"
+                ),
+            ));
+        }
+        finetune_run(finetune, options, self.eval.seed).validate()
+    }
+}
+
 /// Why selection stopped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -374,6 +400,8 @@ pub fn adapt<T: Task, L: Learner>(
     healthy: &OptionsReport,
     config: &AdaptConfig<L>,
 ) -> Result<AdaptReport> {
+    // A fine-tuning the run loop would refuse is refused before any episode runs.
+    config.validate_finetune(policy.len())?;
     let selection = select_option(changed_task, policy, healthy, config)?;
     let contexts = EvalContexts::draw(changed_task, &config.eval)?;
     let pool = WorkerPool::new(rayon::current_num_threads());
@@ -426,16 +454,7 @@ pub fn adapt<T: Task, L: Learner>(
     let (tuned, finetuned) = if finetune.iterations == 0 {
         (policy.clone(), report.selected.clone())
     } else {
-        let run = RunConfig {
-            algorithm: Lent(&finetune.learner),
-            options: policy.len(),
-            trials: 1,
-            iterations: finetune.iterations,
-            samples: finetune.samples,
-            reuse_previous: true,
-            seed: config.eval.seed,
-            strict: false,
-        };
+        let run = finetune_run(finetune, policy.len(), config.eval.seed);
         // Trial 0 draws from stream 0 of the seed: neither the selection's nor the evaluation's.
         let trial = run_trial_from(changed_task, &run, 0, policy.clone(), &NoObserver)?;
         let scale = changed_task.reward_normaliser().unwrap_or(1.0);
@@ -464,4 +483,22 @@ pub fn adapt<T: Task, L: Learner>(
     report.finetuned = Some(finetuned);
     report.finetuned_policy = Some(tuned);
     Ok(report)
+}
+
+/// The run loop's configuration of a fine-tuning of a K-option policy: one trial.
+fn finetune_run<L: Learner>(
+    finetune: &FineTune<L>,
+    options: usize,
+    seed: u64,
+) -> RunConfig<Lent<'_, L>> {
+    RunConfig {
+        algorithm: Lent(&finetune.learner),
+        options,
+        trials: 1,
+        iterations: finetune.iterations,
+        samples: finetune.samples,
+        reuse_previous: true,
+        seed,
+        strict: false,
+    }
 }
