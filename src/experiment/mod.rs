@@ -8,6 +8,7 @@ mod iteration_records;
 pub mod records;
 mod runner;
 mod sampling;
+mod settings_dir;
 mod shard;
 mod summary;
 mod trial_files;
@@ -27,4 +28,5 @@ pub use runner::{
     check_output_dir, run_experiment, run_trial, run_trial_from, summarize, ExperimentResult,
     NoObserver, Observer, Observers, Output, RunWarning, Stat, Summary, TrialResult,
 };
+pub use settings_dir::prepare_settings_dir;
 pub use shard::{run_trials, unfinished_trials};
