@@ -5,14 +5,17 @@
 
 #![deny(unsafe_code)]
 
+pub mod adapt_cmd;
 pub mod arm_figure;
 pub mod claim_specs;
 pub mod claims;
 pub mod compare;
+pub mod eval_cmd;
 pub mod figures;
 pub mod grid;
 pub mod merge;
 pub mod plot;
+pub mod policy_source;
 pub mod progress;
 pub mod report;
 pub mod reproduce;

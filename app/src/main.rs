@@ -50,6 +50,11 @@ enum Command {
     /// Compare two `reproduce` results directories (e.g. the two backends) configuration by
     /// configuration: Welch and Mann–Whitney tests per final metric, Holm-adjusted.
     Compare(CompareArgs),
+    /// Evaluate every option of a trained policy on an arm and a task (e.g. a damaged arm).
+    Eval(versatile_app::eval_cmd::EvalArgs),
+    /// Pick the backup option of a trained policy that still works on a changed arm, within a
+    /// budget of episodes; optionally fine-tune it.
+    Adapt(versatile_app::adapt_cmd::AdaptArgs),
 }
 
 /// `versatile compare FIRST SECOND`.
@@ -747,6 +752,8 @@ fn main() -> ExitCode {
         Command::Robot(args) => robot(args),
         Command::Reproduce(args) => reproduce(args),
         Command::Compare(args) => compare(args),
+        Command::Eval(args) => versatile_app::eval_cmd::run(args),
+        Command::Adapt(args) => versatile_app::adapt_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
