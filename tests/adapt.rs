@@ -466,3 +466,56 @@ fn the_healthy_report_must_have_a_live_option() {
     let err = select_option(&Target(0.0), &policy, &healthy, &config(3, 0.9)).unwrap_err();
     assert!(err.to_string().contains("no live option"), "{err}");
 }
+
+/// A fine-tuning the run loop would refuse is refused before any episode runs.
+#[test]
+fn a_bad_fine_tuning_is_refused_before_any_episode() {
+    let policy = options_at(&[0.0, 1.0, 2.0]);
+    let healthy = evaluate_options(&Target(0.0), &policy, &eval(4, 1)).unwrap();
+    let changed = Target(1.0);
+    let counting = Counting::new(&changed);
+    let mut c = config(3, 0.9);
+    c.finetune = Some(FineTune {
+        learner: Algorithm::from_label("hireps").unwrap(),
+        iterations: 2,
+        samples: 2, // fewer than the 3 options
+    });
+    let err = adapt(&counting, &policy, &healthy, &c).unwrap_err();
+    assert!(
+        matches!(&err, Error::InvalidParameter { name, .. } if *name == "samples"),
+        "{err}"
+    );
+    assert!(err.to_string().contains("3 options"), "{err}");
+    assert_eq!(counting.take(), 0);
+    // With 0 iterations the samples do not matter.
+    c.finetune.as_mut().unwrap().iterations = 0;
+    adapt(&counting, &policy, &healthy, &c).unwrap();
+}
+
+/// Selection, fresh evaluations and fine-tuning: the same bits whatever the thread count.
+#[test]
+fn adapt_gives_the_same_bits_whatever_the_thread_count() {
+    let healthy_task = analytic("robots/planar_3link.urdf");
+    let damaged = analytic("tests/data/locked_wrist_3link.urdf");
+    let policy = trained(&healthy_task);
+    let healthy = evaluate_options(&healthy_task, &policy, &eval(8, 2)).unwrap();
+    let mut c = config(5, 0.9);
+    c.eval = eval(8, 2);
+    c.finetune = Some(FineTune {
+        learner: Algorithm::from_label("lhireps").unwrap(),
+        iterations: 2,
+        samples: 30,
+    });
+    let run = |threads: usize| {
+        let r = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| adapt(&damaged, &policy, &healthy, &c).unwrap());
+        (
+            serde_json::to_string(&r).unwrap(),
+            policy_json(r.finetuned_policy.as_ref().unwrap()),
+        )
+    };
+    assert_eq!(run(1), run(3));
+}
