@@ -22,6 +22,8 @@ pub mod report;
 pub mod reproduce;
 pub mod results;
 pub mod stats;
+pub mod study;
+pub mod study_cmd;
 mod verdict;
 
 pub use arm_figure::write_arm_figure;

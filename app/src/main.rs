@@ -58,6 +58,9 @@ enum Command {
     /// Pick the backup option of a trained policy that still works on a changed arm, within a
     /// budget of episodes; optionally fine-tune it.
     Adapt(versatile_app::adapt_cmd::AdaptArgs),
+    /// Train every learner on the healthy arm and measure how its backups recover from damages
+    /// and task changes (writes DAMAGE.md).
+    Study(versatile_app::study_cmd::StudyArgs),
 }
 
 /// `versatile compare FIRST SECOND`.
@@ -777,6 +780,7 @@ fn main() -> ExitCode {
         Command::Compare(args) => compare(args),
         Command::Eval(args) => versatile_app::eval_cmd::run(args),
         Command::Adapt(args) => versatile_app::adapt_cmd::run(args),
+        Command::Study(args) => versatile_app::study_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
