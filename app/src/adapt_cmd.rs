@@ -266,8 +266,9 @@ fn trace(report: &AdaptReport, budget: usize, task: &ReachTask, healthy: &Option
     if let Some(r) = report.reward_finetuned {
         let _ = writeln!(
             out,
-            "fine-tuned ({} episodes): selected option {r:.2} (success {})",
+            "fine-tuned ({} episodes): selected option {} {r:.2} (success {})",
             report.finetune_episodes,
+            report.selected_option,
             rate(report.success_finetuned)
         );
     }
