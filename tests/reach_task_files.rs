@@ -243,3 +243,15 @@ fn a_task_file_names_its_arm_relative_to_itself() {
     assert_eq!(task.chain().dof(), 2);
     task.check_feasible().unwrap();
 }
+
+/// The example in robots/README.md is a valid task (apart from its made-up arm).
+#[test]
+fn the_readme_example_parses() {
+    let readme = std::fs::read_to_string("robots/README.md").unwrap();
+    let start = readme.find("```toml\n").expect("a TOML example") + "```toml\n".len();
+    let end = start + readme[start..].find("```").unwrap();
+    let config = toml(&readme[start..end]).unwrap();
+    config.validate().unwrap();
+    assert_eq!(config.obstacles.len(), 3);
+    assert_eq!(config.sim.gravity_world, [0.0, -9.81, 0.0]);
+}
