@@ -25,11 +25,32 @@ fn toml(text: &str) -> Result<ReachTaskConfig, String> {
 fn the_3_link_task_file_is_the_default_task() {
     let config = ReachTaskConfig::from_file("robots/planar_3link.task.toml").unwrap();
     assert_eq!(config, ReachTaskConfig::default());
-    // And it writes the same run.json record: no new key appears.
-    assert_eq!(
-        serde_json::to_value(&config).unwrap(),
-        serde_json::to_value(ReachTaskConfig::default()).unwrap()
-    );
+    // And it writes the same run.json record as before these keys existed.
+    let record = serde_json::to_value(&config).unwrap();
+    let keys: Vec<&str> = record
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(String::as_str)
+        .collect();
+    let mut before = vec![
+        "urdf",
+        "context_range",
+        "start_angle",
+        "goal",
+        "dmp",
+        "via_points",
+        "via_point_weight",
+        "acceleration_weight",
+        "sim",
+        "initial_std",
+        "option_features",
+        "gating_features",
+        "diversity_samples",
+        "diversity_via_point",
+    ];
+    before.sort_unstable();
+    assert_eq!(keys, before);
 }
 
 #[test]

@@ -7,7 +7,10 @@
 //!
 //! R = −w_via · Σ_k min_{p∈P_k} ‖tip_k − p‖² − w_acc · Σ_t ‖q̈_ref,t‖² dt,
 //!
-//! where tip_k is the simulated tip position after step k (by default k ∈ {50, 100}).
+//! where tip_k is the simulated tip position after step k (by default k ∈ {50, 100}); a task
+//! with obstacles adds the term `obstacle_penalty` ([`obstacles`]). The task's keys can come
+//! from a task file ([`ReachTaskConfig::from_file`]); [`ReachTask::check_feasible`] says whether
+//! it can be learnt.
 
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, RngExt};
