@@ -25,11 +25,32 @@ fn toml(text: &str) -> Result<ReachTaskConfig, String> {
 fn the_3_link_task_file_is_the_default_task() {
     let config = ReachTaskConfig::from_file("robots/planar_3link.task.toml").unwrap();
     assert_eq!(config, ReachTaskConfig::default());
-    // And it writes the same run.json record: no new key appears.
-    assert_eq!(
-        serde_json::to_value(&config).unwrap(),
-        serde_json::to_value(ReachTaskConfig::default()).unwrap()
-    );
+    // And it writes the same run.json record as before these keys existed.
+    let record = serde_json::to_value(&config).unwrap();
+    let keys: Vec<&str> = record
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(String::as_str)
+        .collect();
+    let mut before = vec![
+        "urdf",
+        "context_range",
+        "start_angle",
+        "goal",
+        "dmp",
+        "via_points",
+        "via_point_weight",
+        "acceleration_weight",
+        "sim",
+        "initial_std",
+        "option_features",
+        "gating_features",
+        "diversity_samples",
+        "diversity_via_point",
+    ];
+    before.sort_unstable();
+    assert_eq!(keys, before);
 }
 
 #[test]
@@ -242,4 +263,16 @@ fn a_task_file_names_its_arm_relative_to_itself() {
     let task = ReachTask::new(ReachTaskConfig::from_file(&path).unwrap()).unwrap();
     assert_eq!(task.chain().dof(), 2);
     task.check_feasible().unwrap();
+}
+
+/// The example in robots/README.md is a valid task (apart from its made-up arm).
+#[test]
+fn the_readme_example_parses() {
+    let readme = std::fs::read_to_string("robots/README.md").unwrap();
+    let start = readme.find("```toml\n").expect("a TOML example") + "```toml\n".len();
+    let end = start + readme[start..].find("```").unwrap();
+    let config = toml(&readme[start..end]).unwrap();
+    config.validate().unwrap();
+    assert_eq!(config.obstacles.len(), 3);
+    assert_eq!(config.sim.gravity_world, [0.0, -9.81, 0.0]);
 }
