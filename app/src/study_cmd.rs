@@ -51,6 +51,9 @@ pub struct StudyArgs {
     /// New samples per fine-tuning iteration.
     #[arg(long, default_value_t = 100)]
     pub finetune_samples: usize,
+    /// Run only these changes (comma-separated names; default: all 13).
+    #[arg(long, value_delimiter = ',')]
+    pub changes: Vec<String>,
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
@@ -82,6 +85,7 @@ impl StudyArgs {
             backend: self.backend,
             urdf: self.urdf.clone(),
             seed: self.seed,
+            changes: self.changes.clone(),
             ..d
         }
     }
@@ -108,7 +112,7 @@ pub fn run(args: &StudyArgs) -> Result<()> {
         "study finished in {:.0} s ({} policies, {} changes); peak memory {} MB",
         started.elapsed().as_secs_f64(),
         results.trials.len(),
-        crate::study::changes::changes().len(),
+        config.selected_changes()?.len(),
         crate::reproduce::peak_rss_kb().map_or_else(|| "?".into(), |k| (k / 1024).to_string())
     );
     for path in written {

@@ -76,3 +76,31 @@ fn a_tiny_study_runs_resumes_and_reports() {
     let err = run_study(&other, &out, true, false).unwrap_err();
     assert!(err.to_string().contains("budget"), "{err}");
 }
+
+#[test]
+fn an_unknown_change_is_refused_with_the_names() {
+    let config = StudyConfig {
+        changes: vec!["stuck-elbow+0.5".into(), "broken-everything".into()],
+        ..tiny()
+    };
+    let err = config.validate().unwrap_err().to_string();
+    assert!(
+        err.contains("broken-everything") && err.contains("stuck-wrist-0.5"),
+        "{err}"
+    );
+    let config = StudyConfig {
+        changes: vec!["obstacle".into(), "payload".into()],
+        ..tiny()
+    };
+    let names: Vec<_> = config
+        .selected_changes()
+        .unwrap()
+        .iter()
+        .map(|c| c.name)
+        .collect();
+    assert_eq!(
+        names,
+        ["payload", "obstacle"],
+        "report order, not the order typed"
+    );
+}

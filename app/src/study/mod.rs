@@ -19,7 +19,11 @@
 //! `figures/` and `DAMAGE.md` ([`report`]).
 
 pub mod changes;
+mod records;
 pub mod report;
+
+use records::{claim_dir, json_value, read_json};
+pub use records::{ChangeRecord, OracleRecord, StudyResults, TrialRecord};
 
 use std::path::{Path, PathBuf};
 
@@ -27,7 +31,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::progress::ProgressBarObserver;
-use changes::{changed_task_config, changes, write_damaged_urdfs};
+use changes::{changed_task_config, changes, write_damaged_urdfs, Change};
 use versatile::experiment::records::{to_json, write_atomic};
 use versatile::experiment::{
     adapt, evaluate_options, run_experiment, AdaptConfig, EvalConfig, FineTune, NoObserver,
@@ -86,6 +90,9 @@ pub struct StudyConfig {
     pub urdf: PathBuf,
     /// Master seed.
     pub seed: u64,
+    /// The changes to run, by name; empty = every change of [`changes::changes`].
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub changes: Vec<String>,
     /// The crate version that made the results.
     pub version: String,
 }
@@ -105,6 +112,7 @@ impl Default for StudyConfig {
             backend: Backend::Analytic,
             urdf: PathBuf::from("robots/planar_3link.urdf"),
             seed: 1,
+            changes: Vec::new(),
             version: env!("CARGO_PKG_VERSION").to_owned(),
         }
     }
@@ -116,6 +124,7 @@ impl StudyConfig {
     /// # Errors
     /// [`Error::InvalidParameter`] naming the setting.
     pub fn validate(&self) -> Result<()> {
+        self.selected_changes()?;
         for (name, value) in [
             ("trials", self.trials),
             ("oracle_trials", self.oracle_trials),
@@ -136,6 +145,32 @@ impl StudyConfig {
             ));
         }
         Ok(())
+    }
+
+    /// The changes this study runs, in report order.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for a name that is not a change, listing the names.
+    pub fn selected_changes(&self) -> Result<Vec<Change>> {
+        let all = changes();
+        if let Some(bad) = self
+            .changes
+            .iter()
+            .find(|n| !all.iter().any(|c| c.name == n.as_str()))
+        {
+            return Err(Error::invalid(
+                "changes",
+                bad,
+                format!(
+                    "one of {}",
+                    all.iter().map(|c| c.name).collect::<Vec<_>>().join(", ")
+                ),
+            ));
+        }
+        Ok(all
+            .into_iter()
+            .filter(|c| self.changes.is_empty() || self.changes.iter().any(|n| n == c.name))
+            .collect())
     }
 
     fn run_config(
@@ -164,129 +199,6 @@ impl StudyConfig {
             ..ReachTaskConfig::default()
         }
     }
-}
-
-/// What happened to one trained policy on one change.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ChangeRecord {
-    /// The change's name.
-    pub change: String,
-    /// The variant (the index of the healthy best option's step-50 point); 0 for damages.
-    pub variant: usize,
-    /// The selected option's healthy mean reward.
-    pub reward_healthy: f64,
-    /// The healthy best option on the changed task (no adaptation).
-    pub reward_before: f64,
-    /// The selected option on the changed task (fresh episodes).
-    pub reward_selected: f64,
-    /// After fine-tuning (the fine-tuned policy's best option).
-    pub reward_finetuned: Option<f64>,
-    /// Success rates (every via-point within 5 cm) of the same three.
-    pub success_before: Option<f64>,
-    /// As above, the selected option.
-    pub success_selected: Option<f64>,
-    /// As above, after fine-tuning.
-    pub success_finetuned: Option<f64>,
-    /// Selection episodes spent (≤ budget).
-    pub episodes_used: usize,
-    /// The option the selection chose.
-    pub selected_option: usize,
-    /// (episodes used so far, best observed mean reward so far) after each selection episode.
-    pub selection_curve: Vec<(usize, f64)>,
-    /// (episodes so far, selection's included; the best option's mean reward) after each
-    /// fine-tuning iteration.
-    pub finetune_curve: Vec<(usize, f64)>,
-}
-
-/// One trained policy's results: its healthy evaluation and every change.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrialRecord {
-    /// `lhireps-em-k10`, …
-    pub learner: String,
-    /// Trial index.
-    pub trial: usize,
-    /// The healthy best option's mean reward on the healthy task.
-    pub healthy_reward: f64,
-    /// The healthy best option.
-    pub healthy_best_option: usize,
-    /// The index of the step-50 point the healthy best option passes nearest.
-    pub variant: usize,
-    /// Live options of the trained policy.
-    pub live_options: usize,
-    /// One record per change, in [`changes`] order.
-    pub changes: Vec<ChangeRecord>,
-}
-
-/// The oracle of one changed task: REPS from scratch with the full budget.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct OracleRecord {
-    /// `<change>` or `<change>-p<variant>`.
-    pub name: String,
-    /// Each oracle trial's evaluated mean reward.
-    pub rewards: Vec<f64>,
-    /// Their best: the reference of every relative reward.
-    pub best: f64,
-    /// Their median (a typical single retraining).
-    pub median: f64,
-}
-
-/// What [`run_study`] produced.
-#[derive(Debug, Clone)]
-pub struct StudyResults {
-    /// One record per (learner, trial).
-    pub trials: Vec<TrialRecord>,
-    /// One record per changed task (and variant).
-    pub oracles: Vec<OracleRecord>,
-}
-
-/// Refuses a directory that holds a study of other settings; writes `study.json` otherwise.
-fn claim_dir(dir: &Path, config: &StudyConfig, resume: bool) -> Result<()> {
-    let path = dir.join("study.json");
-    if path.exists() {
-        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-        let old: StudyConfig = serde_json::from_str(&text).map_err(|e| Error::ResultsFile {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
-        if !resume {
-            return Err(Error::ResultsFile {
-                path: path.display().to_string(),
-                reason:
-                    "a study is already there: continue it with --resume, or choose another --out"
-                        .into(),
-            });
-        }
-        if &old != config {
-            return Err(Error::ResultsFile {
-                path: path.display().to_string(),
-                reason: format!(
-                    "made with other settings ({}); choose another --out",
-                    first_difference(&old, config)
-                ),
-            });
-        }
-        return Ok(());
-    }
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    write_atomic(&path, &to_json(config, "study.json")?)
-}
-
-fn first_difference(old: &StudyConfig, new: &StudyConfig) -> String {
-    let (a, b) = (
-        serde_json::to_value(old).unwrap_or_default(),
-        serde_json::to_value(new).unwrap_or_default(),
-    );
-    if let (Some(a), Some(b)) = (a.as_object(), b.as_object()) {
-        for (k, v) in a {
-            if b.get(k) != Some(v) {
-                return format!(
-                    "`{k}` was {v}, now {}",
-                    b.get(k).unwrap_or(&serde_json::Value::Null)
-                );
-            }
-        }
-    }
-    "the settings differ".into()
 }
 
 /// The mean action of option `o` at context `s`.
@@ -321,21 +233,6 @@ fn variant_of(task: &ReachTask, policy: &MixedOptions, o: usize) -> Result<usize
         .map_or(0, |(i, _)| i))
 }
 
-fn json_value<T: Serialize>(value: &T) -> Result<serde_json::Value> {
-    serde_json::to_value(value).map_err(|e| Error::Serialization {
-        what: "task config".into(),
-        reason: e.to_string(),
-    })
-}
-
-fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    serde_json::from_str(&text).map_err(|e| Error::ResultsFile {
-        path: path.display().to_string(),
-        reason: e.to_string(),
-    })
-}
-
 /// Runs (or resumes) the study into `dir`.
 ///
 /// # Errors
@@ -352,7 +249,7 @@ pub fn run_study(
     write_damaged_urdfs(&config.urdf, &robots)?;
     let healthy_config = config.healthy_task_config();
     let healthy = ReachTask::new(healthy_config.clone())?;
-    let all_changes = changes();
+    let all_changes = config.selected_changes()?;
     let eval = EvalConfig {
         episodes: config.eval_episodes,
         seed: config.seed,
@@ -628,7 +525,11 @@ pub fn write_rollout_figures(
     std::fs::create_dir_all(&figures).map_err(|e| Error::io(&figures, e))?;
     let healthy = config.healthy_task_config();
     let mut written = Vec::new();
-    for change in changes().iter().filter(|c| names.contains(&c.name)) {
+    for change in config
+        .selected_changes()?
+        .iter()
+        .filter(|c| names.contains(&c.name))
+    {
         let variant = if change.per_variant() {
             record.variant
         } else {

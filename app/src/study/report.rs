@@ -11,9 +11,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use super::{
-    changes::changes, median, relative, OracleRecord, StudyConfig, StudyResults, LEARNERS,
-};
+use super::{median, relative, OracleRecord, StudyConfig, StudyResults, LEARNERS};
 use crate::plot::{BarPlot, BarSeries, LinePlot, LineSeries};
 use crate::stats::{holm_adjusted, mann_whitney_u};
 use versatile::experiment::records::{to_json, write_atomic};
@@ -135,7 +133,7 @@ pub fn summarise(config: &StudyConfig, results: &StudyResults) -> StudySummary {
             .find(|o| o.name == name)
             .map_or(f64::NAN, |o| o.best)
     };
-    let all_changes = changes();
+    let all_changes = config.selected_changes().unwrap_or_default();
     let mut cells = Vec::new();
     let mut relative_selected = std::collections::HashMap::new();
     for (label, k) in LEARNERS {
@@ -278,11 +276,12 @@ fn fmt_episodes(x: Option<f64>, budget: usize) -> String {
 
 /// The goal's verdict, computed: which learners recover which changes.
 fn goal_lines(summary: &StudySummary) -> String {
-    let n = changes().len();
+    let selected = summary.config.selected_changes().unwrap_or_default();
+    let n = selected.len();
     let mut out = String::new();
     for (label, k) in LEARNERS {
         let learner = super::learner_name(label, k);
-        let recovered = changes()
+        let recovered = selected
             .iter()
             .filter(|c| {
                 cell(summary, &learner, c.name).is_some_and(|s| s.relative_selected >= RECOVERED)
@@ -342,7 +341,7 @@ pub fn write_report(
     let figures = dir.join("figures");
     std::fs::create_dir_all(&figures).map_err(|e| Error::io(&figures, e))?;
     let mut written = Vec::new();
-    let all_changes = changes();
+    let all_changes = summary.config.selected_changes().unwrap_or_default();
     let learners: Vec<String> = LEARNERS
         .iter()
         .map(|(l, k)| super::learner_name(l, *k))
@@ -546,7 +545,7 @@ fn summary_curves(summary: &StudySummary, results: &StudyResults) -> Vec<(Vec<f6
         .map(|e| e as f64)
         .chain((1..=c.finetune_iterations).map(|i| (c.budget + i * c.finetune_samples) as f64))
         .collect();
-    let all_changes = changes();
+    let all_changes = c.selected_changes().unwrap_or_default();
     LEARNERS
         .iter()
         .map(|(l, k)| {
