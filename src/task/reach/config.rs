@@ -28,7 +28,8 @@ pub struct ReachTaskConfig {
     /// working directory is also looked up in the crate's source directory.
     pub urdf: PathBuf,
     /// The link whose frame is the tip the via-points measure; `None` = the arm's own tip (the
-    /// deepest link of the last body, see [`PlanarChain::tip_frame`](crate::robot::PlanarChain::tip_frame)).
+    /// deepest link fixed to the last body, or the far end of the last link's geometry when
+    /// nothing is fixed to it, see [`PlanarChain::tip_frame`](crate::robot::PlanarChain::tip_frame)).
     /// Default `None`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tip: Option<String>,
