@@ -54,6 +54,9 @@ pub struct StudyArgs {
     /// Run only these changes (comma-separated names; default: all 13).
     #[arg(long, value_delimiter = ',')]
     pub changes: Vec<String>,
+    /// Also write ROOT/docs/DAMAGE.md, with the figures copied to ROOT/docs/figures/damage/.
+    #[arg(long, value_name = "ROOT")]
+    pub publish: Option<PathBuf>,
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
@@ -115,8 +118,35 @@ pub fn run(args: &StudyArgs) -> Result<()> {
         config.selected_changes()?.len(),
         crate::reproduce::peak_rss_kb().map_or_else(|| "?".into(), |k| (k / 1024).to_string())
     );
-    for path in written {
+    for path in &written {
         println!("wrote {}", path.display());
     }
+    if let Some(root) = &args.publish {
+        let published = publish(&args.out, root, &written)?;
+        println!("published {}", published.display());
+    }
     Ok(())
+}
+
+/// Copies `DAMAGE.md` to `root/docs/` and its figures to `root/docs/figures/damage/`, with the
+/// figure links rewritten to match.
+fn publish(out: &std::path::Path, root: &std::path::Path, written: &[PathBuf]) -> Result<PathBuf> {
+    let figures = root.join("docs").join("figures").join("damage");
+    std::fs::create_dir_all(&figures).map_err(|e| versatile::Error::io(&figures, e))?;
+    for path in written
+        .iter()
+        .filter(|p| p.extension().is_some_and(|e| e == "svg"))
+    {
+        if let Some(name) = path.file_name() {
+            std::fs::copy(path, figures.join(name)).map_err(|e| versatile::Error::io(path, e))?;
+        }
+    }
+    let source = out.join("DAMAGE.md");
+    let md = std::fs::read_to_string(&source).map_err(|e| versatile::Error::io(&source, e))?;
+    let target = root.join("docs").join("DAMAGE.md");
+    versatile::experiment::records::write_atomic(
+        &target,
+        md.replace("](figures/", "](figures/damage/").as_bytes(),
+    )?;
+    Ok(target)
 }

@@ -296,30 +296,36 @@ fn goal_lines(summary: &StudySummary) -> String {
     out
 }
 
-/// How many changes an LHiREPS learner wins against `reps-independent` with the same K.
-fn wins_against_independent(summary: &StudySummary) -> String {
+/// How many changes each LHiREPS learner wins and loses against each baseline (REPS, K
+/// independent REPS runs and HiREPS with the same K).
+fn wins_and_losses(summary: &StudySummary) -> String {
     let mut out = String::new();
     for (label, k) in LEARNERS.iter().filter(|(l, _)| l.starts_with("lhireps")) {
         let learner = super::learner_name(label, *k);
-        let baseline = super::learner_name("reps-independent", *k);
-        let tests: Vec<_> = summary
-            .comparisons
-            .iter()
-            .filter(|c| c.learner == learner && c.baseline == baseline)
-            .collect();
-        let wins = tests
-            .iter()
-            .filter(|c| c.p_holm < ALPHA && c.median_difference > 0.0)
-            .count();
-        let losses = tests
-            .iter()
-            .filter(|c| c.p_holm < ALPHA && c.median_difference < 0.0)
-            .count();
-        let _ = writeln!(
-            out,
-            "| {learner} | {baseline} | {wins} | {losses} | {} |",
-            tests.len() - wins - losses
-        );
+        for baseline in [
+            super::learner_name("reps-independent", *k),
+            super::learner_name("hireps", *k),
+            super::learner_name("reps", 1),
+        ] {
+            let tests: Vec<_> = summary
+                .comparisons
+                .iter()
+                .filter(|c| c.learner == learner && c.baseline == baseline)
+                .collect();
+            let wins = tests
+                .iter()
+                .filter(|c| c.p_holm < ALPHA && c.median_difference > 0.0)
+                .count();
+            let losses = tests
+                .iter()
+                .filter(|c| c.p_holm < ALPHA && c.median_difference < 0.0)
+                .count();
+            let _ = writeln!(
+                out,
+                "| {learner} | {baseline} | {wins} | {losses} | {} |",
+                tests.len() - wins - losses
+            );
+        }
     }
     out
 }
@@ -350,6 +356,7 @@ pub fn write_report(
     // Relative reward of the selected backup per change (grouped bars).
     let mut bars = BarPlot::new(all_changes.iter().map(|c| c.name))
         .title("Selected backup after ≤ B episodes, relative to retraining (median)")
+        .size(1500.0, 450.0)
         .y_label("R_oracle / R");
     for learner in learners
         .iter()
@@ -418,12 +425,13 @@ pub fn write_report(
     md.push_str(&goal_lines(summary));
     let _ = writeln!(
         md,
-        "\nLHiREPS against K independent REPS runs of the same episode budget (relative reward \
-         after selection; Mann–Whitney, Holm-adjusted over all {} tests, p < {ALPHA}):\n\n\
+        "\nLHiREPS against K independent REPS runs of the same episode budget, HiREPS with the \
+         same K and REPS (relative reward after selection; two-sided Mann–Whitney, \
+         Holm-adjusted over all {} tests, p < {ALPHA}):\n\n\
          | learner | baseline | changes won | lost | no difference |\n|---|---|---|---|---|",
         summary.comparisons.len()
     );
-    md.push_str(&wins_against_independent(summary));
+    md.push_str(&wins_and_losses(summary));
 
     let _ = writeln!(md, "\n## Summary\n");
     let _ = writeln!(
