@@ -6,6 +6,7 @@ use nalgebra::DVector;
 
 use crate::plot::{Color, Legend, MarkerShape, Markers, Polyline, TrajectoryPlot};
 use versatile::policy::MixedOptions;
+use versatile::task::reach::Obstacle;
 use versatile::task::{ReachTask, Task};
 use versatile::Result;
 
@@ -69,6 +70,20 @@ pub fn write_arm_figure(task: &ReachTask, policy: &MixedOptions, path: &Path) ->
             );
         }
     }
+    task_geometry(plot, task).write_svg(path)
+}
+
+/// Adds the task's via-points (crosses, one colour per step) and obstacles (grey outlines).
+#[must_use]
+pub fn task_geometry(mut plot: TrajectoryPlot, task: &ReachTask) -> TrajectoryPlot {
+    for (i, obstacle) in task.config().obstacles.iter().enumerate() {
+        let name = if i == 0 { "obstacles" } else { "" };
+        plot = plot.line(
+            Polyline::new(name, obstacle_outline(obstacle))
+                .color(Color::GREY)
+                .width(2.0),
+        );
+    }
     for (i, via) in task.config().via_points.iter().enumerate() {
         plot = plot.markers(
             Markers::new(
@@ -84,5 +99,44 @@ pub fn write_arm_figure(task: &ReachTask, policy: &MixedOptions, path: &Path) ->
             .radius(6.0),
         );
     }
-    plot.write_svg(path)
+    plot
+}
+
+/// A closed outline of an obstacle, as a polyline.
+fn obstacle_outline(obstacle: &Obstacle) -> Vec<(f64, f64)> {
+    const STEPS: usize = 48;
+    let arc = |c: [f64; 2], r: f64, from: f64, to: f64| {
+        (0..=STEPS / 2).map(move |i| {
+            let t = from + (to - from) * i as f64 / (STEPS / 2) as f64;
+            (c[0] + r * t.cos(), c[1] + r * t.sin())
+        })
+    };
+    match *obstacle {
+        Obstacle::Circle { center, radius } => (0..=STEPS)
+            .map(|i| {
+                let t = std::f64::consts::TAU * i as f64 / STEPS as f64;
+                (center[0] + radius * t.cos(), center[1] + radius * t.sin())
+            })
+            .collect(),
+        Obstacle::Box {
+            center,
+            half_extents: [hx, hy],
+            angle,
+        } => {
+            let (sin, cos) = angle.sin_cos();
+            [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy), (-hx, -hy)]
+                .iter()
+                .map(|&(x, y)| (center[0] + cos * x - sin * y, center[1] + sin * x + cos * y))
+                .collect()
+        }
+        Obstacle::Capsule { a, b, radius } => {
+            let heading = (b[1] - a[1]).atan2(b[0] - a[0]);
+            let half = std::f64::consts::FRAC_PI_2;
+            let mut points: Vec<(f64, f64)> = arc(b, radius, heading - half, heading + half)
+                .chain(arc(a, radius, heading + half, heading + 3.0 * half))
+                .collect();
+            points.push(points[0]);
+            points
+        }
+    }
 }

@@ -15,7 +15,7 @@ use versatile::robot::Backend;
 use versatile::task::{GaussianTask, GaussianTaskConfig, ReachTask};
 use versatile::{Error, Result};
 
-use crate::plot::{Color, Legend, MarkerShape, Markers, Polyline, TrajectoryPlot};
+use crate::plot::{Color, Legend, Polyline, TrajectoryPlot};
 use crate::policy_source::{check_fits_arm, load_policy, reach_config, PolicySource};
 
 /// `versatile eval --policy DIR`.
@@ -360,20 +360,5 @@ pub fn write_figure(
             );
         }
     }
-    for (i, via) in task.config().via_points.iter().enumerate() {
-        plot = plot.markers(
-            Markers::new(
-                format!("P{}", via.step),
-                via.points.iter().map(|p| (p[0], p[1])),
-            )
-            .color(if i == 0 {
-                Color::BLACK
-            } else {
-                Color::palette(3)
-            })
-            .shape(MarkerShape::Cross)
-            .radius(6.0),
-        );
-    }
-    plot.write_svg(path)
+    crate::arm_figure::task_geometry(plot, task).write_svg(path)
 }

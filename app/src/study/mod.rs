@@ -490,12 +490,17 @@ pub fn relative(reward: f64, oracle: f64) -> f64 {
 }
 
 /// The learner and changes whose rollouts `figures/rollouts-<change>.svg` shows: trial 0 of
-/// LHiREPS-EM with K = 10 (the thesis's main learner) on a stuck elbow, a short link and the
-/// removed point.
-pub const ROLLOUT_FIGURES: (&str, usize, [&str; 3]) = (
+/// LHiREPS-EM with K = 10 (the thesis's main learner) on a stuck elbow, a short link, the
+/// removed point and the obstacle.
+pub const ROLLOUT_FIGURES: (&str, usize, [&str; 4]) = (
     "lhireps-em",
     10,
-    ["stuck-elbow+0.5", "short-link2", "removed-point"],
+    [
+        "stuck-elbow+0.5",
+        "short-link2",
+        "removed-point",
+        "obstacle",
+    ],
 );
 
 /// Draws the live options' mean tip paths of one trained policy on changed arms (see

@@ -466,8 +466,8 @@ pub fn write_report(
     let (label, k, names) = super::ROLLOUT_FIGURES;
     let _ = writeln!(
         md,
-        "What the backups do: the live options' mean tip paths of trial 0 of {} on three changed \
-         arms and tasks (the start poses in grey, the reaching points as markers).\n",
+        "What the backups do: the live options' mean tip paths of trial 0 of {} on four changed \
+         arms and tasks (the start poses in grey, the reaching points as markers, obstacles outlined).\n",
         super::learner_name(label, k)
     );
     for name in names {
