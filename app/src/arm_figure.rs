@@ -74,7 +74,6 @@ pub fn write_arm_figure(task: &ReachTask, policy: &MixedOptions, path: &Path) ->
 }
 
 /// Adds the task's via-points (crosses, one colour per step) and obstacles (grey outlines).
-#[must_use]
 pub fn task_geometry(mut plot: TrajectoryPlot, task: &ReachTask) -> TrajectoryPlot {
     for (i, obstacle) in task.config().obstacles.iter().enumerate() {
         let name = if i == 0 { "obstacles" } else { "" };

@@ -56,7 +56,7 @@ pub struct TrialRecord {
     pub variant: usize,
     /// Live options of the trained policy.
     pub live_options: usize,
-    /// One record per change, in [`changes`] order.
+    /// One record per change, in [`super::changes::changes`] order.
     pub changes: Vec<ChangeRecord>,
 }
 
