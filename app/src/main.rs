@@ -461,8 +461,18 @@ fn reach(args: &ReachArgs) -> Result<()> {
         eprintln!("warning: {w}");
     }
     // Training cannot succeed on these; the first is the error, the others are listed.
-    for problem in task.feasibility().iter().skip(1) {
+    let problems = task.feasibility();
+    for problem in problems.iter().skip(1) {
         eprintln!("also infeasible: {problem}");
+    }
+    // An arm shipped with a task file of its own (robots/<arm>.task.toml): say so.
+    let own_task = task_config.urdf.with_extension("task.toml");
+    if !problems.is_empty() && args.task.is_none() && own_task.is_file() {
+        eprintln!(
+            "hint: {} describes a task this arm can do: --task {}",
+            own_task.display(),
+            own_task.display()
+        );
     }
     task.check_feasible()?;
     let task_json = json_value(&task_config, "task configuration")?;

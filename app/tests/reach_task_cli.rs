@@ -128,3 +128,29 @@ fn reach_names_a_bad_task_file() {
         "{err}"
     );
 }
+
+/// The 2-link arm cannot do the default task: the refusal points to the arm's own task file.
+#[test]
+fn an_arm_with_a_task_file_of_its_own_is_pointed_to_it() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("r");
+    let mut args = vec![
+        "reach",
+        "--backend",
+        "analytic",
+        "--urdf",
+        "robots/planar_2link.urdf",
+        "--out",
+        out.to_str().expect("utf-8 path"),
+    ];
+    args.extend(SMALL);
+    let result = versatile(&args);
+    assert!(!result.status.success());
+    let err = stderr(&result);
+    assert!(
+        err.contains("--task robots/planar_2link.task.toml")
+            && err.contains("beyond the arm's reach"),
+        "{err}"
+    );
+    assert!(!out.exists(), "nothing is written");
+}
