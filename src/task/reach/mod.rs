@@ -112,9 +112,9 @@ impl ReachTask {
     /// With position limits enforced (`sim.enforce_position_limits`), every start pose
     /// q₀(s) ([`Self::start_pose`]) for s in the context range must lie within the joints'
     /// limits; a locked joint (lower = upper) starts at its lock angle. Locked joints and a goal
-    /// beyond a limit are accepted but reported by [`Self::warnings`]; so are via-points beyond
-    /// the arm's reach (not reported): a damaged arm evaluated with a trained policy is exactly
-    /// that case. Training should first ask [`Self::check_feasible`].
+    /// beyond a limit are accepted and reported by [`Self::warnings`]; via-points beyond the
+    /// arm's reach are accepted too. A damaged arm evaluated with a trained policy is exactly
+    /// that case; training should first ask [`Self::check_feasible`], which refuses both.
     ///
     /// # Errors
     /// Any URDF error ([`Error::Urdf`] naming the path, …), [`Error::InvalidParameter`] for a bad
