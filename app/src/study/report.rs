@@ -40,6 +40,9 @@ pub struct CellSummary {
     pub relative_selected_iqr: (f64, f64),
     /// Median relative reward after fine-tuning.
     pub relative_finetuned: f64,
+    /// Median share of its healthy reward the selected backup keeps: R_healthy / R_selected
+    /// (the selected option's own healthy reward; 1 = unharmed by the change).
+    pub kept_of_healthy: f64,
     /// Mean success rate (every via-point within 5 cm) of the selected backup.
     pub success_selected: f64,
     /// Mean success rate after fine-tuning.
@@ -188,6 +191,12 @@ pub fn summarise(config: &StudyConfig, results: &StudyResults) -> StudySummary {
                 relative_selected: median(&selected),
                 relative_selected_iqr: (quantile(&selected, 0.25), quantile(&selected, 0.75)),
                 relative_finetuned: median(&finetuned),
+                kept_of_healthy: median(
+                    &records
+                        .iter()
+                        .map(|r| relative(r.reward_selected, r.reward_healthy))
+                        .collect::<Vec<_>>(),
+                ),
                 success_selected: mean(records.iter().filter_map(|r| r.success_selected)),
                 success_finetuned: mean(records.iter().filter_map(|r| r.success_finetuned)),
                 recovered_share: selected.iter().filter(|x| **x >= RECOVERED).count() as f64
@@ -436,8 +445,11 @@ pub fn write_report(
     let _ = writeln!(md, "\n## Summary\n");
     let _ = writeln!(
         md,
-        "Median over changes of each cell's median (relative rewards), mean success rate.\n\n\
-         | learner | before | selected | fine-tuned | recovered share | success selected | success fine-tuned |\n|---|---|---|---|---|---|---|"
+        "Median over changes of each cell's median: rewards relative to the oracle (before = the \
+         healthy best option on the changed task, selected = the backup chosen within B episodes, \
+         fine-tuned), and the share of its own healthy reward the selected backup keeps \
+         (R_healthy / R); mean success rate and share of trials recovered.\n\n\
+         | learner | before | selected | fine-tuned | kept of healthy | recovered share | success selected | success fine-tuned |\n|---|---|---|---|---|---|---|---|"
     );
     for learner in &learners {
         let cells: Vec<&CellSummary> = summary
@@ -450,10 +462,11 @@ pub fn write_report(
         };
         let _ = writeln!(
             md,
-            "| {learner} | {} | {} | {} | {} | {} | {} |",
+            "| {learner} | {} | {} | {} | {} | {} | {} | {} |",
             fmt(med(&|s| s.relative_before)),
             fmt(med(&|s| s.relative_selected)),
             fmt(med(&|s| s.relative_finetuned)),
+            fmt(med(&|s| s.kept_of_healthy)),
             fmt(mean(cells.iter().map(|s| s.recovered_share))),
             fmt(mean(cells.iter().map(|s| s.success_selected))),
             fmt(mean(cells.iter().map(|s| s.success_finetuned))),
@@ -493,18 +506,19 @@ pub fn write_report(
         );
         let _ = writeln!(
             md,
-            "| learner | before | selected [IQR] | fine-tuned | recovered | success sel. / ft. | episodes to 90 % (sel. / ft.) |\n|---|---|---|---|---|---|---|"
+            "| learner | before | selected [IQR] | fine-tuned | kept of healthy | recovered | success sel. / ft. | episodes to 90 % (sel. / ft.) |\n|---|---|---|---|---|---|---|---|"
         );
         for learner in &learners {
             if let Some(s) = cell(summary, learner, change.name) {
                 let _ = writeln!(
                     md,
-                    "| {learner} | {} | {} [{}, {}] | {} | {:.0} % | {} / {} | {} / {} |",
+                    "| {learner} | {} | {} [{}, {}] | {} | {} | {:.0} % | {} / {} | {} / {} |",
                     fmt(s.relative_before),
                     fmt(s.relative_selected),
                     fmt(s.relative_selected_iqr.0),
                     fmt(s.relative_selected_iqr.1),
                     fmt(s.relative_finetuned),
+                    fmt(s.kept_of_healthy),
                     100.0 * s.recovered_share,
                     fmt(s.success_selected),
                     fmt(s.success_finetuned),
