@@ -398,11 +398,15 @@ pub fn run_study(
                     budget: config.budget,
                     fraction: config.fraction,
                     eval,
-                    finetune: (config.finetune_iterations > 0).then(|| FineTune {
-                        learner: Algorithm::from_label(label).expect("a study learner"),
-                        iterations: config.finetune_iterations,
-                        samples: config.finetune_samples,
-                    }),
+                    finetune: if config.finetune_iterations > 0 {
+                        Some(FineTune {
+                            learner: Algorithm::from_label(label)?,
+                            iterations: config.finetune_iterations,
+                            samples: config.finetune_samples,
+                        })
+                    } else {
+                        None
+                    },
                 };
                 let report = adapt(&task, policy, &healthy_eval.report, &adapt_config)?;
                 records.push(ChangeRecord {
