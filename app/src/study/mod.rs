@@ -465,20 +465,27 @@ fn curve_of(curve: &[versatile::experiment::CurvePoint], selection: bool) -> Vec
         .collect()
 }
 
-/// The median of the finite values, NaN when there is none.
+/// The q-quantile of the finite values (linear between order statistics), NaN when there is none.
 #[must_use]
-pub fn median(values: &[f64]) -> f64 {
+pub fn quantile(values: &[f64], q: f64) -> f64 {
     let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
     if v.is_empty() {
         return f64::NAN;
     }
     v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
+    let pos = q * (v.len() - 1) as f64;
+    let (i, f) = (pos.floor() as usize, pos.fract());
+    if i + 1 < v.len() {
+        v[i] * (1.0 - f) + v[i + 1] * f
     } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
+        v[i]
     }
+}
+
+/// The median of the finite values, NaN when there is none.
+#[must_use]
+pub fn median(values: &[f64]) -> f64 {
+    quantile(values, 0.5)
 }
 
 /// R_oracle / R for rewards ≤ 0 (1 = the oracle's reward; NaN when either is not finite).

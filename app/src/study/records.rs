@@ -82,6 +82,17 @@ pub struct StudyResults {
     pub oracles: Vec<OracleRecord>,
 }
 
+impl StudyResults {
+    /// The reference reward of the oracle called `name` (its best run); NaN when there is none.
+    #[must_use]
+    pub fn oracle_reward(&self, name: &str) -> f64 {
+        self.oracles
+            .iter()
+            .find(|o| o.name == name)
+            .map_or(f64::NAN, |o| o.best)
+    }
+}
+
 /// Refuses a directory that holds a study of other settings; writes `study.json` otherwise.
 pub(super) fn claim_dir(dir: &Path, config: &StudyConfig, resume: bool) -> Result<()> {
     let path = dir.join("study.json");

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use super::{median, relative, OracleRecord, StudyConfig, StudyResults, LEARNERS};
+use super::{median, quantile, relative, OracleRecord, StudyConfig, StudyResults, LEARNERS};
 use crate::plot::{BarPlot, BarSeries, LinePlot, LineSeries};
 use crate::stats::{holm_adjusted, mann_whitney_u};
 use versatile::experiment::records::{to_json, write_atomic};
@@ -88,21 +88,6 @@ pub struct StudySummary {
     pub comparisons: Vec<Comparison>,
 }
 
-fn quantile(values: &[f64], q: f64) -> f64 {
-    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let pos = q * (v.len() - 1) as f64;
-    let (i, f) = (pos.floor() as usize, pos.fract());
-    if i + 1 < v.len() {
-        v[i] * (1.0 - f) + v[i + 1] * f
-    } else {
-        v[i]
-    }
-}
-
 fn mean(values: impl Iterator<Item = f64>) -> f64 {
     let v: Vec<f64> = values.filter(|x| x.is_finite()).collect();
     if v.is_empty() {
@@ -129,13 +114,7 @@ fn median_if_most(values: &[Option<usize>]) -> Option<f64> {
 /// Summarises the records.
 #[must_use]
 pub fn summarise(config: &StudyConfig, results: &StudyResults) -> StudySummary {
-    let oracle = |name: &str| {
-        results
-            .oracles
-            .iter()
-            .find(|o| o.name == name)
-            .map_or(f64::NAN, |o| o.best)
-    };
+    let oracle = |name: &str| results.oracle_reward(name);
     let all_changes = config.selected_changes().unwrap_or_default();
     let mut cells = Vec::new();
     let mut relative_selected = std::collections::HashMap::new();
@@ -555,13 +534,7 @@ pub fn write_report(
 /// few episodes a stopped selection left unspent are not shifted out: at most B of them).
 fn summary_curves(summary: &StudySummary, results: &StudyResults) -> Vec<(Vec<f64>, Vec<f64>)> {
     let c = &summary.config;
-    let oracle = |name: &str| {
-        results
-            .oracles
-            .iter()
-            .find(|o| o.name == name)
-            .map_or(f64::NAN, |o| o.best)
-    };
+    let oracle = |name: &str| results.oracle_reward(name);
     let points = c.budget + c.finetune_iterations;
     let x: Vec<f64> = (1..=c.budget)
         .map(|e| e as f64)
