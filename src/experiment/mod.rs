@@ -1,6 +1,7 @@
 //! Experiments: the one run loop, its configuration, and what it records.
 
 mod adapt;
+mod ask_tell;
 mod config;
 mod evaluate;
 mod guard;
@@ -17,6 +18,7 @@ pub use adapt::{
     adapt, select_option, AdaptConfig, AdaptReport, CurvePoint, FineTune, Phase, Selection,
     SelectionStop, SelectionTrial, DEFAULT_FRACTION, MAX_BUDGET,
 };
+pub use ask_tell::{AskTell, Asked};
 pub use config::{RunConfig, MAX_OPTIONS, MAX_SAMPLES};
 pub use evaluate::{
     check_policy_fits, evaluate_options, EvalConfig, OptionReport, OptionsReport, PassStats,

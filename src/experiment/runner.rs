@@ -148,9 +148,19 @@ fn update_or_keep<L: Learner>(
     policy: &MixedOptions,
     batch: &Batch,
 ) -> Result<Update> {
-    match config.algorithm.update(policy, batch) {
+    update_or_keep_with(&config.algorithm, config.strict, policy, batch)
+}
+
+/// [`update_or_keep`] for a learner and a strictness given apart from a run's configuration.
+pub(super) fn update_or_keep_with<L: Learner>(
+    learner: &L,
+    strict: bool,
+    policy: &MixedOptions,
+    batch: &Batch,
+) -> Result<Update> {
+    match learner.update(policy, batch) {
         Ok(update) => Ok(update),
-        Err(e) if e.is_update_failure() && !config.strict => Ok(kept_policy(policy, &e)),
+        Err(e) if e.is_update_failure() && !strict => Ok(kept_policy(policy, &e)),
         Err(e) => Err(e),
     }
 }

@@ -11,6 +11,7 @@ use crate::task::{Evaluation, Task};
 use crate::{Error, Result};
 
 /// One iteration's new samples.
+#[derive(Debug, Clone)]
 pub(super) struct Samples {
     /// What the policy saw ([`Task::policy_context`]); the batch's contexts.
     pub(super) contexts: Vec<DVector<f64>>,

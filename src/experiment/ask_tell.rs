@@ -1,0 +1,377 @@
+//! The run loop's iteration as two calls, for callers that evaluate episodes themselves
+//! (a Python script, a real robot, another simulator): [`AskTell::ask`] draws actions from the
+//! policy, [`AskTell::tell`] takes their rewards and updates the policy (the convention of
+//! pycma, nevergrad and pyribs; **higher reward is better** here, while pycma and nevergrad
+//! minimise).
+//!
+//! It keeps what the run loop keeps between iterations: the policy, the random stream, and the
+//! previous iteration's samples, which join the next batch when `reuse_previous` is set (thesis
+//! §5.1: 500 new + 500 reused). [`AskTell::for_trial`] starts exactly where
+//! [`super::run_trial`] starts, so asking with [`AskTell::ask_task`] and telling the task's
+//! rewards gives the run loop's policies bit for bit (tested in `tests/ask_tell.rs`).
+
+use nalgebra::DVector;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::sampling::{iteration_batch, Samples};
+use super::RunConfig;
+use crate::learner::{Algorithm, Learner, RunShape, UpdateReport};
+use crate::policy::MixedOptions;
+use crate::task::Task;
+use crate::{Error, Result};
+
+/// What [`AskTell::ask`] drew: the policy's contexts, and an option and an action for each.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Asked {
+    /// The contexts the policy saw (its own view of them, [`Task::policy_context`]).
+    pub contexts: Vec<DVector<f64>>,
+    /// One action per context.
+    pub actions: Vec<DVector<f64>>,
+    /// The option that drew each action.
+    pub options: Vec<usize>,
+}
+
+/// A learner, its policy and its random stream, driven one batch at a time.
+#[derive(Debug, Clone)]
+pub struct AskTell<L = Algorithm> {
+    learner: L,
+    policy: MixedOptions,
+    rng: ChaCha8Rng,
+    reuse_previous: bool,
+    strict: bool,
+    previous: Option<Samples>,
+    asked: Option<Asked>,
+    updates: usize,
+    /// The size of the policy's contexts: given, or fixed by the first ask or tell.
+    context_dim: Option<usize>,
+}
+
+impl<L: Learner> AskTell<L> {
+    /// `learner` starting from `policy`, drawing from ChaCha8 stream 0 of `seed`. Reuses the
+    /// previous batch (as the run loop does by default) and keeps the old policy when an
+    /// update fails on its batch (see [`AskTell::with_strict`]).
+    ///
+    /// # Errors
+    /// An invalid policy ([`MixedOptions::check`]).
+    pub fn new(learner: L, policy: MixedOptions, seed: u64) -> Result<Self> {
+        policy.check()?;
+        Ok(Self {
+            learner,
+            policy,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            reuse_previous: true,
+            strict: false,
+            previous: None,
+            asked: None,
+            updates: 0,
+            context_dim: None,
+        })
+    }
+
+    /// Where [`super::run_trial`] starts trial `trial` of `config` on `task`: the same random
+    /// stream and the task's initial policy drawn from it, with the run's `reuse_previous` and
+    /// `strict`.
+    ///
+    /// # Errors
+    /// An invalid `config` ([`RunConfig::validate`]) or a task that cannot build its policy.
+    pub fn for_trial<T: Task>(task: &T, config: &RunConfig<L>, trial: usize) -> Result<Self>
+    where
+        L: Clone,
+    {
+        config.validate()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+        rng.set_stream(trial as u64);
+        let policy = task.initial_policy(config.options, &mut rng)?;
+        // Any context shows the size of the policy's view; this draw touches no other stream.
+        let probe = task.policy_context(&task.sample_context(&mut ChaCha8Rng::seed_from_u64(0)));
+        Ok(Self {
+            learner: config.algorithm.clone(),
+            policy,
+            rng,
+            reuse_previous: config.reuse_previous,
+            strict: config.strict,
+            previous: None,
+            asked: None,
+            updates: 0,
+            context_dim: Some(probe.len()),
+        })
+    }
+
+    /// Whether the previous `tell`'s samples join the next batch (default true).
+    #[must_use]
+    pub fn with_reuse_previous(mut self, reuse_previous: bool) -> Self {
+        self.reuse_previous = reuse_previous;
+        self
+    }
+
+    /// Whether an update that fails on its batch is an error (`true`) or keeps the old policy
+    /// with a warning in the report (`false`, the default, as in the run loop).
+    #[must_use]
+    pub fn with_strict(mut self, strict: bool) -> Self {
+        self.strict = strict;
+        self
+    }
+
+    /// Every context must have `context_dim` values (without it, the first ask or tell fixes
+    /// the size). A policy whose features ignore the context (the Gaussian Task's) would
+    /// otherwise take contexts of any size.
+    #[must_use]
+    pub fn with_context_dim(mut self, context_dim: usize) -> Self {
+        self.context_dim = Some(context_dim);
+        self
+    }
+
+    /// Starts the stream again from stream `stream` of `seed` (e.g. trial t of a run).
+    #[must_use]
+    pub fn with_stream(mut self, seed: u64, stream: u64) -> Self {
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
+        self.rng.set_stream(stream);
+        self
+    }
+
+    /// The current policy.
+    #[must_use]
+    pub fn policy(&self) -> &MixedOptions {
+        &self.policy
+    }
+
+    /// The learner.
+    #[must_use]
+    pub fn learner(&self) -> &L {
+        &self.learner
+    }
+
+    /// How many updates `tell` has made.
+    #[must_use]
+    pub fn updates(&self) -> usize {
+        self.updates
+    }
+
+    /// Whether the previous batch joins the next one.
+    #[must_use]
+    pub fn reuse_previous(&self) -> bool {
+        self.reuse_previous
+    }
+
+    /// The last `ask`'s draws, until the next `tell`.
+    #[must_use]
+    pub fn asked(&self) -> Option<&Asked> {
+        self.asked.as_ref()
+    }
+
+    /// Draws an option and an action for each of `contexts` (the policy's view of them; empty
+    /// vectors for a policy without contexts).
+    ///
+    /// # Errors
+    /// [`Error::ShapeMismatch`] when a context has another size than the policy's.
+    pub fn ask(&mut self, contexts: &[DVector<f64>]) -> Result<&Asked> {
+        for (i, x) in contexts.iter().enumerate() {
+            self.check_context(i, x)?;
+            if i == 0 {
+                self.context_dim.get_or_insert(x.len());
+            }
+        }
+        let mut asked = Asked::default();
+        for x in contexts {
+            let (o, a) = self.policy.sample(x.as_slice(), &mut self.rng);
+            asked.contexts.push(x.clone());
+            asked.actions.push(a);
+            asked.options.push(o);
+        }
+        Ok(self.asked.insert(asked))
+    }
+
+    /// Draws `n` contexts from `task` and an action for each, from one stream in the run
+    /// loop's order (context, then option and action, sample by sample). Returns the task's
+    /// contexts, which are what [`Task::evaluate`] takes; the policy's view of them is in the
+    /// returned [`Asked`].
+    ///
+    /// # Errors
+    /// A task whose policy contexts change size, or that do not fit the policy.
+    pub fn ask_task<T: Task>(&mut self, task: &T, n: usize) -> Result<(Vec<DVector<f64>>, &Asked)> {
+        let mut raw = Vec::with_capacity(n);
+        let mut asked = Asked::default();
+        for i in 0..n {
+            let s = task.sample_context(&mut self.rng);
+            let x = task.policy_context(&s);
+            super::sampling::check_policy_context_len(task, asked.contexts.first(), &x)?;
+            self.check_context(i, &x)?;
+            if i == 0 {
+                self.context_dim.get_or_insert(x.len());
+            }
+            let (o, a) = self.policy.sample(x.as_slice(), &mut self.rng);
+            raw.push(s);
+            asked.contexts.push(x);
+            asked.actions.push(a);
+            asked.options.push(o);
+        }
+        Ok((raw, self.asked.insert(asked)))
+    }
+
+    /// Updates the policy from the rewards of the last `ask`'s actions, in order.
+    ///
+    /// # Errors
+    /// No `ask` before, a reward count that differs from it, a non-finite reward, or (when
+    /// strict) an update that fails. On an error nothing changes: the same `tell` may be
+    /// repeated with corrected rewards.
+    pub fn tell(&mut self, rewards: &[f64]) -> Result<UpdateReport> {
+        let asked = self.asked.as_ref().ok_or_else(|| {
+            Error::invalid(
+                "tell",
+                "before ask",
+                "ask for samples before telling rewards",
+            )
+        })?;
+        if rewards.len() != asked.actions.len() {
+            return Err(Error::ShapeMismatch {
+                what: "rewards",
+                expected: format!("{} rewards, one per asked action", asked.actions.len()),
+                found: format!("{} rewards", rewards.len()),
+            });
+        }
+        let samples = Samples {
+            contexts: asked.contexts.clone(),
+            actions: asked.actions.clone(),
+            options: asked.options.clone(),
+            rewards: rewards.to_vec(),
+        };
+        self.update_from(samples)
+    }
+
+    /// Updates the policy from samples the caller made: the policy's contexts, the actions,
+    /// the options that drew them and the rewards (e.g. the last ask's actions after the
+    /// caller changed some of them). The learner treats them as drawn from the current policy.
+    ///
+    /// # Errors
+    /// As [`AskTell::tell`], and [`Error::ShapeMismatch`] for rows of other sizes than the
+    /// policy's or an option index it does not have.
+    pub fn tell_samples(
+        &mut self,
+        contexts: Vec<DVector<f64>>,
+        actions: Vec<DVector<f64>>,
+        options: Vec<usize>,
+        rewards: Vec<f64>,
+    ) -> Result<UpdateReport> {
+        self.update_from(Samples {
+            contexts,
+            actions,
+            options,
+            rewards,
+        })
+    }
+
+    fn check_context(&self, i: usize, x: &DVector<f64>) -> Result<()> {
+        let first = self.context_dim.or_else(|| {
+            self.asked
+                .as_ref()
+                .and_then(|a| a.contexts.first())
+                .map(DVector::len)
+        });
+        if let Some(dim) = first.filter(|d| *d != x.len()) {
+            return Err(Error::ShapeMismatch {
+                what: "context",
+                expected: format!("{dim} values per context"),
+                found: format!("context {i} with {} values", x.len()),
+            });
+        }
+        let expected = self.policy.options()[0].feature_dim();
+        let found = self.policy.option_features().dim(x.len());
+        if found == expected {
+            return Ok(());
+        }
+        Err(Error::ShapeMismatch {
+            what: "context",
+            expected: format!(
+                "a context the policy's {expected} option features ({:?}) are made from",
+                self.policy.option_features()
+            ),
+            found: format!("context {i} with {} values", x.len()),
+        })
+    }
+
+    fn check_samples(&self, samples: &Samples) -> Result<()> {
+        let n = samples.rewards.len();
+        let rows = |what: &'static str, len: usize| -> Result<()> {
+            if len == n {
+                return Ok(());
+            }
+            Err(Error::ShapeMismatch {
+                what,
+                expected: format!("{n} rows, one per reward"),
+                found: format!("{len} rows"),
+            })
+        };
+        rows("contexts", samples.contexts.len())?;
+        rows("actions", samples.actions.len())?;
+        rows("options", samples.options.len())?;
+        for (i, x) in samples.contexts.iter().enumerate() {
+            self.check_context(i, x)?;
+        }
+        let dim = self.policy.action_dim();
+        if let Some((i, a)) = samples
+            .actions
+            .iter()
+            .enumerate()
+            .find(|(_, a)| a.len() != dim)
+        {
+            return Err(Error::ShapeMismatch {
+                what: "action",
+                expected: format!("{dim} entries (the policy's action size)"),
+                found: format!("action {i} with {} entries", a.len()),
+            });
+        }
+        if let Some((i, a)) = samples
+            .actions
+            .iter()
+            .enumerate()
+            .find(|(_, a)| a.iter().any(|v| !v.is_finite()))
+        {
+            return Err(Error::invalid(
+                "action",
+                format!("{:?}", a.as_slice()),
+                format!("action {i} is not finite"),
+            ));
+        }
+        let k = self.policy.len();
+        if let Some((i, o)) = samples.options.iter().enumerate().find(|(_, o)| **o >= k) {
+            return Err(Error::ShapeMismatch {
+                what: "option",
+                expected: format!("an option index below {k}"),
+                found: format!("option {o} for sample {i}"),
+            });
+        }
+        if let Some((i, r)) = samples
+            .rewards
+            .iter()
+            .enumerate()
+            .find(|(_, r)| !r.is_finite())
+        {
+            return Err(Error::invalid(
+                "reward",
+                r,
+                format!("reward {i} is not finite: every reward must be a finite number"),
+            ));
+        }
+        Ok(())
+    }
+
+    fn update_from(&mut self, fresh: Samples) -> Result<UpdateReport> {
+        self.check_samples(&fresh)?;
+        if let Some(x) = fresh.contexts.first() {
+            self.context_dim.get_or_insert(x.len());
+        }
+        self.learner
+            .check(&RunShape::new(self.policy.len(), fresh.rewards.len()))?;
+        let action_dim = self.policy.action_dim();
+        let reused = self.previous.as_ref().filter(|_| self.reuse_previous);
+        let batch = iteration_batch(reused, &fresh, action_dim);
+        let update =
+            super::runner::update_or_keep_with(&self.learner, self.strict, &self.policy, &batch)?;
+        self.policy = update.policy;
+        self.previous = Some(fresh);
+        self.asked = None;
+        self.updates += 1;
+        Ok(update.report)
+    }
+}
