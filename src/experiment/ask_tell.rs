@@ -130,6 +130,20 @@ impl<L: Learner> AskTell<L> {
         self
     }
 
+    /// Continues from `rng` instead (e.g. the stream a caller drew the starting policy from,
+    /// as [`AskTell::for_trial`] does with the task's initial policy).
+    #[must_use]
+    pub fn with_generator(mut self, rng: ChaCha8Rng) -> Self {
+        self.rng = rng;
+        self
+    }
+
+    /// The policy's contexts of the samples the last `tell` learned from (empty before it).
+    #[must_use]
+    pub fn last_contexts(&self) -> &[DVector<f64>] {
+        self.previous.as_ref().map_or(&[], |p| &p.contexts)
+    }
+
     /// The current policy.
     #[must_use]
     pub fn policy(&self) -> &MixedOptions {

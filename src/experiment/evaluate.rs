@@ -30,8 +30,10 @@ pub const DEFAULT_EVAL_EPISODES: usize = 100;
 pub const MAX_EVAL_EPISODES: usize = 100_000;
 
 /// The first ChaCha8 stream an evaluation draws from: far above every trial's stream (trial t
-/// uses stream t), so that an evaluation with a run's seed never replays a trial's draws.
-pub(super) const EVAL_STREAM_BASE: u64 = 1 << 40;
+/// uses stream t), so that an evaluation with a run's seed never replays a trial's draws. The
+/// contexts come from this stream of the seed, option o's sampled actions from stream
+/// `EVAL_STREAM_BASE + 1 + o`.
+pub const EVAL_STREAM_BASE: u64 = 1 << 40;
 
 /// How an evaluation draws its episodes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

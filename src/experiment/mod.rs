@@ -22,7 +22,7 @@ pub use ask_tell::{AskTell, Asked};
 pub use config::{RunConfig, MAX_OPTIONS, MAX_SAMPLES};
 pub use evaluate::{
     check_policy_fits, evaluate_options, EvalConfig, OptionReport, OptionsReport, PassStats,
-    TermMean, TermMeans, DEFAULT_EVAL_EPISODES, MAX_EVAL_EPISODES,
+    TermMean, TermMeans, DEFAULT_EVAL_EPISODES, EVAL_STREAM_BASE, MAX_EVAL_EPISODES,
 };
 pub use iteration_records::{option_liveness, LIVE_PROBABILITY};
 pub use records::{metrics_csv, read_metrics_csv, MetricsRow, OptionRow, LOOP_COLUMNS};

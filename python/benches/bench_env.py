@@ -1,0 +1,99 @@
+"""Episodes per second from Python, side by side in one run, and the ask/tell overhead.
+
+    python python/benches/bench_env.py [--episodes 1000] [--threads N]
+
+1. `ReachEnv.evaluate` on 1,000 episodes, Rapier and analytic backends (all cores, GIL released),
+   reported per core.
+2. The reference: a Python loop stepping MuJoCo (`pip install mujoco`; skipped when missing) on
+   the same 3-link arm (loaded from the same URDF), PD + feedforward-free tracking of the same
+   kind of 100-step, 10 ms episode, one core.
+3. `opt.ask` + `opt.tell` for 1,000 samples, K = 10, 15-D actions, against the Rust update
+   alone (`tell` minus its Python-side work is measured by the update's own time).
+"""
+
+import argparse
+import os
+import pathlib
+import time
+
+import numpy as np
+
+import versatile
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+parser = argparse.ArgumentParser()
+parser.add_argument("--episodes", type=int, default=1000)
+parser.add_argument("--repeats", type=int, default=5)
+args = parser.parse_args()
+cores = len(os.sched_getaffinity(0))
+
+
+def best_of(f, repeats):
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        f()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+print(f"{cores} cores\n")
+rng = np.random.default_rng(0)
+for backend in ("rapier", "analytic"):
+    env = versatile.ReachEnv(backend=backend)
+    contexts = env.sample_contexts(args.episodes, seed=1)
+    actions = rng.normal(0, 100, size=(args.episodes, env.action_dim))
+    env.evaluate(contexts[:10], actions[:10])  # warm the simulators
+    t = best_of(lambda: env.evaluate(contexts, actions), args.repeats)
+    rate = args.episodes / t
+    print(f"ReachEnv.evaluate {backend:8s}: {rate:10.0f} episodes/s, {rate / cores:10.0f} per core")
+
+try:
+    import mujoco
+except ImportError:
+    mujoco = None
+if mujoco is None:
+    print("MuJoCo Python loop      : skipped (pip install mujoco)")
+else:
+    model = mujoco.MjModel.from_xml_path(str(ROOT / "robots" / "planar_3link.urdf"))
+    model.opt.timestep = 0.01
+    model.opt.gravity[:] = 0
+    data = mujoco.MjData(model)
+    kp, kd = 200.0, 20.0
+    target = np.linspace(0, 1, 101)[:, None] * np.array([0.5, -0.3, 0.2])
+
+    def episode():
+        mujoco.mj_resetData(model, data)
+        for k in range(100):
+            q, dq = data.qpos[:3], data.qvel[:3]
+            data.qfrc_applied[:3] = kp * (target[k + 1] - q) - kd * dq
+            mujoco.mj_step(model, data)
+
+    n = 200
+    t = best_of(lambda: [episode() for _ in range(n)], 3)
+    print(f"MuJoCo Python loop      : {n / t:10.0f} episodes/s on one core")
+
+opt = versatile.LHiREPS(action_dim=15, options=10, variant="em", seed=1, init_mean_low=-1, init_mean_high=1)
+targets = rng.uniform(-1, 1, size=(3, 15))
+
+
+def reward(a):
+    return -np.min(((a[:, None, :] - targets[None]) ** 2).sum(axis=2), axis=1)
+
+
+actions, _ = opt.ask(1000)
+opt.tell(actions, reward(actions))
+python_side, rust_side = [], []
+for _ in range(30):
+    start = time.perf_counter()
+    actions, _ = opt.ask(1000)
+    asked = time.perf_counter()
+    r = reward(actions)  # the user's reward: not part of the overhead
+    told = time.perf_counter()
+    opt.tell(actions, r)
+    done = time.perf_counter()
+    python_side.append((asked - start) + (done - told))
+    rust_side.append(opt._opt.last_update_seconds)
+py_ms, rust_ms = np.median(python_side) * 1e3, np.median(rust_side) * 1e3
+print(f"\nLHiREPS-EM K=10, 1000 samples, 15-D: ask + tell {py_ms:.3f} ms, of which the Rust update "
+      f"{rust_ms:.3f} ms: overhead {100 * (py_ms - rust_ms) / rust_ms:.1f} % (medians of 30)")
