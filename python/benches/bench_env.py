@@ -55,7 +55,10 @@ except ImportError:
 if mujoco is None:
     print("MuJoCo Python loop      : skipped (pip install mujoco)")
 else:
-    model = mujoco.MjModel.from_xml_path(str(ROOT / "robots" / "planar_3link.urdf"))
+    # MuJoCo needs positive principal inertias: the thin rods' ixx = 0 about their own axis
+    # becomes 1e-6 kg m², which no rotation about the joints' z axes sees.
+    urdf = (ROOT / "robots" / "planar_3link.urdf").read_text().replace('ixx="0"', 'ixx="1e-6"')
+    model = mujoco.MjModel.from_xml_string(urdf)
     model.opt.timestep = 0.01
     model.opt.gravity[:] = 0
     data = mujoco.MjData(model)

@@ -22,7 +22,7 @@ use crate::{to_py, value_error};
 
 /// The reaching task: a planar arm from URDF tracks the DMP trajectory an action encodes and is
 /// rewarded for passing its via-points.
-#[pyclass(module = "versatile._core", name = "ReachEnv", frozen)]
+#[pyclass(module = "versatile._core", name = "ReachEnv", frozen, subclass)]
 pub struct ReachEnv {
     task: ReachTask,
     /// Simulators kept between calls, one per thread that ran episodes.

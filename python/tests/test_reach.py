@@ -59,7 +59,7 @@ def test_bad_batches_raise_value_error(env):
 
 
 def test_another_arm_just_works():
-    env = versatile.ReachEnv(task=str(versatile_root() / "robots" / "planar_2link.task.toml"), backend="analytic")
+    env = versatile.ReachEnv(task=versatile.ROBOTS / "planar_2link.task.toml", backend="analytic")
     assert env.joints == 2 and env.action_dim == 10
     contexts = env.sample_contexts(3, seed=0)
     assert env.evaluate(contexts, np.zeros((3, 10))).shape == (3,)
@@ -90,7 +90,10 @@ def test_gaussian_task():
         versatile.GaussianTask(means=[0.0, 1.0], heights=[1.0])
 
 
-def versatile_root():
-    import pathlib
-
-    return pathlib.Path(__file__).resolve().parents[2]
+def test_the_default_arm_is_found_from_any_working_directory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    env = versatile.ReachEnv(backend="analytic")
+    assert env.joints == 3
+    assert (versatile.ROBOTS / "planar_3link.urdf").read_text().startswith("<?xml")
+    with pytest.raises(ValueError, match="working directory"):
+        versatile.ReachEnv(urdf="robots/planar_3link.urdf")

@@ -22,14 +22,17 @@ core with the GIL released.
 from __future__ import annotations
 
 import json
+import pathlib
 from typing import Any, Dict, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
 from . import _core
-from ._core import GaussianTask, Policy, ReachEnv, load
+from ._core import GaussianTask, Policy, load
 
 __version__: str = _core.__version__
+#: The robots shipped with the package (the repository's robots/): URDFs and task files.
+ROBOTS: pathlib.Path = pathlib.Path(__file__).resolve().parent / "robots"
 #: The ChaCha8 stream of its --seed that ``versatile eval`` draws its contexts from.
 EVAL_CONTEXT_STREAM: int = _core.EVAL_CONTEXT_STREAM
 
@@ -41,6 +44,7 @@ __all__ = [
     "ReachEnv",
     "GaussianTask",
     "load",
+    "ROBOTS",
     "EVAL_CONTEXT_STREAM",
     "__version__",
 ]
@@ -66,6 +70,29 @@ def _bounds(value: Union[float, ArrayLike], dim: int, what: str) -> list:
     if array.size != dim:
         raise ValueError(f"{what}: expected one value or {dim} (one per action dimension), got {array.size}")
     return [float(v) for v in array]
+
+
+class ReachEnv(_core.ReachEnv):
+    """The planar arm reaching via-points (thesis §5.2) as a batch environment.
+
+    ``ReachEnv()`` is the crate's default task on the package's 3-link arm
+    (``versatile.ROBOTS / "planar_3link.urdf"``); ``task`` is a task file (TOML/JSON, e.g.
+    ``versatile.ROBOTS / "planar_2link.task.toml"``, whose relative ``urdf`` is taken from the
+    file's directory), ``urdf`` and ``backend`` (``"rapier"`` or ``"analytic"``) replace its
+    values. Relative paths you give are taken from the working directory.
+    """
+
+    def __new__(cls, urdf: Optional[Union[str, pathlib.Path]] = None,
+                task: Optional[Union[str, pathlib.Path]] = None,
+                backend: Optional[str] = None) -> "ReachEnv":
+        if urdf is None and task is None:
+            urdf = ROBOTS / "planar_3link.urdf"
+        return super().__new__(
+            cls,
+            None if urdf is None else str(urdf),
+            None if task is None else str(task),
+            backend,
+        )
 
 
 class _AskTell:

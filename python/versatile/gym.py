@@ -20,7 +20,7 @@ except ImportError as error:  # pragma: no cover - exercised only without gymnas
         "versatile.gym needs gymnasium: pip install gymnasium (or versatile[gym])"
     ) from error
 
-from ._core import ReachEnv
+from . import ReachEnv
 
 
 class ReachEpisodeEnv(gymnasium.Env):
@@ -32,7 +32,7 @@ class ReachEpisodeEnv(gymnasium.Env):
 
     metadata: Dict[str, Any] = {"render_modes": []}
 
-    def __init__(self, urdf: Optional[str] = None, task: Optional[str] = None, backend: str = "rapier") -> None:
+    def __init__(self, urdf: Optional[str] = None, task: Optional[str] = None, backend: Optional[str] = None) -> None:
         super().__init__()
         self.env = ReachEnv(urdf=urdf, task=task, backend=backend)
         self.action_space = spaces.Box(-np.inf, np.inf, shape=(self.env.action_dim,), dtype=np.float64)

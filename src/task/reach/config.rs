@@ -24,8 +24,8 @@ pub struct ViaPoint {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ReachTaskConfig {
-    /// The arm. Default `robots/planar_3link.urdf`; a relative path that does not exist from the
-    /// working directory is also looked up in the crate's source directory.
+    /// The arm. Default `robots/planar_3link.urdf`; a relative path is taken from the working
+    /// directory (a task file's from the file's own directory).
     pub urdf: PathBuf,
     /// The link whose frame is the tip the via-points measure; `None` = the arm's own tip (the
     /// deepest link fixed to the last body, or the far end of the last link's geometry when
