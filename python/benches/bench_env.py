@@ -5,8 +5,9 @@
 1. `ReachEnv.evaluate` on 1,000 episodes, Rapier and analytic backends (all cores, GIL released),
    reported per core.
 2. The reference: a Python loop stepping MuJoCo (`pip install mujoco`; skipped when missing) on
-   the same 3-link arm (loaded from the same URDF), PD + feedforward-free tracking of the same
-   kind of 100-step, 10 ms episode, one core.
+   the same 3-link arm (loaded from the same URDF), PD tracking (Kp 200, Kd 20) of a 100-step,
+   10 ms joint trajectory, one core. It computes no DMP and no reward, so it is a lower bound
+   on the cost of the crate's episode in such a loop.
 3. `opt.ask` + `opt.tell` for 1,000 samples, K = 10, 15-D actions, against the Rust update
    alone (`tell` minus its Python-side work is measured by the update's own time).
 """
@@ -55,22 +56,34 @@ except ImportError:
 if mujoco is None:
     print("MuJoCo Python loop      : skipped (pip install mujoco)")
 else:
+    import re
+
     # MuJoCo needs positive principal inertias: the thin rods' ixx = 0 about their own axis
-    # becomes 1e-6 kg m², which no rotation about the joints' z axes sees.
+    # becomes 1e-6 kg m², which no rotation about the joints' z axes sees. Its soft joint-limit
+    # constraints are unstable at a 10 ms step (time constant 0.02 s < 2 dt), so the joints are
+    # continuous here; no contacts, no gravity, as in the crate's episode. The PD's damping is
+    # MuJoCo's joint damping, integrated implicitly (implicitfast): an explicit −Kd q̇ at 10 ms
+    # diverges on this arm, while the crate's motors are implicit too.
     urdf = (ROOT / "robots" / "planar_3link.urdf").read_text().replace('ixx="0"', 'ixx="1e-6"')
+    urdf = re.sub(r"<limit [^>]*/>", '<limit effort="10000" velocity="100"/>', urdf)
+    urdf = urdf.replace('type="revolute"', 'type="continuous"')
     model = mujoco.MjModel.from_xml_string(urdf)
     model.opt.timestep = 0.01
     model.opt.gravity[:] = 0
-    data = mujoco.MjData(model)
+    model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    model.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     kp, kd = 200.0, 20.0
+    model.dof_damping[:] = kd
+    data = mujoco.MjData(model)
     target = np.linspace(0, 1, 101)[:, None] * np.array([0.5, -0.3, 0.2])
+    target_velocity = np.gradient(target, 0.01, axis=0)
 
     def episode():
         mujoco.mj_resetData(model, data)
         for k in range(100):
-            q, dq = data.qpos[:3], data.qvel[:3]
-            data.qfrc_applied[:3] = kp * (target[k + 1] - q) - kd * dq
+            data.qfrc_applied[:3] = kp * (target[k + 1] - data.qpos[:3]) + kd * target_velocity[k + 1]
             mujoco.mj_step(model, data)
+        assert abs(data.qpos[0] - target[-1, 0]) < 0.1, "the MuJoCo loop must track its target"
 
     n = 200
     t = best_of(lambda: [episode() for _ in range(n)], 3)
