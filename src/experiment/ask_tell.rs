@@ -204,23 +204,19 @@ impl<L: Learner> AskTell<L> {
     /// # Errors
     /// A task whose policy contexts change size, or that do not fit the policy.
     pub fn ask_task<T: Task>(&mut self, task: &T, n: usize) -> Result<(Vec<DVector<f64>>, &Asked)> {
-        let mut raw = Vec::with_capacity(n);
-        let mut asked = Asked::default();
-        for i in 0..n {
-            let s = task.sample_context(&mut self.rng);
-            let x = task.policy_context(&s);
-            super::sampling::check_policy_context_len(task, asked.contexts.first(), &x)?;
-            self.check_context(i, &x)?;
-            if i == 0 {
-                self.context_dim.get_or_insert(x.len());
-            }
-            let (o, a) = self.policy.sample(x.as_slice(), &mut self.rng);
-            raw.push(s);
-            asked.contexts.push(x);
-            asked.actions.push(a);
-            asked.options.push(o);
+        let drawn = super::sampling::draw_actions(task, &self.policy, n, &mut self.rng)?;
+        for (i, x) in drawn.contexts.iter().enumerate() {
+            self.check_context(i, x)?;
         }
-        Ok((raw, self.asked.insert(asked)))
+        if let Some(x) = drawn.contexts.first() {
+            self.context_dim.get_or_insert(x.len());
+        }
+        let asked = Asked {
+            contexts: drawn.contexts,
+            actions: drawn.actions,
+            options: drawn.options,
+        };
+        Ok((drawn.raw, self.asked.insert(asked)))
     }
 
     /// Updates the policy from the rewards of the last `ask`'s actions, in order.

@@ -57,8 +57,44 @@ pub(super) fn check_policy_context_len<T: Task>(
     }
 }
 
-/// Draws `n` contexts and the policy's (option, action) for each from `rng`, then evaluates
-/// the episodes on the pool's workers.
+/// `n` contexts drawn from a task and the policy's (option, action) for each.
+pub(super) struct Drawn {
+    /// The task's contexts: what [`Task::evaluate`] takes.
+    pub(super) raw: Vec<DVector<f64>>,
+    /// What the policy saw of them ([`Task::policy_context`]).
+    pub(super) contexts: Vec<DVector<f64>>,
+    pub(super) actions: Vec<DVector<f64>>,
+    pub(super) options: Vec<usize>,
+}
+
+/// Draws `n` contexts and the policy's (option, action) for each from `rng`, in the run loop's
+/// order: context, then option and action, sample by sample.
+pub(super) fn draw_actions<T: Task>(
+    task: &T,
+    policy: &MixedOptions,
+    n: usize,
+    rng: &mut ChaCha8Rng,
+) -> Result<Drawn> {
+    let mut drawn = Drawn {
+        raw: Vec::with_capacity(n),
+        contexts: Vec::with_capacity(n),
+        actions: Vec::with_capacity(n),
+        options: Vec::with_capacity(n),
+    };
+    for _ in 0..n {
+        let s = task.sample_context(rng);
+        let x = task.policy_context(&s);
+        check_policy_context_len(task, drawn.contexts.first(), &x)?;
+        let (o, a) = policy.sample(x.as_slice(), rng);
+        drawn.raw.push(s);
+        drawn.contexts.push(x);
+        drawn.actions.push(a);
+        drawn.options.push(o);
+    }
+    Ok(drawn)
+}
+
+/// Draws `n` samples ([`draw_actions`]), then evaluates the episodes on the pool's workers.
 pub(super) fn draw<T: Task>(
     task: &T,
     policy: &MixedOptions,
@@ -66,26 +102,13 @@ pub(super) fn draw<T: Task>(
     rng: &mut ChaCha8Rng,
     pool: &WorkerPool<T::Worker>,
 ) -> Result<Samples> {
-    let mut raw = Vec::with_capacity(n);
-    let mut contexts: Vec<DVector<f64>> = Vec::with_capacity(n);
-    let mut actions = Vec::with_capacity(n);
-    let mut options = Vec::with_capacity(n);
-    for _ in 0..n {
-        let s = task.sample_context(rng);
-        let x = task.policy_context(&s);
-        check_policy_context_len(task, contexts.first(), &x)?;
-        let (o, a) = policy.sample(x.as_slice(), rng);
-        raw.push(s);
-        contexts.push(x);
-        actions.push(a);
-        options.push(o);
-    }
+    let drawn = draw_actions(task, policy, n, rng)?;
     // The task evaluates the context it drew, not the policy's view of it.
-    let rewards = evaluate_on_pool(task, &raw, &actions, pool, |e| e.reward)?;
+    let rewards = evaluate_on_pool(task, &drawn.raw, &drawn.actions, pool, |e| e.reward)?;
     Ok(Samples {
-        contexts,
-        actions,
-        options,
+        contexts: drawn.contexts,
+        actions: drawn.actions,
+        options: drawn.options,
         rewards,
     })
 }
