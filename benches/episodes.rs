@@ -1,5 +1,8 @@
-//! 100-step PD + feedforward episodes of the 3-link arm per second, for both backends, and the
-//! share of a rapier episode spent inside `PhysicsPipeline::step`.
+//! 100-step PD + feedforward episodes of the 3-link arm per second, for both backends, one arm
+//! at a time and batched ([`ArmBatch`], the batch size in the name: `rapier-batch-32` steps 32
+//! arms in one rapier world), beside a raw rapier2d loop of one arm with the crate's settings
+//! (`raw-rapier-single-arm`, the ceiling of the one-arm backend), and the share of a rapier
+//! episode spent inside `PhysicsPipeline::step`.
 //!
 //! Targets (one core, our choice from reference implementations measured on a machine like this
 //! one): rapier ≥ 2,500 episodes/s, analytic ≥ 50,000 episodes/s; the analytic dynamics alone
@@ -10,9 +13,12 @@ use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use versatile::robot::{
-    make_simulator, ArmSimulator, Backend, ChainDynamics, JointReference, PlanarChain, RapierArm,
-    SimConfig,
+    make_batch, make_simulator, ArmBatch, ArmSimulator, Backend, ChainDynamics, JointReference,
+    PlanarChain, RapierArm, SimConfig,
 };
+
+#[path = "support/raw_rapier.rs"]
+mod raw_rapier;
 
 // Measure with the allocator of the binaries (see app/src/main.rs).
 #[global_allocator]
@@ -54,6 +60,26 @@ fn episode(sim: &mut dyn ArmSimulator, reference: &[[[f64; 3]; 3]]) -> f64 {
     sim.q()[0]
 }
 
+/// One episode of every lane of `batch`, all on the same reference.
+fn batch_episode(batch: &mut dyn ArmBatch, reference: &[[[f64; 3]; 3]]) -> f64 {
+    let lanes = batch.lanes();
+    let q0 = vec![reference[0][0].as_slice(); lanes];
+    let qd0 = vec![[0.0; 3].as_slice(); lanes];
+    batch.reset(&q0, &qd0).expect("reset");
+    let mut failed: Vec<Option<versatile::Error>> = (0..lanes).map(|_| None).collect();
+    let mut refs = Vec::with_capacity(lanes);
+    for r in reference {
+        refs.clear();
+        refs.resize(lanes, JointReference::new(&r[0], &r[1], &r[2]));
+        batch.step_tracking(&refs, &mut failed).expect("step");
+    }
+    assert!(failed.iter().all(Option::is_none), "a lane failed");
+    batch.q(lanes - 1)[0]
+}
+
+/// The batch sizes benchmarked.
+const BATCH_SIZES: [usize; 4] = [8, 16, 32, 64];
+
 fn chain() -> PlanarChain {
     PlanarChain::from_urdf_file(concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -78,6 +104,21 @@ fn episodes(c: &mut Criterion) {
             b.iter(|| black_box(episode(sim.as_mut(), black_box(&reference))));
         });
     }
+    let mut raw = raw_rapier::RawArm::new(&chain, &reference);
+    group.bench_function("raw-rapier-single-arm", |b| {
+        b.iter(|| black_box(raw.episode(black_box(&reference))));
+    });
+    for backend in [Backend::Rapier, Backend::Analytic] {
+        for lanes in BATCH_SIZES {
+            let config = SimConfig::default().with_backend(backend).with_lanes(lanes);
+            let mut batch = make_batch(&chain, &config).expect("batch");
+            group.throughput(Throughput::Elements(lanes as u64));
+            group.bench_function(format!("{backend}-batch-{lanes}"), |b| {
+                b.iter(|| black_box(batch_episode(batch.as_mut(), black_box(&reference))));
+            });
+        }
+    }
+    group.throughput(Throughput::Elements(1));
     // The analytic dynamics alone, as the reference "hand-written analytic planar dynamics" figure
     // (85,000 episodes/s) measures it: the reference's inverse-dynamics torques replayed open
     // loop through semi-implicit Euler, without the tracking controller (no feedforward pass per
@@ -178,8 +219,44 @@ fn episodes_per_cpu_second(_c: &mut Criterion) {
     }
 }
 
+/// Batched episodes per CPU-second (one core), beside the raw one-arm rapier loop's.
+fn batched_episodes_per_cpu_second(_c: &mut Criterion) {
+    let chain = chain();
+    let reference = reference();
+    let mut raw = raw_rapier::RawArm::new(&chain, &reference);
+    let measure = |name: String, lanes: usize, run: &mut dyn FnMut() -> f64| {
+        let Some(cpu0) = thread_cpu_time() else {
+            return;
+        };
+        let wall0 = Instant::now();
+        let mut n = 0u64;
+        while wall0.elapsed() < Duration::from_secs(3) {
+            black_box(run());
+            n += lanes as u64;
+        }
+        let cpu = thread_cpu_time().unwrap_or(cpu0) - cpu0;
+        println!(
+            "{name}: {n} episodes, {:.0} episodes per CPU-second",
+            n as f64 / cpu.as_secs_f64()
+        );
+    };
+    measure("raw-rapier-single-arm".into(), 1, &mut || {
+        raw.episode(&reference)
+    });
+    for backend in [Backend::Rapier, Backend::Analytic] {
+        for lanes in BATCH_SIZES {
+            let config = SimConfig::default().with_backend(backend).with_lanes(lanes);
+            let mut batch = make_batch(&chain, &config).expect("batch");
+            measure(format!("{backend}-batch-{lanes}"), lanes, &mut || {
+                batch_episode(batch.as_mut(), &reference)
+            });
+        }
+    }
+}
+
 criterion_group!(
     benches,
+    batched_episodes_per_cpu_second,
     episodes,
     pipeline_overhead,
     episodes_per_cpu_second

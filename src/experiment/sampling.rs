@@ -113,9 +113,9 @@ pub(super) fn evaluate_on_pool<T: Task, O: Send>(
                 *guard = Some(task.worker()?);
             }
             let worker = guard.as_mut().expect("just created");
-            ss.iter()
-                .zip(aa)
-                .map(|(s, a)| task.evaluate(worker, s, a).map(&keep))
+            task.evaluate_batch(worker, ss, aa)
+                .into_iter()
+                .map(|e| e.map(&keep))
                 .collect()
         })
         .collect::<Result<Vec<Vec<O>>>>()?

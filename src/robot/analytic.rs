@@ -32,21 +32,21 @@ pub const MAX_TURN_PER_STEP: f64 = 1.0;
 /// The fast analytic simulator.
 #[derive(Debug, Clone)]
 pub struct AnalyticArm {
-    chain: PlanarChain,
+    pub(super) chain: PlanarChain,
     /// The shared tracking law; its implicit solve is this backend's step (see the module doc).
-    tracker: Tracker,
-    dt: f64,
-    lower: Vec<f64>,
+    pub(super) tracker: Tracker,
+    pub(super) dt: f64,
+    pub(super) lower: Vec<f64>,
     /// |q̇| bound per joint: the URDF velocity limit or [`MAX_TURN_PER_STEP`] / dt, whichever is
     /// smaller, a numerical safeguard (see `integrate`).
-    speed: Vec<f64>,
-    upper: Vec<f64>,
+    pub(super) speed: Vec<f64>,
+    pub(super) upper: Vec<f64>,
     /// Joints with lower = upper (position limits enforced): held at q̇ = 0 after every step.
-    locked: Vec<bool>,
-    q: Vec<f64>,
-    qd: Vec<f64>,
-    tau: Vec<f64>,
-    time: f64,
+    pub(super) locked: Vec<bool>,
+    pub(super) q: Vec<f64>,
+    pub(super) qd: Vec<f64>,
+    pub(super) tau: Vec<f64>,
+    pub(super) time: f64,
 }
 
 impl AnalyticArm {
@@ -92,6 +92,14 @@ impl AnalyticArm {
             tau: vec![0.0; n],
             time: 0.0,
         })
+    }
+
+    /// Puts the arm at `(q, q̇)` at time `time` without a reset (a lane of
+    /// [`super::AnalyticLanes`] handed to the one-arm step); lengths are the chain's.
+    pub(super) fn set_state(&mut self, q: &[f64], qd: &[f64], time: f64) {
+        self.q.copy_from_slice(q);
+        self.qd.copy_from_slice(qd);
+        self.time = time;
     }
 
     fn check(&self, what: &'static str, x: &[f64]) -> Result<()> {

@@ -31,17 +31,24 @@ pub use model::{
     PlanarPose, Plane,
 };
 pub mod analytic;
+mod analytic_lanes;
+pub mod batch;
 pub mod controller;
 pub mod dynamics;
 pub mod sim;
+mod sim_arm;
+mod sim_batch;
 pub mod simulator;
 mod trig;
 
 pub use analytic::AnalyticArm;
+pub use analytic_lanes::{AnalyticLanes, GROUP};
+pub use batch::{make_batch, ArmBatch, ArmLoop, DEFAULT_ANALYTIC_LANES, MAX_LANES};
 pub use controller::{JointReference, Tracker, TrackingGains};
 pub use dynamics::ChainDynamics;
 pub use report::{describe, fk_json, simulate_csv, write_simulation_csv, MAX_SIMULATION_STEPS};
 pub use sim::RapierArm;
+pub use sim_batch::{RapierBatch, DEFAULT_RAPIER_LANES};
 pub use simulator::{
     make_simulator, ArmPhysics, ArmSimulator, Backend, BuildSimulator, SimConfig, SimulatorFactory,
     TrackedArm, MAX_SUBSTEPS,

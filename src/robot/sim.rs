@@ -22,32 +22,13 @@
 
 use std::time::{Duration, Instant};
 
-use rapier2d::prelude::ColliderSet;
-use rapier2d::prelude::{
-    CCDSolver, DefaultBroadPhase, GenericJointBuilder, ImpulseJointSet, IntegrationParameters,
-    IslandManager, JointAxesMask, JointAxis, MassProperties, MotorModel, MultibodyJointHandle,
-    MultibodyJointSet, NarrowPhase, PhysicsPipeline, Pose, RigidBodyBuilder, RigidBodyHandle,
-    RigidBodySet, SoftBodySet, Vector,
-};
+use rapier2d::prelude::{IntegrationParameters, PhysicsPipeline};
 
 use super::controller::{pd_torque, JointReference, Tracker, TrackingGains};
 use super::model::{PlanarChain, PlanarPose};
+use super::sim_arm::{integration_parameters, ArmHandles, World};
 use super::simulator::{ArmPhysics, ArmSimulator, SimConfig};
 use crate::{Error, Result};
-
-/// Everything rapier mutates during a step: cloned as a whole to reset an episode.
-#[derive(Clone)]
-struct World {
-    islands: IslandManager,
-    broad_phase: DefaultBroadPhase,
-    narrow_phase: NarrowPhase,
-    bodies: RigidBodySet,
-    colliders: ColliderSet,
-    impulse_joints: ImpulseJointSet,
-    multibody_joints: MultibodyJointSet,
-    soft_bodies: SoftBodySet,
-    ccd_solver: CCDSolver,
-}
 
 /// The rapier2d multibody simulator.
 pub struct RapierArm {
@@ -60,35 +41,13 @@ pub struct RapierArm {
     params: IntegrationParameters,
     world: World,
     snapshot: World,
-    links: Vec<RigidBodyHandle>,
-    joints: Vec<MultibodyJointHandle>,
-    sign: Vec<f64>,
-    /// The angle of each rigidly locked joint (lower = upper, limits enforced), in joint coordinates.
-    locked: Vec<Option<f64>>,
+    arm: ArmHandles,
     q: Vec<f64>,
     qd: Vec<f64>,
     tau: Vec<f64>,
-    /// Displacement buffer in rapier's assembly order.
-    disp: Vec<f32>,
     time: f64,
     profile: bool,
     pipeline_time: Duration,
-}
-
-fn lost() -> Error {
-    Error::Simulation {
-        reason: "a rapier multibody link disappeared".into(),
-    }
-}
-
-fn finite_f32(x: f64) -> f32 {
-    if x.is_finite() {
-        x as f32
-    } else if x > 0.0 {
-        f32::MAX
-    } else {
-        f32::MIN
-    }
 }
 
 impl RapierArm {
@@ -99,149 +58,25 @@ impl RapierArm {
     pub fn new(chain: &PlanarChain, config: &SimConfig) -> Result<Self> {
         config.validate()?;
         let n = chain.dof();
-        let mut world = World {
-            islands: IslandManager::new(),
-            broad_phase: DefaultBroadPhase::default(),
-            narrow_phase: NarrowPhase::new(),
-            bodies: RigidBodySet::new(),
-            colliders: ColliderSet::new(),
-            impulse_joints: ImpulseJointSet::new(),
-            multibody_joints: MultibodyJointSet::new(),
-            soft_bodies: SoftBodySet::new(),
-            ccd_solver: CCDSolver::new(),
-        };
-        let base = world.bodies.insert(RigidBodyBuilder::fixed());
-        let zero_q = vec![0.0; n];
-        let poses = chain.body_poses(&zero_q)?;
-        let mut links = Vec::with_capacity(n);
-        let mut joints = Vec::with_capacity(n);
-        let locked: Vec<Option<f64>> = chain
-            .joints()
-            .iter()
-            .map(|j| {
-                let l = &j.limits;
-                (config.enforce_position_limits && l.lower == l.upper && l.lower.is_finite())
-                    .then_some(l.lower)
-            })
-            .collect();
-        let mut parent = base;
-        for (i, joint) in chain.joints().iter().enumerate() {
-            let body = &chain.bodies()[i + 1];
-            let m = &body.inertia;
-            let pose = poses[i + 1];
-            let handle = world.bodies.insert(
-                RigidBodyBuilder::dynamic()
-                    .pose(Pose::new(
-                        Vector::new(pose.x as f32, pose.y as f32),
-                        pose.theta as f32,
-                    ))
-                    .additional_mass_properties(MassProperties::new(
-                        Vector::new(m.com[0] as f32, m.com[1] as f32),
-                        m.mass as f32,
-                        m.inertia as f32,
-                    ))
-                    .can_sleep(false),
-            );
-            let o = joint.origin;
-            let builder = match locked[i] {
-                Some(angle) => GenericJointBuilder::new(JointAxesMask::LOCKED_FIXED_AXES)
-                    .local_frame1(Pose::new(
-                        Vector::new(o.x as f32, o.y as f32),
-                        (o.theta + joint.axis_sign * angle) as f32,
-                    ))
-                    .local_frame2(Pose::IDENTITY),
-                None => Self::hinge(joint, config),
-            };
-            let jh = world
-                .multibody_joints
-                .insert(parent, handle, builder.build(), true)
-                .ok_or_else(|| Error::Simulation {
-                    reason: format!(
-                        "rapier refused joint `{}` (loop or second parent)",
-                        joint.name
-                    ),
-                })?;
-            links.push(handle);
-            joints.push(jh);
-            parent = handle;
-        }
-        let mut params = IntegrationParameters {
-            dt: config.dt as f32,
-            ..IntegrationParameters::default()
-        };
-        params.num_solver_iterations = config.substeps;
-        let mut arm = Self {
+        let mut world = World::new();
+        let arm = ArmHandles::insert(&mut world, chain, config)?;
+        Ok(Self {
             chain: chain.clone(),
             tracker: Tracker::new(chain, config)?,
             dt: config.dt,
             gravity: chain.gravity_in_plane(config.gravity_world),
             pipeline: PhysicsPipeline::new(),
-            params,
+            params: integration_parameters(config),
             snapshot: world.clone(),
             world,
-            links,
-            joints,
-            sign: chain.joints().iter().map(|j| j.axis_sign).collect(),
-            locked,
+            arm,
             q: vec![0.0; n],
             qd: vec![0.0; n],
             tau: vec![0.0; n],
-            disp: Vec::new(),
             time: 0.0,
             profile: false,
             pipeline_time: Duration::ZERO,
-        };
-        // Collapse the fixed root's DoFs, then set the URDF damping at the final offsets.
-        let damping = chain.damping();
-        let first = arm.joints[0];
-        let (mb, _) = arm.world.multibody_joints.get_mut(first).ok_or_else(lost)?;
-        mb.forward_kinematics(&arm.world.bodies, true);
-        mb.update_rigid_bodies(&mut arm.world.bodies, true);
-        let free = arm.locked.iter().filter(|l| l.is_none()).count();
-        if mb.ndofs() != free {
-            return Err(Error::Simulation {
-                reason: format!(
-                    "rapier multibody has {} DoFs, expected {free} ({n} joints, {} locked)",
-                    mb.ndofs(),
-                    n - free
-                ),
-            });
-        }
-        arm.disp = vec![0.0; free];
-        for (i, &jh) in arm.joints.iter().enumerate() {
-            if arm.locked[i].is_some() {
-                continue;
-            }
-            let (mb, link_id) = arm.world.multibody_joints.get_mut(jh).ok_or_else(lost)?;
-            let offset = mb.link(link_id).ok_or_else(lost)?.assembly_id();
-            mb.damping_mut()[offset] = damping[i] as f32;
-        }
-        arm.snapshot = arm.world.clone();
-        Ok(arm)
-    }
-
-    /// A hinge: translations locked, `local_frame1` the joint origin, a force-based motor, and
-    /// the position limits when they are enforced.
-    fn hinge(joint: &super::model::PlanarJoint, config: &SimConfig) -> GenericJointBuilder {
-        let o = joint.origin;
-        let mut builder = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
-            .local_frame1(Pose::new(
-                Vector::new(o.x as f32, o.y as f32),
-                o.theta as f32,
-            ))
-            .local_frame2(Pose::IDENTITY)
-            .motor_model(JointAxis::AngX, MotorModel::ForceBased);
-        if config.enforce_position_limits && joint.limits.has_position_limits() {
-            let (a, b) = (
-                joint.axis_sign * joint.limits.lower,
-                joint.axis_sign * joint.limits.upper,
-            );
-            builder = builder.limits(
-                JointAxis::AngX,
-                [finite_f32(a.min(b)), finite_f32(a.max(b))],
-            );
-        }
-        builder
+        })
     }
 
     /// Measure the wall time spent inside `PhysicsPipeline::step` (off by default).
@@ -261,89 +96,22 @@ impl RapierArm {
     /// # Errors
     /// [`Error::Simulation`] if a body has vanished from the set.
     pub fn body_poses(&self) -> Result<Vec<PlanarPose>> {
-        let mut out = vec![PlanarPose::IDENTITY];
-        for &h in &self.links {
-            let rb = self.world.bodies.get(h).ok_or_else(lost)?;
-            let t = rb.translation();
-            out.push(PlanarPose::new(
-                f64::from(t.x),
-                f64::from(t.y),
-                f64::from(rb.rotation().angle()),
-            ));
-        }
-        Ok(out)
+        self.arm.body_poses(&self.world)
     }
 
-    /// Sets motors and body torques for `tracker.ff` (plane torques on child and parent bodies)
-    /// and PD towards `target` with bounds `tracker.pd_max`, or no motor at all.
+    /// Sets motors and body torques for `tracker.ff` and PD towards `target` with bounds
+    /// `tracker.pd_max`, or no motor at all.
     fn actuate(&mut self, target: Option<(&[f64], &[f64])>) -> Result<()> {
-        let gains = self.tracker.gains();
-        for &h in &self.links {
-            if let Some(rb) = self.world.bodies.get_mut(h) {
-                rb.reset_torques(false);
-            }
-        }
-        for i in 0..self.links.len() {
-            if self.locked[i].is_some() {
-                // Rigid: a motor or a torque pair across it would move nothing.
-                continue;
-            }
-            let torque = (self.sign[i] * self.tracker.ff[i]) as f32;
-            if let Some(rb) = self.world.bodies.get_mut(self.links[i]) {
-                rb.add_torque(torque, false);
-            }
-            if i > 0 {
-                if let Some(rb) = self.world.bodies.get_mut(self.links[i - 1]) {
-                    rb.add_torque(-torque, false);
-                }
-            }
-            let (mb, link_id) = self
-                .world
-                .multibody_joints
-                .get_mut_internal(self.joints[i])
-                .ok_or_else(lost)?;
-            let link = mb.link_mut(link_id).ok_or_else(lost)?;
-            let data = &mut link.joint.data;
-            match target {
-                Some((q_r, qd_r)) => {
-                    data.set_motor(
-                        JointAxis::AngX,
-                        (self.sign[i] * q_r[i]) as f32,
-                        (self.sign[i] * qd_r[i]) as f32,
-                        gains.kp as f32,
-                        gains.kd as f32,
-                    );
-                    data.set_motor_max_force(JointAxis::AngX, finite_f32(self.tracker.pd_max[i]));
-                }
-                None => {
-                    data.set_motor(JointAxis::AngX, 0.0, 0.0, 0.0, 0.0);
-                    data.set_motor_max_force(JointAxis::AngX, 0.0);
-                }
-            }
-        }
-        Ok(())
+        let t = &self.tracker;
+        self.arm
+            .actuate(&mut self.world, &t.gains(), &t.ff, &t.pd_max, target)
     }
 
     /// Runs the pipeline once and reads the joint state back.
     fn advance(&mut self) -> Result<()> {
-        let g = Vector::new(self.gravity[0] as f32, self.gravity[1] as f32);
         let start = self.profile.then(Instant::now);
-        let w = &mut self.world;
-        self.pipeline.step(
-            g,
-            &self.params,
-            &mut w.islands,
-            &mut w.broad_phase,
-            &mut w.narrow_phase,
-            &mut w.bodies,
-            &mut w.colliders,
-            &mut w.impulse_joints,
-            &mut w.multibody_joints,
-            &mut w.soft_bodies,
-            &mut w.ccd_solver,
-            &(),
-            &(),
-        );
+        self.world
+            .step(&mut self.pipeline, &self.params, self.gravity);
         if let Some(start) = start {
             self.pipeline_time += start.elapsed();
         }
@@ -352,17 +120,8 @@ impl RapierArm {
     }
 
     fn read_state(&mut self) -> Result<()> {
-        for (i, &jh) in self.joints.iter().enumerate() {
-            if let Some(angle) = self.locked[i] {
-                self.q[i] = angle;
-                self.qd[i] = 0.0;
-                continue;
-            }
-            let (mb, link_id) = self.world.multibody_joints.get(jh).ok_or_else(lost)?;
-            let link = mb.link(link_id).ok_or_else(lost)?;
-            self.q[i] = self.sign[i] * f64::from(link.joint().coords()[2]);
-            self.qd[i] = self.sign[i] * f64::from(mb.joint_velocity(link)[0]);
-        }
+        self.arm
+            .read_state(&self.world, &mut self.q, &mut self.qd)?;
         super::simulator::check_finite_state(&self.q, &self.qd, self.time)
     }
 }
@@ -388,36 +147,7 @@ impl ArmPhysics for RapierArm {
             }
         }
         self.world.clone_from(&self.snapshot);
-        let first = self.joints[0];
-        for (i, &jh) in self.joints.iter().enumerate() {
-            if self.locked[i].is_some() {
-                continue;
-            }
-            let (mb, link_id) = self.world.multibody_joints.get(jh).ok_or_else(lost)?;
-            let offset = mb.link(link_id).ok_or_else(lost)?.assembly_id();
-            self.disp[offset] = (self.sign[i] * q0[i]) as f32;
-        }
-        let (mb, _) = self
-            .world
-            .multibody_joints
-            .get_mut(first)
-            .ok_or_else(lost)?;
-        mb.apply_displacements(&self.disp);
-        for (i, &jh) in self.joints.iter().enumerate() {
-            if self.locked[i].is_some() {
-                continue;
-            }
-            let (mb, link_id) = self.world.multibody_joints.get_mut(jh).ok_or_else(lost)?;
-            let offset = mb.link(link_id).ok_or_else(lost)?.assembly_id();
-            mb.generalized_velocity_mut()[offset] = (self.sign[i] * qd0[i]) as f32;
-        }
-        let (mb, _) = self
-            .world
-            .multibody_joints
-            .get_mut(first)
-            .ok_or_else(lost)?;
-        mb.forward_kinematics(&self.world.bodies, false);
-        mb.update_rigid_bodies(&mut self.world.bodies, true);
+        self.arm.set_start(&mut self.world, q0, qd0)?;
         self.tau.iter_mut().for_each(|t| *t = 0.0);
         self.time = 0.0;
         self.read_state()

@@ -74,6 +74,12 @@ pub struct SimConfig {
     pub enforce_position_limits: bool,
     /// Enforce the URDF effort limits (see [`super::controller`] for the split).
     pub enforce_effort_limits: bool,
+    /// Episodes a worker simulates at once ([`super::ArmBatch`]), 1..=[`super::MAX_LANES`].
+    /// Default `None`: the backend's own, [`super::DEFAULT_RAPIER_LANES`] or
+    /// [`super::DEFAULT_ANALYTIC_LANES`] (1 for a user-written simulator). Results are the same
+    /// bits whatever the value; only the speed changes.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lanes: Option<usize>,
 }
 
 impl Default for SimConfig {
@@ -86,6 +92,7 @@ impl Default for SimConfig {
             gains: TrackingGains::default(),
             enforce_position_limits: true,
             enforce_effort_limits: true,
+            lanes: None,
         }
     }
 }
@@ -140,6 +147,13 @@ impl SimConfig {
         self
     }
 
+    /// With another number of episodes per batch.
+    #[must_use]
+    pub fn with_lanes(mut self, lanes: usize) -> Self {
+        self.lanes = Some(lanes);
+        self
+    }
+
     /// Checks the values.
     ///
     /// # Errors
@@ -171,6 +185,9 @@ impl SimConfig {
                 value: format!("{:?}", self.gravity_world),
                 reason: "must be finite, each component at most 1e6 m/s² in magnitude".into(),
             });
+        }
+        if let Some(lanes) = self.lanes {
+            super::batch::check_lanes(lanes)?;
         }
         self.gains.validate()
     }
@@ -439,6 +456,26 @@ impl SimulatorFactory {
         self.name
             .clone()
             .unwrap_or_else(|| config.backend.to_string())
+    }
+
+    /// A batch of simulators of `chain` for `config` for one worker: the built-in backends'
+    /// own ([`super::make_batch`]); for a user-written simulator an [`super::ArmLoop`] of
+    /// `config.lanes` (default 1) simulators from [`Self::build`].
+    ///
+    /// # Errors
+    /// As [`Self::build`].
+    pub fn build_batch(
+        &self,
+        chain: &PlanarChain,
+        config: &SimConfig,
+    ) -> Result<Box<dyn super::ArmBatch>> {
+        if self.is_built_in() {
+            return super::batch::make_batch(chain, config);
+        }
+        let arms = (0..config.lanes.unwrap_or(1))
+            .map(|_| self.build(chain, config))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Box::new(super::ArmLoop::new(arms)?))
     }
 
     /// Whether this is [`SimulatorFactory::built_in`].

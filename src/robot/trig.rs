@@ -61,9 +61,52 @@ pub(crate) fn sin_cos(x: f64) -> (f64, f64) {
     }
 }
 
+/// [`sin_cos`] without branches, for lanes of the vector code: the same bits for arguments of
+/// its fast range (not NaN, |x| < 1e6), which the flag reports; outside it the values are
+/// meaningless and the caller must use [`sin_cos`].
+#[inline(always)]
+pub(crate) fn sin_cos_fast(x: f64) -> (f64, f64, bool) {
+    let fast = !(x.is_nan() || x.abs() >= 1e6);
+    const SHIFTER: f64 = 6_755_399_441_055_744.0;
+    let k = (x * FRAC_2_PI + SHIFTER) - SHIFTER;
+    let r = (x - k * PIO2_HI) - k * PIO2_LO;
+    let (s, c) = kernel(r);
+    // k mod 4 as a float, k − 4 ⌊k/4⌋: exact for the integers k of the fast range.
+    let quadrant = k - 4.0 * (k * 0.25).floor();
+    let (sin, cos) = if quadrant == 0.0 {
+        (s, c)
+    } else if quadrant == 1.0 {
+        (c, -s)
+    } else if quadrant == 2.0 {
+        (-s, -c)
+    } else {
+        (-c, s)
+    };
+    (sin, cos, fast)
+}
+
 #[cfg(test)]
 mod tests {
     use super::sin_cos;
+
+    #[test]
+    fn the_branch_free_form_gives_the_same_bits() {
+        let mut x = -2000.0;
+        while x < 2000.0 {
+            let (s, c, fast) = super::sin_cos_fast(x);
+            let (s0, c0) = sin_cos(x);
+            assert!(fast);
+            assert_eq!(
+                (s.to_bits(), c.to_bits()),
+                (s0.to_bits(), c0.to_bits()),
+                "x = {x}"
+            );
+            x += 0.000_937_1;
+        }
+        for x in [f64::NAN, 1e6, -1e7, f64::INFINITY] {
+            assert!(!super::sin_cos_fast(x).2);
+        }
+    }
 
     #[test]
     fn matches_std_to_a_few_ulp() {

@@ -64,6 +64,23 @@ pub trait Task: Sync {
         action: &DVector<f64>,
     ) -> Result<Evaluation>;
 
+    /// Runs the episodes `(contexts[i], actions[i])`: one result each, in order, the same as
+    /// [`Task::evaluate`] on each in turn (which is the default). A task that simulates many
+    /// episodes at once overrides it (the reaching task, on an [`crate::robot::ArmBatch`]); the
+    /// run loop and [`crate::experiment::evaluate_options`] call it on each worker's share.
+    fn evaluate_batch(
+        &self,
+        worker: &mut Self::Worker,
+        contexts: &[DVector<f64>],
+        actions: &[DVector<f64>],
+    ) -> Vec<Result<Evaluation>> {
+        contexts
+            .iter()
+            .zip(actions)
+            .map(|(s, a)| self.evaluate(worker, s, a))
+            .collect()
+    }
+
     /// What the policy sees of a context: its own features of it. Default: the context itself.
     ///
     /// The run loop draws a context s, gives the policy `policy_context(s)` to sample an action

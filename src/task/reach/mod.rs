@@ -19,13 +19,16 @@ use serde::Serialize;
 use super::{Evaluation, Metric, RewardTerm, Task};
 use crate::dmp::{Dmp, Trajectory};
 use crate::policy::{LinearGaussian, MixedOptions};
-use crate::robot::{ArmSimulator, JointReference, PlanarChain, PlanarPose, SimulatorFactory};
+use crate::robot::{
+    ArmBatch, ArmSimulator, JointReference, PlanarChain, PlanarPose, SimulatorFactory,
+};
 use crate::{Error, Result};
 use obstacles::ObstacleField;
 use start::StartAndGoal;
 
 mod config;
 mod feasibility;
+mod lanes;
 pub mod obstacles;
 mod start;
 mod success;
@@ -82,6 +85,10 @@ pub struct ReachWorker {
     tips: Vec<[f64; 2]>,
     /// Body poses for the obstacle penalty (dof + 1).
     bodies: Vec<PlanarPose>,
+    /// The batch episodes run in ([`Task::evaluate_batch`]), built at its first use.
+    batch: Option<Box<dyn ArmBatch>>,
+    /// One reference trajectory per lane of `batch`.
+    lane_trajectories: Vec<Trajectory>,
 }
 
 impl std::fmt::Debug for ReachWorker {
@@ -284,6 +291,7 @@ impl ReachTask {
             dmp,
             tips,
             bodies,
+            ..
         } = worker;
         let obstacles = self.obstacles.as_ref().filter(|_| all_terms);
         let mut obstacle_sum = 0.0;
@@ -306,14 +314,7 @@ impl ReachTask {
             };
             simulator
                 .step_tracking(&JointReference::new(q, qd, qdd))
-                .map_err(|e| Error::Simulation {
-                    reason: format!(
-                        "{e} at step {k} of the episode (context {:.4}, largest |DMP weight| {:.4e}, reference |q̈| up to {:.4e} rad/s²)",
-                        context[0],
-                        action.amax(),
-                        trajectory.accelerations().iter().fold(0.0_f64, |m, a| m.max(a.abs()))
-                    ),
-                })?;
+                .map_err(|e| step_error(&e, k, context, action, trajectory))?;
             let after = k + 1;
             visit(after, simulator.as_ref());
             if let Some(field) = obstacles {
@@ -325,6 +326,19 @@ impl ReachTask {
                 }
             }
         }
+        self.finish(tips, obstacles.map(|_| obstacle_sum), trajectory, all_terms)
+    }
+
+    /// The reward terms of an episode from its via-point tips, its obstacle penalty sum (with
+    /// obstacles and all terms) and its reference.
+    fn finish(
+        &self,
+        tips: &[[f64; 2]],
+        obstacle_sum: Option<f64>,
+        trajectory: &Trajectory,
+        all_terms: bool,
+    ) -> Result<Evaluation> {
+        let vias = &self.config.via_points;
         let mut terms: Vec<RewardTerm> = vias
             .iter()
             .zip(tips.iter())
@@ -334,7 +348,7 @@ impl ReachTask {
                 value: -self.config.via_point_weight * nearest_squared_distance(*tip, &via.points),
             })
             .collect();
-        if obstacles.is_some() {
+        if let Some(obstacle_sum) = obstacle_sum {
             terms.push(RewardTerm {
                 name: OBSTACLE_TERM,
                 value: -self.config.obstacle_weight * obstacle_sum * self.config.dmp.dt,
@@ -411,10 +425,15 @@ impl ReachTask {
             }
             let mut total = 0.0;
             let mut terms = vec![0.0; self.config.via_points.len()];
+            // An episode draws nothing from `rng`: drawing them all first keeps the stream.
+            let (mut contexts, mut actions) = (Vec::with_capacity(n), Vec::with_capacity(n));
             for _ in 0..n {
                 let s = self.sample_context(rng);
-                let a = option.sample(&policy.option_features().of(s.as_slice()), rng);
-                let e = self.evaluate_via_points(worker, &s, &a)?;
+                actions.push(option.sample(&policy.option_features().of(s.as_slice()), rng));
+                contexts.push(s);
+            }
+            for e in self.run_lanes(worker, &contexts, &actions, false) {
+                let e = e?;
                 total += e.reward;
                 for (t, term) in terms.iter_mut().zip(&e.terms) {
                     *t += term.value;
@@ -457,6 +476,24 @@ impl ReachTask {
     }
 }
 
+/// A simulator's error at step `k` of an episode, with what the episode was.
+fn step_error(
+    e: &Error,
+    k: usize,
+    context: &DVector<f64>,
+    action: &DVector<f64>,
+    trajectory: &Trajectory,
+) -> Error {
+    Error::Simulation {
+        reason: format!(
+            "{e} at step {k} of the episode (context {:.4}, largest |DMP weight| {:.4e}, reference |q̈| up to {:.4e} rad/s²)",
+            context[0],
+            action.amax(),
+            trajectory.accelerations().iter().fold(0.0_f64, |m, a| m.max(a.abs()))
+        ),
+    }
+}
+
 /// min_p ‖tip − p‖².
 fn nearest_squared_distance(tip: [f64; 2], points: &[[f64; 2]]) -> f64 {
     points
@@ -487,6 +524,8 @@ impl Task for ReachTask {
             dmp: Dmp::new(self.chain.dof(), self.config.dmp)?,
             tips: Vec::with_capacity(self.config.via_points.len()),
             bodies: vec![PlanarPose::IDENTITY; self.chain.dof() + 1],
+            batch: None,
+            lane_trajectories: Vec::new(),
         })
     }
 
@@ -502,6 +541,17 @@ impl Task for ReachTask {
         action: &DVector<f64>,
     ) -> Result<Evaluation> {
         self.run(worker, context, action, true, |_, _| {})
+    }
+
+    /// The episodes a batch at a time on the worker's [`ArmBatch`] (the same results as
+    /// [`Self::evaluate`] on each in turn).
+    fn evaluate_batch(
+        &self,
+        worker: &mut ReachWorker,
+        contexts: &[DVector<f64>],
+        actions: &[DVector<f64>],
+    ) -> Vec<Result<Evaluation>> {
+        self.run_lanes(worker, contexts, actions, true)
     }
 
     /// Every via-point within [`SUCCESS_DISTANCE`] (unknown with a via-point weight of 0).
