@@ -14,6 +14,9 @@
 //! state — sends the lane's whole step, from its state before the step, to the one-arm
 //! [`super::AnalyticArm`], which gives that step's result (or its error) by definition.
 
+// Indexing keeps the parallel per-joint and per-lane arrays readable, as in `dynamics`.
+#![allow(clippy::needless_range_loop)]
+
 use super::analytic::AnalyticArm;
 use super::batch::{check_lanes, check_starts, check_step, ArmBatch};
 use super::controller::{pd_torque, JointReference};
@@ -80,6 +83,15 @@ struct Scratch {
     bias: Vec<V>,
     ff: Vec<V>,
     pd_max: Vec<V>,
+    /// The gathered state and references, the new state, zeros (the bias pass's q̈).
+    q: Vec<V>,
+    qd: Vec<V>,
+    q_r: Vec<V>,
+    qd_r: Vec<V>,
+    qdd_r: Vec<V>,
+    new_q: Vec<V>,
+    new_qd: Vec<V>,
+    zeros: Vec<V>,
 }
 
 /// Many analytic arms stepped in lanes (see the module documentation).
@@ -143,6 +155,14 @@ impl AnalyticLanes {
                 bias: vec![z; n],
                 ff: vec![z; n],
                 pd_max: vec![z; n],
+                q: vec![z; n],
+                qd: vec![z; n],
+                q_r: vec![z; n],
+                qd_r: vec![z; n],
+                qdd_r: vec![z; n],
+                new_q: vec![z; n],
+                new_qd: vec![z; n],
+                zeros: vec![z; n],
             },
         })
     }
@@ -165,39 +185,52 @@ impl AnalyticLanes {
             return [false; GROUP];
         };
         let lane = |l: usize| if active[l] { first + l } else { first + pick };
-        let gather = |x: &[f64], i: usize| -> V {
-            let mut v = [0.0; GROUP];
+        let Self {
+            arm,
+            p,
+            gravity,
+            effort,
+            q: q_all,
+            qd: qd_all,
+            tau: tau_all,
+            scratch,
+            ..
+        } = self;
+        let (gravity, arm) = (*gravity, &*arm);
+        // The gathered inputs leave the scratch for the passes, which write the rest of it.
+        let mut q = std::mem::take(&mut scratch.q);
+        let mut qd = std::mem::take(&mut scratch.qd);
+        let mut q_r = std::mem::take(&mut scratch.q_r);
+        let mut qd_r = std::mem::take(&mut scratch.qd_r);
+        let mut qdd_r = std::mem::take(&mut scratch.qdd_r);
+        let mut new_q = std::mem::take(&mut scratch.new_q);
+        let mut new_qd = std::mem::take(&mut scratch.new_qd);
+        let zeros = std::mem::take(&mut scratch.zeros);
+        for i in 0..n {
             for l in 0..GROUP {
-                v[l] = x[lane(l) * n + i];
+                let k = lane(l);
+                let r = &references[k];
+                q[i][l] = q_all[k * n + i];
+                qd[i][l] = qd_all[k * n + i];
+                q_r[i][l] = r.q[i];
+                qd_r[i][l] = r.qd[i];
+                qdd_r[i][l] = r.qdd[i];
             }
-            v
-        };
-        let gather_ref = |f: &dyn Fn(&JointReference<'_>) -> f64| -> V {
-            let mut v = [0.0; GROUP];
-            for l in 0..GROUP {
-                v[l] = f(&references[lane(l)]);
-            }
-            v
-        };
-        let q: Vec<V> = (0..n).map(|i| gather(&self.q, i)).collect();
-        let qd: Vec<V> = (0..n).map(|i| gather(&self.qd, i)).collect();
-        let q_r: Vec<V> = (0..n).map(|i| gather_ref(&|r| r.q[i])).collect();
-        let qd_r: Vec<V> = (0..n).map(|i| gather_ref(&|r| r.qd[i])).collect();
-        let qdd_r: Vec<V> = (0..n).map(|i| gather_ref(&|r| r.qdd[i])).collect();
+        }
         let mut ok = true;
-        let sc = &mut self.scratch;
+        let sc = &mut *scratch;
         // Feedforward (controller::feedforward).
         if gains.feedforward {
-            ok &= rnea(&self.p, self.gravity, &q_r, &qd_r, &qdd_r, sc);
+            ok &= rnea(p, gravity, &q_r, &qd_r, &qdd_r, sc);
             for i in 0..n {
-                let d = splat(self.p.damping[i]);
+                let d = splat(p.damping[i]);
                 sc.ff[i] = zip(sc.bias[i], zip(d, qd_r[i], |a, b| a * b), |a, b| a + b);
             }
         } else {
             sc.ff.iter_mut().for_each(|f| *f = splat(0.0));
         }
         for i in 0..n {
-            let e = self.effort[i];
+            let e = effort[i];
             for l in 0..GROUP {
                 let f = sc.ff[i][l].clamp(-e, e);
                 sc.ff[i][l] = f;
@@ -205,11 +238,10 @@ impl AnalyticLanes {
             }
         }
         // The implicit solve (Tracker::solve, first pass).
-        let zeros = vec![splat(0.0); n];
-        ok &= rnea(&self.p, self.gravity, &q, &qd, &zeros, sc);
-        mass_matrix(&self.p, sc, n);
+        ok &= rnea(p, gravity, &q, &qd, &zeros, sc);
+        mass_matrix(p, sc, n);
         for i in 0..n {
-            let damping = self.p.damping[i];
+            let damping = p.damping[i];
             let ii = i * n + i;
             for l in 0..GROUP {
                 sc.matrix[ii][l] += dt * damping;
@@ -225,8 +257,6 @@ impl AnalyticLanes {
             slow[l] = !ok || !spd[l];
         }
         // A PD torque beyond its bound re-solves with the bound: the one-arm step's business.
-        let mut new_q = vec![splat(0.0); n];
-        let mut new_qd = vec![splat(0.0); n];
         for i in 0..n {
             for l in 0..GROUP {
                 let qd_new = qd[i][l] + dt * sc.acc[i][l];
@@ -234,11 +264,11 @@ impl AnalyticLanes {
                 let tau = pd_torque(&gains, dt, q_r[i][l], qd_r[i][l], q_new, qd_new);
                 slow[l] |= tau.abs() > sc.pd_max[i][l];
                 // Integrate (AnalyticArm::integrate): the speed bound, then the position.
-                let speed = self.arm.speed[i];
+                let speed = arm.speed[i];
                 let v = (qd[i][l] + dt * sc.acc[i][l]).clamp(-speed, speed);
                 new_qd[i][l] = v;
                 new_q[i][l] = q[i][l] + dt * v;
-                slow[l] |= new_q[i][l] < self.arm.lower[i] || new_q[i][l] > self.arm.upper[i];
+                slow[l] |= new_q[i][l] < arm.lower[i] || new_q[i][l] > arm.upper[i];
             }
         }
         for l in 0..GROUP {
@@ -255,12 +285,14 @@ impl AnalyticLanes {
             let k = first + l;
             let r = &references[k];
             for i in 0..n {
-                self.q[k * n + i] = new_q[i][l];
-                self.qd[k * n + i] = new_qd[i][l];
+                q_all[k * n + i] = new_q[i][l];
+                qd_all[k * n + i] = new_qd[i][l];
                 let pd = pd_torque(&gains, dt, r.q[i], r.qd[i], new_q[i][l], new_qd[i][l]);
-                self.tau[k * n + i] = sc.ff[i][l] + pd;
+                tau_all[k * n + i] = sc.ff[i][l] + pd;
             }
         }
+        (sc.q, sc.qd, sc.q_r, sc.qd_r, sc.qdd_r) = (q, qd, q_r, qd_r, qdd_r);
+        (sc.new_q, sc.new_qd, sc.zeros) = (new_q, new_qd, zeros);
         slow
     }
 }
@@ -382,7 +414,7 @@ fn ldlt(n: usize, a: &mut [V], b: &mut [V]) -> [bool; GROUP] {
         }
         let mut inv = [0.0; GROUP];
         for l in 0..GROUP {
-            spd[l] &= !(d[l] <= 0.0 || !d[l].is_finite());
+            spd[l] &= d[l] > 0.0 && d[l].is_finite();
             inv[l] = 1.0 / d[l];
         }
         a[j * n + j] = d;
@@ -525,9 +557,7 @@ mod tests {
             .collect();
         let starts: Vec<&[f64]> = q0.iter().map(|q| q.as_slice()).collect();
         let zeros = [0.0; 3];
-        lanes
-            .reset(&starts, &vec![zeros.as_slice(); GROUP])
-            .unwrap();
+        lanes.reset(&starts, &[zeros.as_slice(); GROUP]).unwrap();
         let refs: Vec<JointReference<'_>> = q0
             .iter()
             .map(|q| JointReference::new(q, &zeros, &zeros))

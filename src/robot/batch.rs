@@ -200,9 +200,9 @@ impl ArmBatch for ArmLoop {
     }
 }
 
-/// The default number of lanes of the analytic backend's batch. Our choice, see
-/// `benches/episodes.rs`.
-pub const DEFAULT_ANALYTIC_LANES: usize = 8;
+/// The default number of lanes of the analytic backend's batch: 32. Our choice, the fastest of
+/// 8, 16, 32 and 64 in `cargo bench --bench episodes` (measured on a loaded 2-core machine).
+pub const DEFAULT_ANALYTIC_LANES: usize = 32;
 
 /// The built-in backend's batch for `config`: `config.lanes` (default: the backend's) arms.
 ///

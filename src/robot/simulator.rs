@@ -4,7 +4,10 @@
 //! reference tracking. The tracking law is written once, in [`Tracker`]; [`TrackedArm`] puts it
 //! on any [`ArmPhysics`]. The built-in backends fuse the same law into their step instead (see
 //! [`super::RapierArm`] and [`super::AnalyticArm`] for why), [`make_simulator`] builds them, and
-//! [`SimulatorFactory`] tells the reaching task how to build one simulator per worker.
+//! [`SimulatorFactory`] tells the reaching task how to build one simulator per worker, and
+//! ([`SimulatorFactory::build_batch`]) one batch of simulators per worker: the reaching task
+//! evaluates its episodes many at a time on an [`super::ArmBatch`] (see [`super::batch`]),
+//! with the same bits as one at a time.
 
 use serde::{Deserialize, Serialize};
 

@@ -6,11 +6,29 @@
 
 use nalgebra::DVector;
 
-use super::{step_error, ReachTask, ReachWorker};
+use super::{nearest_squared_distance, ReachTask, ReachWorker, ACCELERATION_TERM, OBSTACLE_TERM};
 use crate::dmp::Trajectory;
 use crate::robot::JointReference;
-use crate::task::Evaluation;
+use crate::task::{Evaluation, RewardTerm};
 use crate::{Error, Result};
+
+/// A simulator's error at step `k` of an episode, with what the episode was.
+pub(super) fn step_error(
+    e: &Error,
+    k: usize,
+    context: &DVector<f64>,
+    action: &DVector<f64>,
+    trajectory: &Trajectory,
+) -> Error {
+    Error::Simulation {
+        reason: format!(
+            "{e} at step {k} of the episode (context {:.4}, largest |DMP weight| {:.4e}, reference |q̈| up to {:.4e} rad/s²)",
+            context[0],
+            action.amax(),
+            trajectory.accelerations().iter().fold(0.0_f64, |m, a| m.max(a.abs()))
+        ),
+    }
+}
 
 /// The mask entry of a lane whose episode already has its result (an obstacle error): it is
 /// not stepped any more. Never reported.
@@ -21,6 +39,46 @@ fn stopped() -> Error {
 }
 
 impl ReachTask {
+    /// The reward terms of an episode from its via-point tips, its obstacle penalty sum (with
+    /// obstacles and all terms) and its reference.
+    pub(super) fn finish(
+        &self,
+        tips: &[[f64; 2]],
+        obstacle_sum: Option<f64>,
+        trajectory: &Trajectory,
+        all_terms: bool,
+    ) -> Result<Evaluation> {
+        let vias = &self.config.via_points;
+        let mut terms: Vec<RewardTerm> = vias
+            .iter()
+            .zip(tips.iter())
+            .zip(&self.term_names)
+            .map(|((via, tip), name)| RewardTerm {
+                name,
+                value: -self.config.via_point_weight * nearest_squared_distance(*tip, &via.points),
+            })
+            .collect();
+        if let Some(obstacle_sum) = obstacle_sum {
+            terms.push(RewardTerm {
+                name: OBSTACLE_TERM,
+                value: -self.config.obstacle_weight * obstacle_sum * self.config.dmp.dt,
+            });
+        }
+        if all_terms {
+            terms.push(RewardTerm {
+                name: ACCELERATION_TERM,
+                value: -self.config.acceleration_weight * trajectory.acceleration_penalty(),
+            });
+        }
+        let evaluation = Evaluation::from_terms(terms);
+        if !evaluation.reward.is_finite() {
+            return Err(Error::Simulation {
+                reason: format!("non-finite reward {} (tips {:?})", evaluation.reward, tips),
+            });
+        }
+        Ok(evaluation)
+    }
+
     /// The episodes `(contexts[i], actions[i])` in batches on the worker's [`ArmBatch`], built
     /// at the first call; if it cannot be built, one at a time on the worker's simulator.
     pub(super) fn run_lanes(

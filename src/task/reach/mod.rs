@@ -16,13 +16,14 @@ use nalgebra::{DMatrix, DVector};
 use rand::{Rng, RngExt};
 use serde::Serialize;
 
-use super::{Evaluation, Metric, RewardTerm, Task};
+use super::{Evaluation, Metric, Task};
 use crate::dmp::{Dmp, Trajectory};
 use crate::policy::{LinearGaussian, MixedOptions};
 use crate::robot::{
     ArmBatch, ArmSimulator, JointReference, PlanarChain, PlanarPose, SimulatorFactory,
 };
 use crate::{Error, Result};
+use lanes::step_error;
 use obstacles::ObstacleField;
 use start::StartAndGoal;
 
@@ -329,46 +330,6 @@ impl ReachTask {
         self.finish(tips, obstacles.map(|_| obstacle_sum), trajectory, all_terms)
     }
 
-    /// The reward terms of an episode from its via-point tips, its obstacle penalty sum (with
-    /// obstacles and all terms) and its reference.
-    fn finish(
-        &self,
-        tips: &[[f64; 2]],
-        obstacle_sum: Option<f64>,
-        trajectory: &Trajectory,
-        all_terms: bool,
-    ) -> Result<Evaluation> {
-        let vias = &self.config.via_points;
-        let mut terms: Vec<RewardTerm> = vias
-            .iter()
-            .zip(tips.iter())
-            .zip(&self.term_names)
-            .map(|((via, tip), name)| RewardTerm {
-                name,
-                value: -self.config.via_point_weight * nearest_squared_distance(*tip, &via.points),
-            })
-            .collect();
-        if let Some(obstacle_sum) = obstacle_sum {
-            terms.push(RewardTerm {
-                name: OBSTACLE_TERM,
-                value: -self.config.obstacle_weight * obstacle_sum * self.config.dmp.dt,
-            });
-        }
-        if all_terms {
-            terms.push(RewardTerm {
-                name: ACCELERATION_TERM,
-                value: -self.config.acceleration_weight * trajectory.acceleration_penalty(),
-            });
-        }
-        let evaluation = Evaluation::from_terms(terms);
-        if !evaluation.reward.is_finite() {
-            return Err(Error::Simulation {
-                reason: format!("non-finite reward {} (tips {:?})", evaluation.reward, tips),
-            });
-        }
-        Ok(evaluation)
-    }
-
     /// One episode with the tip and joint trajectories, for plots.
     ///
     /// # Errors
@@ -473,24 +434,6 @@ impl ReachTask {
             per_point.push(best);
         }
         Ok((per_point.iter().sum(), per_point))
-    }
-}
-
-/// A simulator's error at step `k` of an episode, with what the episode was.
-fn step_error(
-    e: &Error,
-    k: usize,
-    context: &DVector<f64>,
-    action: &DVector<f64>,
-    trajectory: &Trajectory,
-) -> Error {
-    Error::Simulation {
-        reason: format!(
-            "{e} at step {k} of the episode (context {:.4}, largest |DMP weight| {:.4e}, reference |q̈| up to {:.4e} rad/s²)",
-            context[0],
-            action.amax(),
-            trajectory.accelerations().iter().fold(0.0_f64, |m, a| m.max(a.abs()))
-        ),
     }
 }
 
