@@ -16,16 +16,20 @@ use nalgebra::{DMatrix, DVector};
 use rand::{Rng, RngExt};
 use serde::Serialize;
 
-use super::{Evaluation, Metric, RewardTerm, Task};
+use super::{Evaluation, Metric, Task};
 use crate::dmp::{Dmp, Trajectory};
 use crate::policy::{LinearGaussian, MixedOptions};
-use crate::robot::{ArmSimulator, JointReference, PlanarChain, PlanarPose, SimulatorFactory};
+use crate::robot::{
+    ArmBatch, ArmSimulator, JointReference, PlanarChain, PlanarPose, SimulatorFactory,
+};
 use crate::{Error, Result};
+use lanes::step_error;
 use obstacles::ObstacleField;
 use start::StartAndGoal;
 
 mod config;
 mod feasibility;
+mod lanes;
 pub mod obstacles;
 mod start;
 mod success;
@@ -82,6 +86,10 @@ pub struct ReachWorker {
     tips: Vec<[f64; 2]>,
     /// Body poses for the obstacle penalty (dof + 1).
     bodies: Vec<PlanarPose>,
+    /// The batch episodes run in ([`Task::evaluate_batch`]), built at its first use.
+    batch: Option<Box<dyn ArmBatch>>,
+    /// One reference trajectory per lane of `batch`.
+    lane_trajectories: Vec<Trajectory>,
 }
 
 impl std::fmt::Debug for ReachWorker {
@@ -284,6 +292,7 @@ impl ReachTask {
             dmp,
             tips,
             bodies,
+            ..
         } = worker;
         let obstacles = self.obstacles.as_ref().filter(|_| all_terms);
         let mut obstacle_sum = 0.0;
@@ -306,14 +315,7 @@ impl ReachTask {
             };
             simulator
                 .step_tracking(&JointReference::new(q, qd, qdd))
-                .map_err(|e| Error::Simulation {
-                    reason: format!(
-                        "{e} at step {k} of the episode (context {:.4}, largest |DMP weight| {:.4e}, reference |q̈| up to {:.4e} rad/s²)",
-                        context[0],
-                        action.amax(),
-                        trajectory.accelerations().iter().fold(0.0_f64, |m, a| m.max(a.abs()))
-                    ),
-                })?;
+                .map_err(|e| step_error(&e, k, context, action, trajectory))?;
             let after = k + 1;
             visit(after, simulator.as_ref());
             if let Some(field) = obstacles {
@@ -325,34 +327,7 @@ impl ReachTask {
                 }
             }
         }
-        let mut terms: Vec<RewardTerm> = vias
-            .iter()
-            .zip(tips.iter())
-            .zip(&self.term_names)
-            .map(|((via, tip), name)| RewardTerm {
-                name,
-                value: -self.config.via_point_weight * nearest_squared_distance(*tip, &via.points),
-            })
-            .collect();
-        if obstacles.is_some() {
-            terms.push(RewardTerm {
-                name: OBSTACLE_TERM,
-                value: -self.config.obstacle_weight * obstacle_sum * self.config.dmp.dt,
-            });
-        }
-        if all_terms {
-            terms.push(RewardTerm {
-                name: ACCELERATION_TERM,
-                value: -self.config.acceleration_weight * trajectory.acceleration_penalty(),
-            });
-        }
-        let evaluation = Evaluation::from_terms(terms);
-        if !evaluation.reward.is_finite() {
-            return Err(Error::Simulation {
-                reason: format!("non-finite reward {} (tips {:?})", evaluation.reward, tips),
-            });
-        }
-        Ok(evaluation)
+        self.finish(tips, obstacles.map(|_| obstacle_sum), trajectory, all_terms)
     }
 
     /// One episode with the tip and joint trajectories, for plots.
@@ -411,10 +386,15 @@ impl ReachTask {
             }
             let mut total = 0.0;
             let mut terms = vec![0.0; self.config.via_points.len()];
+            // An episode draws nothing from `rng`: drawing them all first keeps the stream.
+            let (mut contexts, mut actions) = (Vec::with_capacity(n), Vec::with_capacity(n));
             for _ in 0..n {
                 let s = self.sample_context(rng);
-                let a = option.sample(&policy.option_features().of(s.as_slice()), rng);
-                let e = self.evaluate_via_points(worker, &s, &a)?;
+                actions.push(option.sample(&policy.option_features().of(s.as_slice()), rng));
+                contexts.push(s);
+            }
+            for e in self.run_lanes(worker, &contexts, &actions, false) {
+                let e = e?;
                 total += e.reward;
                 for (t, term) in terms.iter_mut().zip(&e.terms) {
                     *t += term.value;
@@ -487,6 +467,8 @@ impl Task for ReachTask {
             dmp: Dmp::new(self.chain.dof(), self.config.dmp)?,
             tips: Vec::with_capacity(self.config.via_points.len()),
             bodies: vec![PlanarPose::IDENTITY; self.chain.dof() + 1],
+            batch: None,
+            lane_trajectories: Vec::new(),
         })
     }
 
@@ -502,6 +484,17 @@ impl Task for ReachTask {
         action: &DVector<f64>,
     ) -> Result<Evaluation> {
         self.run(worker, context, action, true, |_, _| {})
+    }
+
+    /// The episodes a batch at a time on the worker's [`ArmBatch`] (the same results as
+    /// [`Self::evaluate`] on each in turn).
+    fn evaluate_batch(
+        &self,
+        worker: &mut ReachWorker,
+        contexts: &[DVector<f64>],
+        actions: &[DVector<f64>],
+    ) -> Vec<Result<Evaluation>> {
+        self.run_lanes(worker, contexts, actions, true)
     }
 
     /// Every via-point within [`SUCCESS_DISTANCE`] (unknown with a via-point weight of 0).
