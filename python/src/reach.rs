@@ -76,6 +76,28 @@ impl ReachEnv {
         Ok(result?.into_iter().flatten().collect())
     }
 
+    /// The episodes' rewards, each thread's share simulated as one batch
+    /// ([`Task::evaluate_batch`]: many arms per Rapier world, lanes on the analytic backend).
+    fn rewards(&self, contexts: &[DVector<f64>], actions: &[DVector<f64>]) -> Result<Vec<f64>> {
+        let threads = rayon::current_num_threads().max(1);
+        let chunk = contexts.len().div_ceil(threads).max(1);
+        let mut workers = self.take_workers(contexts.len().div_ceil(chunk))?;
+        let result = contexts
+            .par_chunks(chunk)
+            .zip(actions.par_chunks(chunk))
+            .zip(workers.par_iter_mut())
+            .map(|((ss, aa), worker)| {
+                self.task
+                    .evaluate_batch(worker, ss, aa)
+                    .into_iter()
+                    .map(|e| e.map(|e| e.reward))
+                    .collect::<Result<Vec<f64>>>()
+            })
+            .collect::<Result<Vec<Vec<f64>>>>();
+        self.give_back(workers);
+        Ok(result?.into_iter().flatten().collect())
+    }
+
     fn check_batch(&self, contexts: &[DVector<f64>], actions: &[DVector<f64>]) -> PyResult<()> {
         if contexts.len() != actions.len() {
             return Err(value_error(format!(
@@ -211,11 +233,7 @@ impl ReachEnv {
         self.check_batch(&contexts, &actions)?;
         if !terms {
             let rewards = py
-                .detach(|| {
-                    self.run_all(&contexts, &actions, |t, w, s, a| {
-                        t.evaluate(w, s, a).map(|e| e.reward)
-                    })
-                })
+                .detach(|| self.rewards(&contexts, &actions))
                 .map_err(to_py)?;
             return Ok(rewards.into_pyarray(py).into_any());
         }

@@ -97,3 +97,13 @@ def test_the_default_arm_is_found_from_any_working_directory(tmp_path, monkeypat
     assert (versatile.ROBOTS / "planar_3link.urdf").read_text().startswith("<?xml")
     with pytest.raises(ValueError, match="working directory"):
         versatile.ReachEnv(urdf="robots/planar_3link.urdf")
+
+
+def test_batched_rewards_equal_one_episode_at_a_time_on_rapier():
+    env = versatile.ReachEnv(backend="rapier")
+    rng = np.random.default_rng(1)
+    contexts = env.sample_contexts(6, seed=2)
+    actions = rng.normal(0, 50, size=(6, env.action_dim))
+    rewards = env.evaluate(contexts, actions)
+    singles = [env.rollout(contexts[i], actions[i])["reward"] for i in range(6)]
+    np.testing.assert_array_equal(rewards, singles)
