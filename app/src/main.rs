@@ -200,6 +200,9 @@ enum AlgoArg {
     Lhireps,
     /// K independent REPS runs, one per option, sharing the episodes (a baseline for diversity).
     RepsIndependent,
+    /// LHiREPS-EM plus a birth–death step that re-initialises redundant options (beyond the
+    /// thesis; docs/lhireps-plus.md).
+    LhirepsPlus,
 }
 
 impl AlgoArg {
@@ -210,6 +213,7 @@ impl AlgoArg {
             Self::LhirepsEm => "lhireps-em",
             Self::Lhireps => "lhireps",
             Self::RepsIndependent => "reps-independent",
+            Self::LhirepsPlus => "lhireps-plus",
         }
     }
 }
@@ -280,6 +284,7 @@ impl RunArgs {
             let e = check_bound("--option-epsilon", e)?;
             match &mut algorithm {
                 Algorithm::Lhireps(c) => c.option_epsilon = e,
+                Algorithm::LhirepsPlus(c) => c.lhireps.option_epsilon = e,
                 other => {
                     return Err(Error::invalid(
                         "--option-epsilon",

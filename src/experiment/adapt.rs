@@ -382,6 +382,14 @@ impl<L: Learner> Learner for Lent<'_, L> {
     fn update(&self, policy: &MixedOptions, batch: &Batch) -> Result<Update> {
         self.0.update(policy, batch)
     }
+    fn update_with_memory(
+        &self,
+        policy: &MixedOptions,
+        batch: &Batch,
+        memory: &mut crate::learner::LearnerMemory,
+    ) -> Result<Update> {
+        self.0.update_with_memory(policy, batch, memory)
+    }
 }
 
 /// Selects a backup option of `policy` for `changed_task` within `config.budget` episodes

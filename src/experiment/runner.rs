@@ -20,7 +20,7 @@ use super::trial_files::{
     load_trial, prepare_results_dir, save_trial, trial_path, warnings_csv, TrialShape,
 };
 use super::RunConfig;
-use crate::learner::{Batch, Learner, Update, UpdateReport};
+use crate::learner::{Batch, Learner, LearnerMemory, Update, UpdateReport};
 use crate::policy::MixedOptions;
 use crate::task::{Metric, Task};
 use crate::{Error, Result};
@@ -147,8 +147,9 @@ fn update_or_keep<L: Learner>(
     config: &RunConfig<L>,
     policy: &MixedOptions,
     batch: &Batch,
+    memory: &mut LearnerMemory,
 ) -> Result<Update> {
-    match config.algorithm.update(policy, batch) {
+    match config.algorithm.update_with_memory(policy, batch, memory) {
         Ok(update) => Ok(update),
         Err(e) if e.is_update_failure() && !config.strict => Ok(kept_policy(policy, &e)),
         Err(e) => Err(e),
@@ -283,13 +284,14 @@ fn train_trial<T: Task, L: Learner>(
     let mut option_rows = Vec::with_capacity(config.iterations * k);
     let mut last_batch = Batch::default();
     let mut warnings = Vec::new();
+    let mut memory = LearnerMemory::default();
     for iteration in 0..config.iterations {
         let fresh = draw(task, &policy, config.samples, &mut rng, &pool)?;
         let reused = previous.as_ref().filter(|_| config.reuse_previous);
         let batch = iteration_batch(reused, &fresh, task.action_dim());
         let (probabilities, live) = live_options(&policy, &batch);
         let task_metrics = task_columns(task, &policy, &live, &rows)?;
-        let update = update_or_keep(config, &policy, &batch)?;
+        let update = update_or_keep(config, &policy, &batch, &mut memory)?;
         record_warnings(&update.report, trial, iteration, observer, &mut warnings);
         let view = IterationView {
             iteration,

@@ -155,11 +155,26 @@ impl Learner for LHiReps {
     fn update(&self, policy: &MixedOptions, batch: &Batch) -> Result<Update> {
         // Construction does not check the settings: no invalid one may reach a dual.
         self.config.validate()?;
+        check_alpha(self.config.alpha_for(policy.len()), policy.len())?; // fail fast
+        let prepared = PreparedBatch::new(policy, batch)?;
+        self.update_prepared(policy, batch, &prepared)
+    }
+}
+
+impl LHiReps {
+    /// [`Learner::update`] on a batch already prepared from `policy` and `batch`, for learners
+    /// that build on the LHiREPS step (LHiREPS-plus) and need the prepared batch afterwards.
+    pub fn update_prepared(
+        &self,
+        policy: &MixedOptions,
+        batch: &Batch,
+        prepared: &PreparedBatch,
+    ) -> Result<Update> {
+        self.config.validate()?;
         let k = policy.len();
         let alpha = self.config.alpha_for(k);
-        check_alpha(alpha, k)?; // before the option steps: fail fast
-        let prepared = PreparedBatch::new(policy, batch)?;
-        let (weights, option_reports, kappa) = self.option_weights(&prepared)?;
+        check_alpha(alpha, k)?;
+        let (weights, option_reports, kappa) = self.option_weights(prepared)?;
         let mut new = policy.clone();
         let mut report = UpdateReport {
             kappa,
@@ -254,7 +269,7 @@ impl Learner for LHiReps {
             new.set_gating(gating)?;
             report.gating = Some(g);
         }
-        report.kl_policy = policy_kl(&new, policy, &prepared);
+        report.kl_policy = policy_kl(&new, policy, prepared);
         Ok(Update {
             policy: new,
             report,

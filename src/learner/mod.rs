@@ -12,6 +12,8 @@ mod independent;
 mod lhireps;
 mod non_em;
 mod option_step;
+mod plus;
+mod plus_rule;
 mod reps;
 mod solve;
 
@@ -21,6 +23,7 @@ pub use hireps::{HiReps, HiRepsConfig, HiRepsWeights};
 pub use independent::IndependentReps;
 pub use lhireps::{LHiReps, LHiRepsConfig, LHiRepsVariant};
 pub use option_step::OptionReport;
+pub use plus::{LHiRepsPlus, LHiRepsPlusConfig};
 pub use reps::{Reps, RepsConfig};
 
 use serde::{Deserialize, Serialize};
@@ -124,6 +127,54 @@ pub trait Learner: Send + Sync {
     }
     /// One update from a batch drawn from `policy`.
     fn update(&self, policy: &MixedOptions, batch: &Batch) -> Result<Update>;
+    /// One update that may read and write what the learner keeps between the updates of one
+    /// trial (`memory`: empty at the trial's first update). The run loop calls this one.
+    /// Default: [`Learner::update`], the memory untouched (every learner of the thesis is a
+    /// function of the old policy and the batch alone).
+    fn update_with_memory(
+        &self,
+        policy: &MixedOptions,
+        batch: &Batch,
+        _memory: &mut LearnerMemory,
+    ) -> Result<Update> {
+        self.update(policy, batch)
+    }
+}
+
+/// What a learner keeps from one update of a trial to the next ([`Learner::update_with_memory`]),
+/// of a type only that learner knows. The run loop makes one empty memory per trial.
+#[derive(Default)]
+pub struct LearnerMemory(Option<Box<dyn std::any::Any + Send>>);
+
+impl std::fmt::Debug for LearnerMemory {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(if self.0.is_some() {
+            "LearnerMemory(..)"
+        } else {
+            "LearnerMemory(empty)"
+        })
+    }
+}
+
+impl LearnerMemory {
+    /// The memory as a `T`, made by `make` when it is empty or holds another type.
+    pub fn get_or_insert_with<T: std::any::Any + Send>(
+        &mut self,
+        make: impl FnOnce() -> T,
+    ) -> &mut T {
+        if !self.0.as_ref().is_some_and(|b| b.is::<T>()) {
+            self.0 = Some(Box::new(make()));
+        }
+        self.0
+            .as_mut()
+            .and_then(|b| b.downcast_mut::<T>())
+            .expect("the memory was just made a T")
+    }
+
+    /// Empties the memory.
+    pub fn clear(&mut self) {
+        self.0 = None;
+    }
 }
 
 /// The learners, as a serialisable choice.
@@ -138,6 +189,8 @@ pub enum Algorithm {
     Lhireps(LHiRepsConfig),
     /// K independent REPS runs, one per option, sharing the episode budget ([`IndependentReps`]).
     RepsIndependent(RepsConfig),
+    /// LHiREPS with a birth–death step that re-initialises redundant options ([`LHiRepsPlus`]).
+    LhirepsPlus(LHiRepsPlusConfig),
 }
 
 impl Algorithm {
@@ -148,6 +201,7 @@ impl Algorithm {
             Self::Hireps(c) => c.validate(),
             Self::Lhireps(c) => c.validate(),
             Self::RepsIndependent(c) => c.validate(),
+            Self::LhirepsPlus(c) => c.validate(),
         }
     }
 
@@ -157,7 +211,7 @@ impl Algorithm {
         match self {
             Self::Reps(c) | Self::RepsIndependent(c) => vec![("epsilon", c.epsilon)],
             Self::Hireps(c) => vec![("epsilon", c.epsilon)],
-            Self::Lhireps(c) => vec![
+            Self::Lhireps(c) | Self::LhirepsPlus(LHiRepsPlusConfig { lhireps: c, .. }) => vec![
                 ("option_epsilon", c.option_epsilon),
                 ("gating_epsilon", c.gating_epsilon),
             ],
@@ -176,10 +230,19 @@ impl Algorithm {
                 gating_epsilon: epsilon,
                 ..c
             }),
+            Self::LhirepsPlus(c) => Self::LhirepsPlus(LHiRepsPlusConfig {
+                lhireps: LHiRepsConfig {
+                    option_epsilon: epsilon,
+                    gating_epsilon: epsilon,
+                    ..c.lhireps
+                },
+                ..c
+            }),
         }
     }
 
-    /// The name used on the command line and in results (`reps`, `hireps`, `lhireps-em`, `lhireps`, `reps-independent`).
+    /// The name used on the command line and in results (`reps`, `hireps`, `lhireps-em`, `lhireps`,
+    /// `reps-independent`, `lhireps-plus`).
     #[must_use]
     pub fn label(&self) -> &'static str {
         match self {
@@ -190,6 +253,7 @@ impl Algorithm {
                 LHiRepsVariant::NonEm => "lhireps",
             },
             Self::RepsIndependent(_) => "reps-independent",
+            Self::LhirepsPlus(_) => "lhireps-plus",
         }
     }
 
@@ -204,11 +268,12 @@ impl Algorithm {
             }),
             "lhireps" => Self::Lhireps(LHiRepsConfig::default()),
             "reps-independent" => Self::RepsIndependent(RepsConfig::default()),
+            "lhireps-plus" => Self::LhirepsPlus(LHiRepsPlusConfig::default()),
             other => {
                 return Err(crate::Error::invalid(
                     "algo",
                     other,
-                    "one of reps, hireps, lhireps-em, lhireps, reps-independent",
+                    "one of reps, hireps, lhireps-em, lhireps, reps-independent, lhireps-plus",
                 ))
             }
         })
@@ -248,7 +313,7 @@ impl Learner for Algorithm {
                 ));
             }
         }
-        if let Self::Lhireps(c) = self {
+        if let Self::Lhireps(c) | Self::LhirepsPlus(LHiRepsPlusConfig { lhireps: c, .. }) = self {
             let alpha = c.alpha_for(shape.options);
             let log_k = (shape.options as f64).ln();
             if shape.options > 1 && alpha >= log_k {
@@ -268,6 +333,19 @@ impl Learner for Algorithm {
             Self::Hireps(c) => HiReps::new(*c).update(policy, batch),
             Self::Lhireps(c) => LHiReps::new(*c).update(policy, batch),
             Self::RepsIndependent(c) => IndependentReps::new(*c).update(policy, batch),
+            Self::LhirepsPlus(c) => LHiRepsPlus::new(*c).update(policy, batch),
+        }
+    }
+
+    fn update_with_memory(
+        &self,
+        policy: &MixedOptions,
+        batch: &Batch,
+        memory: &mut LearnerMemory,
+    ) -> Result<Update> {
+        match self {
+            Self::LhirepsPlus(c) => LHiRepsPlus::new(*c).update_with_memory(policy, batch, memory),
+            other => other.update(policy, batch),
         }
     }
 }

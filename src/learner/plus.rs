@@ -1,0 +1,461 @@
+//! LHiREPS-plus (beyond the thesis): the LHiREPS update (EM option step by default) followed by a
+//! birth–death step that moves options off modes another option already holds.
+//!
+//! After the LHiREPS step has produced the new policy π', with K options, each option o is
+//! compared under its covariance floored at Σ₀,o, the covariance it is re-initialised with
+//! ([`LHiRepsPlusConfig::respawn_std`]; by default the one option o had in the first policy of
+//! the trial): Σ̃_o = the Loewner maximum of Σ_o and Σ₀,o ([`plus_rule::floored_covariance`]).
+//! Without the floor, converged options are so narrow that no two of them ever look alike.
+//!
+//! 1. **Live** options have a gating share E_s π'(o|s) ≥ 0.1/K over the batch's contexts and a
+//!    step that was not dead; the others are surplus.
+//! 2. **Score**: the old responsibilities' mean reward Σᵢ q(o|sᵢ,aᵢ) Rᵢ / Σᵢ q(o|sᵢ,aᵢ). An
+//!    option whose score is within 10⁻⁶ of the batch's reward range above its worst reward holds
+//!    no mode (its step would follow the entropy term alone, away from every option) and is
+//!    surplus.
+//! 3. **Redundancy**: in decreasing score, an option is kept unless its symmetric KL
+//!    E_s [KL(õ‖k̃) + KL(k̃‖õ)] to an already kept option k is below
+//!    `redundancy_threshold` · d (d the action dimension; with equal floored covariances this is
+//!    the squared Mahalanobis gap of the means): then it is surplus — the worse of the two.
+//! 4. **Archive**: the learner keeps the `archive_size` best samples (s, a, R) of the batches of
+//!    the trial that no kept option explains, where option k explains (s, a) when
+//!    (a − μ_k(s))ᵀ Σ̃_k⁻¹ (a − μ_k(s)) ≤ `explained_radius`² · d.
+//! 5. **Birth**: each surplus option, in index order, is re-initialised at the best archived
+//!    sample (s*, a*) that no kept option explains — mean μ(s*) = a* with the initial gain, bias
+//!    a* − G₀φ₁(s*), covariance Σ₀,o — and its gating row is set so that π(o|s) = 1/K with the
+//!    other rows unchanged ([`plus_rule::uniform_share_row`]); it then counts as kept. When no
+//!    archived sample is unexplained, the mean at the batch's mean features is drawn uniformly
+//!    from the bounding box of the batch's actions, with a ChaCha8 stream seeded from the bits of
+//!    the batch's rewards and the update count ([`plus_rule::batch_seed`]): deterministic for a
+//!    run's seed.
+//!
+//! KL bounds: every option step and the gating step are LHiREPS's, within their bounds. When an
+//! option step's realised KL exceeds ε_o by more than 0.1 % (η at its floor on an option whose
+//! samples' rewards are all but equal, the entropy term dominating), the LHiREPS step is redone
+//! for every option with κ raised by 10 % (at least 0.01), up to `kappa_retries` times, with a
+//! warning
+//! (`options.csv` has each option's realised `kl_weights`, also the first step of a re-initialised
+//! option). A re-initialisation is a jump outside any bound, by design: each one is a warning of
+//! the iteration naming the option, why it was surplus, where it went and the jump's KL
+//! E_s KL(new option ‖ old option), and the update's `kl_policy` is the KL of the whole update,
+//! jumps included. With K = 1 nothing is ever surplus: the update is LHiREPS's.
+//!
+//! State: the archive and the initial covariances live in the trial's [`LearnerMemory`]
+//! ([`Learner::update_with_memory`]); [`Learner::update`] without a memory treats the given
+//! policy as the trial's first and the batch as the only one seen.
+
+use nalgebra::{DMatrix, DVector};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::plus_rule::{batch_seed, floored, mahalanobis_sq, symmetric_kl, uniform_share_row};
+use super::{
+    check_positive, policy_kl, Batch, LHiReps, LHiRepsConfig, LHiRepsVariant, Learner,
+    LearnerMemory, PreparedBatch, Update, UpdateReport,
+};
+use crate::policy::{LinearGaussian, MixedOptions, SoftmaxGating};
+use crate::{Error, Result};
+
+/// LHiREPS-plus hyperparameters: LHiREPS's, and the birth–death step's.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LHiRepsPlusConfig {
+    /// The LHiREPS step. Default: [`LHiRepsConfig::default`] with the EM option step (our choice:
+    /// EM is the faster step and, on the Gaussian Task, the better of the two before any
+    /// birth–death).
+    pub lhireps: LHiRepsConfig,
+    /// Two options are redundant when their symmetric KL under floored covariances is below this
+    /// times the action dimension. Default 1 (our choice: with equal floored covariances, means
+    /// less than one initial standard deviation apart per dimension).
+    pub redundancy_threshold: f64,
+    /// An option explains a sample within this many floored standard deviations per dimension
+    /// (Mahalanobis² ≤ r²·d). Default 4 (our choice, measured on the Gaussian Task with initial
+    /// std 0.5, K = 10, 20 trials: r = 2, 3, 4, 5 held all six modes in 80, 75, 95, 85 % of the
+    /// trials; with r = 4 a sample half-way between two held modes 3 apart is explained, so
+    /// re-initialised options are not spent on the flanks of strong modes).
+    pub explained_radius: f64,
+    /// Standard deviation of a re-initialised option (isotropic); `None` (default) = the
+    /// covariance the option had in the first policy of the trial.
+    pub respawn_std: Option<f64>,
+    /// How many unexplained samples the learner keeps between updates. Default 64 (our choice:
+    /// more than enough for K ≤ 20 respawns per update, cheap to test against K options).
+    pub archive_size: usize,
+}
+
+impl Default for LHiRepsPlusConfig {
+    fn default() -> Self {
+        Self {
+            lhireps: LHiRepsConfig {
+                variant: LHiRepsVariant::Em,
+                ..LHiRepsConfig::default()
+            },
+            redundancy_threshold: 1.0,
+            explained_radius: 4.0,
+            respawn_std: None,
+            archive_size: 64,
+        }
+    }
+}
+
+impl LHiRepsPlusConfig {
+    /// Checks every hyperparameter (α against K is checked at update, as for LHiREPS).
+    pub fn validate(&self) -> Result<()> {
+        self.lhireps.validate()?;
+        check_positive("redundancy_threshold", self.redundancy_threshold)?;
+        check_positive("explained_radius", self.explained_radius)?;
+        if let Some(s) = self.respawn_std {
+            check_positive("respawn_std", s)?;
+        }
+        if self.archive_size == 0 {
+            return Err(Error::invalid(
+                "archive_size",
+                0,
+                "at least 1 archived sample",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The LHiREPS-plus learner (label `lhireps-plus`; module documentation).
+#[derive(Debug, Clone, Copy)]
+pub struct LHiRepsPlus {
+    config: LHiRepsPlusConfig,
+}
+
+/// An archived sample: context features, action, raw reward.
+#[derive(Debug, Clone)]
+struct Archived {
+    features: Vec<f64>,
+    action: DVector<f64>,
+    reward: f64,
+}
+
+/// What LHiREPS-plus keeps between the updates of a trial.
+#[derive(Debug, Clone)]
+struct PlusState {
+    /// Per option: the gain and covariance it is re-initialised with.
+    initial: Vec<(DMatrix<f64>, DMatrix<f64>)>,
+    archive: Vec<Archived>,
+    updates: u64,
+}
+
+impl PlusState {
+    fn new(policy: &MixedOptions, config: &LHiRepsPlusConfig) -> Self {
+        let initial = policy
+            .options()
+            .iter()
+            .map(|o| {
+                let covariance = match config.respawn_std {
+                    Some(s) => {
+                        DMatrix::from_diagonal_element(o.action_dim(), o.action_dim(), s * s)
+                    }
+                    None => o.covariance().clone(),
+                };
+                (o.gain().clone(), covariance)
+            })
+            .collect();
+        Self {
+            initial,
+            archive: Vec::new(),
+            updates: 0,
+        }
+    }
+
+    /// Whether the state was made for a policy of this shape (a memory reused across runs is reset).
+    fn fits(&self, policy: &MixedOptions) -> bool {
+        self.initial.len() == policy.len()
+            && self
+                .initial
+                .iter()
+                .zip(policy.options())
+                .all(|((g, _), o)| g.shape() == o.gain().shape())
+    }
+}
+
+impl LHiRepsPlus {
+    /// LHiREPS-plus with `config`.
+    #[must_use]
+    pub fn new(config: LHiRepsPlusConfig) -> Self {
+        Self { config }
+    }
+
+    /// Options o whose sample (rows of `features`, `actions`) is explained by one of `kept`.
+    fn explained(
+        kept: &[LinearGaussian],
+        features: &DMatrix<f64>,
+        actions: &DMatrix<f64>,
+        limit: f64,
+    ) -> Vec<bool> {
+        let mut out = vec![false; actions.nrows()];
+        for option in kept {
+            for (e, m) in out
+                .iter_mut()
+                .zip(mahalanobis_sq(option, features, actions))
+            {
+                *e |= m <= limit;
+            }
+        }
+        out
+    }
+
+    /// The birth–death step on the LHiREPS step's policy `new` (module documentation).
+    #[allow(clippy::too_many_lines)]
+    fn birth_death(
+        &self,
+        new: &mut MixedOptions,
+        batch: &Batch,
+        prepared: &PreparedBatch,
+        state: &mut PlusState,
+        report: &mut UpdateReport,
+    ) -> Result<()> {
+        let k = new.len();
+        let d = new.action_dim() as f64;
+        let floors: Vec<LinearGaussian> = new
+            .options()
+            .iter()
+            .zip(&state.initial)
+            .map(|(o, (_, floor))| floored(o, floor))
+            .collect::<Result<_>>()?;
+        let features = &prepared.option_features;
+        // 1. Live options.
+        let log_gating = new
+            .gating()
+            .log_probabilities_batch(&prepared.gating_features);
+        let live: Vec<bool> = (0..k)
+            .map(|o| {
+                let share = log_gating.column(o).iter().map(|l| l.exp()).sum::<f64>()
+                    / prepared.n.max(1) as f64;
+                share >= 0.1 / k as f64 && !report.options.get(o).is_some_and(|r| r.dead)
+            })
+            .collect();
+        // 2. Scores.
+        let score: Vec<f64> = (0..k)
+            .map(|o| {
+                let q = prepared.responsibilities.column(o);
+                let mass = q.sum();
+                if mass > 0.0 {
+                    q.iter()
+                        .zip(&batch.rewards)
+                        .map(|(q, r)| q * r)
+                        .sum::<f64>()
+                        / mass
+                } else {
+                    f64::NEG_INFINITY
+                }
+            })
+            .collect();
+        // An option whose samples are as bad as the batch's worst holds no mode: its step has
+        // no reward differences to follow (only the entropy term), so it would drift away.
+        let (worst, best) = batch
+            .rewards
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| {
+                (lo.min(*r), hi.max(*r))
+            });
+        let flat = |o: usize| score[o] - worst <= FLAT_SCORE * (best - worst);
+        let mut order: Vec<usize> = (0..k).collect();
+        order.sort_by(|&a, &b| score[b].total_cmp(&score[a]).then(a.cmp(&b)));
+        // 3. Redundancy, greedily from the best option down.
+        let mut kept: Vec<usize> = Vec::with_capacity(k);
+        let mut surplus: Vec<(usize, String)> = Vec::new();
+        let threshold = self.config.redundancy_threshold * d;
+        for &o in &order {
+            if !live[o] {
+                surplus.push((o, "not live".into()));
+                continue;
+            }
+            if flat(o) {
+                surplus.push((o, "no better than the batch's worst sample".into()));
+                continue;
+            }
+            let twin = kept
+                .iter()
+                .map(|&j| (j, symmetric_kl(&floors[o], &floors[j], features)))
+                .find(|(_, kl)| *kl < threshold);
+            match twin {
+                Some((j, kl)) => surplus.push((
+                    o,
+                    format!("redundant with option {j} (floored symmetric KL {kl:.3})"),
+                )),
+                None => kept.push(o),
+            }
+        }
+        // 4. The archive: the best samples seen that no kept option explains.
+        let limit = self.config.explained_radius.powi(2) * d;
+        let mut kept_floors: Vec<LinearGaussian> =
+            kept.iter().map(|&o| floors[o].clone()).collect();
+        let mut candidates = std::mem::take(&mut state.archive);
+        candidates.extend((0..batch.len()).map(|i| Archived {
+            features: features.row(i).iter().copied().collect(),
+            action: batch.actions.row(i).transpose(),
+            reward: batch.rewards[i],
+        }));
+        candidates.sort_by(|a, b| b.reward.total_cmp(&a.reward));
+        candidates.dedup_by(|a, b| {
+            a.reward == b.reward && a.action == b.action && a.features == b.features
+        });
+        let (cf, ca) = stack(&candidates, features.ncols(), new.action_dim());
+        let explained = Self::explained(&kept_floors, &cf, &ca, limit);
+        state.archive = candidates
+            .into_iter()
+            .zip(explained)
+            .filter(|(_, e)| !e)
+            .map(|(c, _)| c)
+            .take(self.config.archive_size)
+            .collect();
+        // 5. Births, in index order.
+        surplus.sort_by_key(|(o, _)| *o);
+        let mut rng: Option<ChaCha8Rng> = None;
+        for (o, why) in surplus {
+            let (gain, covariance) = &state.initial[o];
+            let (cf, ca) = stack(&state.archive, features.ncols(), new.action_dim());
+            let explained = Self::explained(&kept_floors, &cf, &ca, limit);
+            let (mean_features, action, origin) = match explained.iter().position(|e| !e) {
+                Some(i) => {
+                    let a = state.archive.remove(i);
+                    let origin = format!("the best unexplained sample (reward {:.4})", a.reward);
+                    (DVector::from_vec(a.features), a.action, origin)
+                }
+                None => {
+                    let rng = rng.get_or_insert_with(|| {
+                        ChaCha8Rng::seed_from_u64(batch_seed(&batch.rewards, state.updates))
+                    });
+                    let action = DVector::from_iterator(
+                        batch.actions.ncols(),
+                        batch.actions.column_iter().map(|c| {
+                            let (lo, hi) = (c.min(), c.max());
+                            if hi > lo {
+                                rng.random_range(lo..hi)
+                            } else {
+                                lo
+                            }
+                        }),
+                    );
+                    let mean = DVector::from_iterator(
+                        features.ncols(),
+                        features.column_iter().map(|c| c.mean()),
+                    );
+                    (
+                        mean,
+                        action,
+                        "a uniform draw (no unexplained sample)".into(),
+                    )
+                }
+            };
+            let bias = &action - gain * &mean_features;
+            let born = LinearGaussian::new(bias, gain.clone(), covariance.clone())?;
+            let jump = born
+                .kl_terms(&new.options()[o])
+                .at_batch(features)
+                .iter()
+                .sum::<f64>()
+                / prepared.n.max(1) as f64;
+            let share =
+                match uniform_share_row(new.gating().parameters(), &prepared.gating_features, o) {
+                    Some(row) => {
+                        let mut parameters = new.gating().parameters().clone();
+                        parameters.row_mut(o).copy_from(&row.transpose());
+                        new.set_gating(SoftmaxGating::from_parameters(parameters)?)?;
+                        "share 1/K"
+                    }
+                    None => "gating unchanged (no share fit)",
+                };
+            let at: Vec<String> = action.iter().take(4).map(|v| format!("{v:.3}")).collect();
+            report.warnings.push(format!(
+                "option {o} re-initialised: {why}; at {origin}, mean [{}{}], {share}; jump KL {jump:.3}",
+                at.join(", "),
+                if action.len() > 4 { ", …" } else { "" }
+            ));
+            new.set_option(o, born.clone())?;
+            kept_floors.push(born);
+        }
+        state.updates += 1;
+        Ok(())
+    }
+}
+
+/// Relative excess over the option bound ε at which the LHiREPS step is redone with κ raised.
+const KL_TOLERANCE: f64 = 1e-3;
+
+/// An option whose mean reward is within this fraction of the batch's reward range above the
+/// batch's worst reward is surplus (our choice: far below any mode of either task, far above
+/// rounding).
+const FLAT_SCORE: f64 = 1e-6;
+
+/// The archived samples' features and actions as matrices (rows in archive order).
+fn stack(
+    samples: &[Archived],
+    feature_dim: usize,
+    action_dim: usize,
+) -> (DMatrix<f64>, DMatrix<f64>) {
+    let f = DMatrix::from_fn(samples.len(), feature_dim, |i, j| samples[i].features[j]);
+    let a = DMatrix::from_fn(samples.len(), action_dim, |i, j| samples[i].action[j]);
+    (f, a)
+}
+
+impl Learner for LHiRepsPlus {
+    fn name(&self) -> &'static str {
+        "lhireps-plus"
+    }
+
+    fn update(&self, policy: &MixedOptions, batch: &Batch) -> Result<Update> {
+        self.update_with_memory(policy, batch, &mut LearnerMemory::default())
+    }
+
+    fn update_with_memory(
+        &self,
+        policy: &MixedOptions,
+        batch: &Batch,
+        memory: &mut LearnerMemory,
+    ) -> Result<Update> {
+        self.config.validate()?;
+        let inner = LHiReps::new(self.config.lhireps);
+        super::gating_step::check_alpha(self.config.lhireps.alpha_for(policy.len()), policy.len())?;
+        let prepared = PreparedBatch::new(policy, batch)?;
+        let mut update = inner.update_prepared(policy, batch, &prepared)?;
+        // A step whose weights exceed the KL bound (η at its floor on an option whose rewards are
+        // all but equal, the entropy term dominating): redo the LHiREPS step with κ raised.
+        let epsilon = self.config.lhireps.option_epsilon;
+        let exceeds = |u: &Update| {
+            u.report
+                .options
+                .iter()
+                .any(|r| !r.dead && r.kl_weights > epsilon * (1.0 + KL_TOLERANCE))
+        };
+        let mut kappa = update.report.kappa;
+        let mut raises = 0;
+        while exceeds(&update) && raises < self.config.lhireps.kappa_retries {
+            kappa += 0.1 * kappa.abs().max(0.1);
+            raises += 1;
+            let raised = LHiRepsConfig {
+                kappa: Some(kappa),
+                ..self.config.lhireps
+            };
+            update = LHiReps::new(raised).update_prepared(policy, batch, &prepared)?;
+        }
+        if raises > 0 {
+            update.report.warnings.push(format!(
+                "an option step exceeded ε = {epsilon}: κ raised {raises} times to {kappa:.4} for every option{}",
+                if exceeds(&update) { "; the bound is still exceeded" } else { "" }
+            ));
+        }
+        if policy.len() < 2 {
+            return Ok(update);
+        }
+        let state = memory.get_or_insert_with(|| PlusState::new(policy, &self.config));
+        if !state.fits(policy) {
+            *state = PlusState::new(policy, &self.config);
+        }
+        self.birth_death(
+            &mut update.policy,
+            batch,
+            &prepared,
+            state,
+            &mut update.report,
+        )?;
+        update.report.kl_policy = policy_kl(&update.policy, policy, &prepared);
+        Ok(update)
+    }
+}

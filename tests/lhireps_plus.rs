@@ -1,0 +1,207 @@
+//! LHiREPS-plus: the birth–death step's invariants (bounds met on every step, re-initialised
+//! options included; K options in, K out; finite positive probabilities; same seed, same bits),
+//! its reduction to REPS at K = 1, and its settings.
+
+use nalgebra::{DMatrix, DVector};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use versatile::learner::{
+    Algorithm, Batch, LHiRepsPlus, LHiRepsPlusConfig, Learner, LearnerMemory, RepsConfig,
+};
+use versatile::policy::{Features, LinearGaussian, MixedOptions};
+use versatile::task::{GaussianTask, GaussianTaskConfig, Task};
+use versatile::Error;
+
+fn task() -> GaussianTask {
+    GaussianTask::new(GaussianTaskConfig {
+        initial_std: 0.5,
+        ..GaussianTaskConfig::default()
+    })
+    .unwrap()
+}
+
+/// `n` samples of the Gaussian Task from `policy`.
+fn batch(task: &GaussianTask, policy: &MixedOptions, n: usize, rng: &mut ChaCha8Rng) -> Batch {
+    let mut b = Batch {
+        contexts: DMatrix::zeros(n, 0),
+        actions: DMatrix::zeros(n, 1),
+        rewards: Vec::new(),
+        options: Vec::new(),
+    };
+    for i in 0..n {
+        let (o, a) = policy.sample(&[], rng);
+        b.actions[(i, 0)] = a[0];
+        b.rewards.push(task.reward(a[0]));
+        b.options.push(o);
+    }
+    b
+}
+
+/// Iterations of LHiREPS-plus on the Gaussian Task (K = 10) with every step's invariants
+/// checked; returns the final policy and how many options were re-initialised.
+fn train(seed: u64, iterations: usize) -> (MixedOptions, usize) {
+    let task = task();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut policy = task.initial_policy(10, &mut rng).unwrap();
+    let config = LHiRepsPlusConfig::default();
+    let learner = LHiRepsPlus::new(config);
+    let mut memory = LearnerMemory::default();
+    let mut respawns = 0;
+    let epsilon = config.lhireps.option_epsilon;
+    for iteration in 0..iterations {
+        let b = batch(&task, &policy, 300, &mut rng);
+        let update = learner
+            .update_with_memory(&policy, &b, &mut memory)
+            .unwrap();
+        let new = &update.policy;
+        assert_eq!(new.len(), 10, "iteration {iteration}: K options in, K out");
+        assert_eq!(update.report.options.len(), 10);
+        for (o, r) in update.report.options.iter().enumerate() {
+            assert!(
+                r.dead || r.kl_weights <= epsilon * (1.0 + 1e-3),
+                "iteration {iteration} option {o}: realised KL {} above ε",
+                r.kl_weights
+            );
+        }
+        let gating = update.report.gating.as_ref().unwrap();
+        assert!(gating.kl <= config.lhireps.gating_epsilon * (1.0 + 1e-3) + 1e-9);
+        let probabilities: Vec<f64> = new
+            .gating()
+            .log_probabilities(&[1.0])
+            .iter()
+            .map(|l| l.exp())
+            .collect();
+        assert!(
+            probabilities.iter().all(|p| p.is_finite() && *p > 0.0),
+            "iteration {iteration}: {probabilities:?}"
+        );
+        assert!(new
+            .options()
+            .iter()
+            .all(|o| o.bias()[0].is_finite() && o.covariance()[(0, 0)] > 0.0));
+        respawns += update
+            .report
+            .warnings
+            .iter()
+            .filter(|w| w.contains("re-initialised"))
+            .count();
+        policy = update.policy;
+    }
+    (policy, respawns)
+}
+
+#[test]
+fn every_step_meets_its_bounds_and_keeps_k_options() {
+    let (_, respawns) = train(3, 15);
+    // The invariants were checked on re-initialised options too.
+    assert!(respawns > 0, "no option was re-initialised");
+}
+
+#[test]
+fn the_same_seed_gives_the_same_bits() {
+    let a = serde_json::to_string(&train(5, 8).0).unwrap();
+    let b = serde_json::to_string(&train(5, 8).0).unwrap();
+    assert_eq!(a, b);
+    assert_ne!(a, serde_json::to_string(&train(6, 8).0).unwrap());
+}
+
+/// Two options on one mode: the worse is re-initialised, at the initial covariance, with the
+/// gating share 1/K, away from the kept ones.
+#[test]
+fn a_redundant_option_is_reinitialised_where_no_option_is() {
+    let task = task();
+    let option = |m: f64| LinearGaussian::isotropic(DVector::from_element(1, m), 0.25, 0).unwrap();
+    let policy = MixedOptions::new(
+        Features::None,
+        Features::Bias,
+        vec![option(1.5), option(1.6), option(-4.5)],
+        0,
+    )
+    .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let mut b = batch(&task, &policy, 300, &mut rng);
+    // A sample at the unheld mode 7.5, as an earlier option's exploration would have drawn.
+    b.actions[(0, 0)] = 7.5;
+    b.rewards[0] = task.reward(7.5);
+    let update = LHiRepsPlus::new(LHiRepsPlusConfig::default())
+        .update(&policy, &b)
+        .unwrap();
+    let reborn: Vec<&String> = update
+        .report
+        .warnings
+        .iter()
+        .filter(|w| w.contains("re-initialised"))
+        .collect();
+    assert_eq!(reborn.len(), 1, "{:?}", update.report.warnings);
+    assert!(reborn[0].contains("redundant with option"), "{}", reborn[0]);
+    let o = if reborn[0].starts_with("option 0") {
+        0
+    } else {
+        1
+    };
+    let born = &update.policy.options()[o];
+    assert!((born.bias()[0] - 7.5).abs() < 1e-12, "{}", born.bias()[0]);
+    assert!((born.covariance()[(0, 0)] - 0.25).abs() < 1e-12);
+    let share = update.policy.gating().log_probabilities(&[1.0])[o].exp();
+    assert!((share - 1.0 / 3.0).abs() < 1e-9, "{share}");
+}
+
+#[test]
+fn one_option_is_reps() {
+    let task = task();
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let policy = task.initial_policy(1, &mut rng).unwrap();
+    let b = batch(&task, &policy, 300, &mut rng);
+    let reps = Algorithm::Reps(RepsConfig::default())
+        .update(&policy, &b)
+        .unwrap();
+    let plus = Algorithm::from_label("lhireps-plus")
+        .unwrap()
+        .update_with_memory(&policy, &b, &mut LearnerMemory::default())
+        .unwrap();
+    let (a, c) = (&reps.policy.options()[0], &plus.policy.options()[0]);
+    assert!((a.bias() - c.bias()).amax() < 1e-7);
+    assert!((a.covariance() - c.covariance()).amax() < 1e-7);
+}
+
+#[test]
+fn settings_are_validated_and_defaulted() {
+    let algo: Algorithm = serde_json::from_str(r#"{"algo": "lhireps-plus"}"#).unwrap();
+    assert_eq!(algo, Algorithm::LhirepsPlus(LHiRepsPlusConfig::default()));
+    assert_eq!(algo.label(), "lhireps-plus");
+    for (name, config) in [
+        (
+            "redundancy_threshold",
+            LHiRepsPlusConfig {
+                redundancy_threshold: f64::NAN,
+                ..LHiRepsPlusConfig::default()
+            },
+        ),
+        (
+            "explained_radius",
+            LHiRepsPlusConfig {
+                explained_radius: 0.0,
+                ..LHiRepsPlusConfig::default()
+            },
+        ),
+        (
+            "respawn_std",
+            LHiRepsPlusConfig {
+                respawn_std: Some(-1.0),
+                ..LHiRepsPlusConfig::default()
+            },
+        ),
+        (
+            "archive_size",
+            LHiRepsPlusConfig {
+                archive_size: 0,
+                ..LHiRepsPlusConfig::default()
+            },
+        ),
+    ] {
+        match Algorithm::LhirepsPlus(config).validate() {
+            Err(Error::InvalidParameter { name: n, .. }) => assert_eq!(n, name),
+            other => panic!("{name}: {other:?}"),
+        }
+    }
+}
