@@ -1,5 +1,6 @@
 //! One learner update on 1000 samples: REPS with 15-D actions and 3 baseline features (the
-//! reaching task's shapes), HiREPS and LHiREPS (EM, non-EM) with 10 options.
+//! reaching task's shapes), HiREPS, LHiREPS (EM, non-EM) and LHiREPS-plus with 10 options (its
+//! update without a memory: the birth–death step on this one batch).
 //!
 //! `cargo bench --bench learners`. Reference: a numpy/scipy contextual REPS, 0.84 ms per update on a machine like this one.
 
@@ -64,7 +65,7 @@ fn updates(c: &mut Criterion) {
         b.iter(|| reps.update(black_box(&one), black_box(&batch_one)).unwrap())
     });
     let (ten, batch_ten) = setup(10);
-    for label in ["hireps", "lhireps-em", "lhireps"] {
+    for label in ["hireps", "lhireps-em", "lhireps", "lhireps-plus"] {
         let learner = Algorithm::from_label(label).unwrap();
         c.bench_function(
             &format!("{label} update, 10 options, 1000 samples, 15-D"),
