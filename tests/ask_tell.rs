@@ -45,7 +45,7 @@ fn ask_tell_trial<T: Task>(task: &T, config: &RunConfig, trial: usize) -> MixedO
 #[test]
 fn ask_tell_gives_the_run_loops_policy_on_the_gaussian_task() {
     let task = GaussianTask::new(GaussianTaskConfig::default()).unwrap();
-    for algo in ["reps", "hireps", "lhireps-em", "lhireps"] {
+    for algo in ["reps", "hireps", "lhireps-em", "lhireps", "lhireps-plus"] {
         let options = if algo == "reps" { 1 } else { 4 };
         let config = config(algo, options, 6, 60);
         let trial = 2;
@@ -188,7 +188,7 @@ fn the_same_seed_gives_the_same_draws() {
     let (_, mut b) = gaussian_driver();
     let contexts = vec![DVector::<f64>::zeros(0); 10];
     assert_eq!(a.ask(&contexts).unwrap(), b.ask(&contexts).unwrap());
-    let c = a.clone().with_stream(1, 5);
-    let mut c = c;
+    let (_, c) = gaussian_driver();
+    let mut c = c.with_stream(1, 5);
     assert_ne!(c.ask(&contexts).unwrap(), a.ask(&contexts).unwrap());
 }

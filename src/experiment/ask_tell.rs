@@ -16,7 +16,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::sampling::{iteration_batch, Samples};
 use super::RunConfig;
-use crate::learner::{Algorithm, Learner, RunShape, UpdateReport};
+use crate::learner::{Algorithm, Learner, LearnerMemory, RunShape, UpdateReport};
 use crate::policy::MixedOptions;
 use crate::task::Task;
 use crate::{Error, Result};
@@ -33,7 +33,7 @@ pub struct Asked {
 }
 
 /// A learner, its policy and its random stream, driven one batch at a time.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct AskTell<L = Algorithm> {
     learner: L,
     policy: MixedOptions,
@@ -43,6 +43,9 @@ pub struct AskTell<L = Algorithm> {
     previous: Option<Samples>,
     asked: Option<Asked>,
     updates: usize,
+    /// What the learner keeps between updates (one memory per driver, as per trial in the run
+    /// loop).
+    memory: LearnerMemory,
     /// The size of the policy's contexts: given, or fixed by the first ask or tell.
     context_dim: Option<usize>,
 }
@@ -65,6 +68,7 @@ impl<L: Learner> AskTell<L> {
             previous: None,
             asked: None,
             updates: 0,
+            memory: LearnerMemory::default(),
             context_dim: None,
         })
     }
@@ -94,6 +98,7 @@ impl<L: Learner> AskTell<L> {
             previous: None,
             asked: None,
             updates: 0,
+            memory: LearnerMemory::default(),
             context_dim: Some(probe.len()),
         })
     }
@@ -376,8 +381,13 @@ impl<L: Learner> AskTell<L> {
         let action_dim = self.policy.action_dim();
         let reused = self.previous.as_ref().filter(|_| self.reuse_previous);
         let batch = iteration_batch(reused, &fresh, action_dim);
-        let update =
-            super::runner::update_or_keep_with(&self.learner, self.strict, &self.policy, &batch)?;
+        let update = super::runner::update_or_keep_with(
+            &self.learner,
+            self.strict,
+            &self.policy,
+            &batch,
+            &mut self.memory,
+        )?;
         self.policy = update.policy;
         self.previous = Some(fresh);
         self.asked = None;
