@@ -126,6 +126,10 @@ pub struct GridRecord {
     /// The shard directories a merged grid was built from (`reproduce report --from`).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub merged_from: Vec<String>,
+    /// The Gaussian Task of a Gaussian grid (its initial options included); `null` for the
+    /// reaching grid and in records written before the initial options were flags.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gaussian_task: Option<versatile::task::GaussianTaskConfig>,
 }
 
 /// One of `count` shards of a grid (`--shard I/N`, I counted from 0 as in a Slurm array's

@@ -9,6 +9,7 @@ use versatile::learner::Algorithm;
 use versatile::robot::{describe, fk_json, write_simulation_csv, Backend, PlanarChain};
 use versatile::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig};
 use versatile::{Error, Result};
+use versatile_app::gaussian_init::GaussianInitArgs;
 use versatile_app::progress::ProgressBarObserver;
 use versatile_app::reproduce::{GridTask, ReproduceConfig};
 
@@ -36,7 +37,7 @@ enum Command {
         mut_arg("iterations", |a| a.help("Iterations per trial [default: 70, thesis §5.1]")),
         mut_arg("out", |a| a.help("Results directory [default: results/gaussian]"))
     )]
-    Gaussian(RunArgs),
+    Gaussian(GaussianArgs),
     /// Train on the planar reaching task of thesis §5.2; also draws arm.svg.
     #[command(
         mut_arg("iterations", |a| a.help("Iterations per trial [default: 100, thesis §5.2]")),
@@ -90,7 +91,10 @@ enum Grid {
     Gaussian,
     /// Reaching task: HiREPS, LHiREPS-EM, LHiREPS × K = 2, 5, 10; 100 iterations.
     Reach,
-    /// Both grids.
+    /// Gaussian Task, K = 10: HiREPS, LHiREPS-EM, LHiREPS × initial option std 0.5, 1.0, 1.5,
+    /// 2.5 (the sensitivity to the initial width); not sharded.
+    GaussianWidth,
+    /// Both grids and the width grid (with --shard: both grids only).
     All,
     /// Run nothing: rebuild summary.json, the figures and REPRODUCTION.md from DIR.
     Report,
@@ -138,6 +142,18 @@ struct ReproduceArgs {
     /// New samples per iteration (tests, quick looks).
     #[arg(long, hide = true, default_value_t = 500)]
     samples: usize,
+    /// The Gaussian grid's initial options (the width grid takes only the mean range).
+    #[command(flatten)]
+    init: GaussianInitArgs,
+}
+
+/// `versatile gaussian`: the training options plus the initial options.
+#[derive(Args)]
+struct GaussianArgs {
+    #[command(flatten)]
+    run: RunArgs,
+    #[command(flatten)]
+    init: GaussianInitArgs,
 }
 
 /// `versatile reach`: the training options plus the task, the arm and the simulator.
@@ -198,6 +214,8 @@ enum AlgoArg {
     LhirepsEm,
     /// LHiREPS, non-EM variant (thesis §4).
     Lhireps,
+    /// LHiREPS, non-EM step solved to its KKT point (docs/non-em.md).
+    LhirepsExact,
     /// K independent REPS runs, one per option, sharing the episodes (a baseline for diversity).
     RepsIndependent,
 }
@@ -209,6 +227,7 @@ impl AlgoArg {
             Self::Hireps => "hireps",
             Self::LhirepsEm => "lhireps-em",
             Self::Lhireps => "lhireps",
+            Self::LhirepsExact => "lhireps-exact",
             Self::RepsIndependent => "reps-independent",
         }
     }
@@ -285,7 +304,7 @@ impl RunArgs {
                         "--option-epsilon",
                         e,
                         format!(
-                            "only LHiREPS (lhireps, lhireps-em) has a separate option bound; \
+                            "only LHiREPS (lhireps, lhireps-em, lhireps-exact) has a separate option bound; \
                              {} has one bound, set it with --epsilon",
                             other.label()
                         ),
@@ -420,11 +439,18 @@ fn json_value<T: serde::Serialize>(value: &T, what: &str) -> Result<serde_json::
     })
 }
 
-fn gaussian(args: &RunArgs) -> Result<()> {
-    let task_config = GaussianTaskConfig::default();
+fn gaussian(args: &GaussianArgs) -> Result<()> {
+    let task_config = args.init.apply(GaussianTaskConfig::default())?;
     let task = GaussianTask::new(task_config.clone())?;
     let task_json = json_value(&task_config, "task configuration")?;
-    train(&task, task_json, args, 70, "results/gaussian", &NothingMore)
+    train(
+        &task,
+        task_json,
+        &args.run,
+        70,
+        "results/gaussian",
+        &NothingMore,
+    )
 }
 
 /// `arm.svg` of the first trial's policy, as the reach example draws it.
@@ -498,6 +524,13 @@ fn reproduce(args: &ReproduceArgs) -> Result<()> {
         ));
     }
     if args.grid == Grid::Report {
+        if args.init.any() {
+            return Err(Error::invalid(
+                "--init-std/--init-mean-low/--init-mean-high",
+                "report",
+                "a report runs nothing: it shows the initial options its results were made with",
+            ));
+        }
         if args.shard.is_some() {
             return Err(Error::invalid(
                 "--shard",
@@ -521,8 +554,24 @@ fn reproduce(args: &ReproduceArgs) -> Result<()> {
     let tasks = match args.grid {
         Grid::Gaussian => vec![GridTask::Gaussian],
         Grid::Reach => vec![GridTask::Reach],
+        Grid::GaussianWidth => Vec::new(),
         _ => vec![GridTask::Gaussian, GridTask::Reach],
     };
+    if args.init.any() && args.grid == Grid::Reach {
+        return Err(Error::invalid(
+            "--init-std/--init-mean-low/--init-mean-high",
+            "reach",
+            "these set the Gaussian Task's initial options; the reaching grid has none of them",
+        ));
+    }
+    if args.init.init_std.is_some() && args.grid == Grid::GaussianWidth {
+        return Err(Error::invalid(
+            "--init-std",
+            "gaussian-width",
+            "the width grid runs every width of its own (0.5, 1.0, 1.5, 2.5)",
+        ));
+    }
+    let gaussian = args.init.apply(GaussianTaskConfig::default())?;
     let config = ReproduceConfig {
         tasks,
         trials: args.trials,
@@ -537,6 +586,8 @@ fn reproduce(args: &ReproduceArgs) -> Result<()> {
         command,
         publish: args.publish.clone(),
         shard: args.shard,
+        gaussian,
+        width_grid: matches!(args.grid, Grid::GaussianWidth | Grid::All),
     };
     let report = versatile_app::reproduce::reproduce(&config)?;
     for g in &report.grids {

@@ -302,6 +302,7 @@ pub fn markdown(
         summary_table(&mut text, cells, task);
         embed(&mut text, figures, prefix, task);
     }
+    crate::report_width::section(&mut text, paths.out)?;
     Ok(text)
 }
 

@@ -57,6 +57,11 @@ pub struct ReproduceConfig {
     /// Run only this shard's (configuration, trial) pairs ([`Shard::assign`]) and write only
     /// their trial files and the grid records; `reproduce report --from` merges the shards.
     pub shard: Option<Shard>,
+    /// The Gaussian grid's task (its initial options; default [`GaussianTaskConfig::default`]).
+    /// The width grid takes its initial mean range from here.
+    pub gaussian: GaussianTaskConfig,
+    /// Also run the initial-width grid ([`crate::width_grid`]) after `tasks` (never sharded).
+    pub width_grid: bool,
 }
 
 impl Default for ReproduceConfig {
@@ -75,6 +80,8 @@ impl Default for ReproduceConfig {
             command: String::new(),
             publish: None,
             shard: None,
+            gaussian: GaussianTaskConfig::default(),
+            width_grid: false,
         }
     }
 }
@@ -159,7 +166,7 @@ fn task_json(
     config: &ReproduceConfig,
 ) -> Result<(&'static str, serde_json::Value)> {
     let json = match task {
-        GridTask::Gaussian => serde_json::to_value(GaussianTaskConfig::default()),
+        GridTask::Gaussian => serde_json::to_value(&config.gaussian),
         GridTask::Reach => serde_json::to_value(reach_config(config)),
     }
     .map_err(|e| Error::Serialization {
@@ -252,7 +259,7 @@ fn run_grid(task: GridTask, config: &ReproduceConfig, bar: &ProgressBar) -> Resu
     let cells = cells_to_run(task, config);
     let (resumed, failed) = match task {
         GridTask::Gaussian => {
-            let t = GaussianTask::new(GaussianTaskConfig::default())?;
+            let t = GaussianTask::new(config.gaussian.clone())?;
             let (_, json) = task_json(task, config)?;
             run_cells(&t, &json, &cells, config, bar)
         }
@@ -281,6 +288,7 @@ fn run_grid(task: GridTask, config: &ReproduceConfig, bar: &ProgressBar) -> Resu
         failed,
         shard: config.shard,
         merged_from: Vec::new(),
+        gaussian_task: (task == GridTask::Gaussian).then(|| config.gaussian.clone()),
     })
 }
 
@@ -291,7 +299,19 @@ pub fn reproduce(config: &ReproduceConfig) -> Result<ReproduceReport> {
     if config.trials == 0 {
         return Err(Error::invalid("trials", 0, "at least one trial"));
     }
+    if config.width_grid && config.shard.is_some() && config.tasks.is_empty() {
+        return Err(Error::invalid(
+            "--shard",
+            "gaussian-width",
+            "the initial-width grid is not sharded (it takes about a minute): run it without --shard",
+        ));
+    }
+    // With --shard, `all` runs only the thesis's grids.
+    let width_grid = config.width_grid && config.shard.is_none();
     check_cells(config)?;
+    if width_grid {
+        crate::width_grid::check_width_cells(config)?;
+    }
     std::fs::create_dir_all(&config.out).map_err(|e| Error::io(&config.out, e))?;
     let total: usize = config
         .tasks
@@ -335,6 +355,12 @@ pub fn reproduce(config: &ReproduceConfig) -> Result<ReproduceReport> {
         grids.push(record);
     }
     bar.finish_and_clear();
+    if width_grid {
+        if config.progress {
+            eprintln!("reproduce {}: running", crate::width_grid::WIDTH_GRID);
+        }
+        grids.push(crate::width_grid::run_width_grid(config)?);
+    }
     if config.shard.is_some() {
         // A shard holds part of every configuration: there is nothing to summarise until
         // `reproduce report --from` has merged all of them.
@@ -363,6 +389,8 @@ pub fn reproduce(config: &ReproduceConfig) -> Result<ReproduceReport> {
 pub fn rebuild(out: &Path, publish: Option<&Path>) -> Result<(Vec<Summary>, Vec<PathBuf>)> {
     let cells = match results::load_results(out, "out") {
         Ok(cells) => cells,
+        // Only the initial-width grid was run: its section is the report.
+        Err(Error::InvalidParameter { .. }) if crate::report_width::present(out) => Vec::new(),
         Err(Error::InvalidParameter {
             name,
             value,

@@ -295,6 +295,7 @@ pub fn algo_name(algo: &str) -> &'static str {
         "hireps" => "HiREPS",
         "lhireps-em" => "LHiREPS EM",
         "lhireps" => "LHiREPS non-EM",
+        "lhireps-exact" => "LHiREPS exact non-EM",
         "reps" => "REPS",
         _ => "?",
     }

@@ -23,6 +23,23 @@ pub enum LHiRepsVariant {
     Em,
     /// p̂ as a variable with the equality constraint and the ζ line search (§4.2). Default.
     NonEm,
+    /// The non-EM step solved to its KKT point: REPS under the entropy bound on the new
+    /// responsibilities, by alternating the EM-type solve with p̂ ← the new responsibilities
+    /// until p̂ stops moving (docs/non-em.md; ζ = −ξ there, so its terms cancel).
+    NonEmExact,
+}
+
+/// How the (truncated) non-EM procedure moves ζ between alternations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ZetaStep {
+    /// ζ ← ζ + t(ζ* − ζ) with the exact line search of the dual over t ∈ [0, 1]. Default.
+    #[default]
+    LineSearch,
+    /// ζ ← ζ* = −ξ p/p̂ (t = 1, no line search).
+    Full,
+    /// ζ stays 0; only p̂ is updated (run to convergence this is the exact variant).
+    Frozen,
 }
 
 /// LHiREPS hyperparameters.
@@ -46,6 +63,13 @@ pub struct LHiRepsConfig {
     /// The non-EM alternations stop when no responsibility p̂(o|s,a) moved by more than this.
     /// Default 1e-4.
     pub non_em_tolerance: f64,
+    /// Non-EM: how ζ moves between alternations. Default the line search (§4.2).
+    pub non_em_zeta: ZetaStep,
+    /// Exact non-EM: most alternations per option. Default 500 (our choice: the alternation
+    /// converges linearly; on the Gaussian Task it needs tens).
+    pub exact_iterations: usize,
+    /// Exact non-EM: stop when no p̂(o|s,a) moved by more than this. Default 1e-9.
+    pub exact_tolerance: f64,
     /// How often κ may be raised when the entropy bound cannot be met. Default 20.
     pub kappa_retries: usize,
     /// Ridge on θ (standardised rewards). Default 1e-9.
@@ -65,6 +89,9 @@ impl Default for LHiRepsConfig {
             gating_dual: GatingDual::Exact,
             non_em_iterations: 10,
             non_em_tolerance: 1e-4,
+            non_em_zeta: ZetaStep::LineSearch,
+            exact_iterations: 500,
+            exact_tolerance: 1e-9,
             kappa_retries: 20,
             baseline_ridge: 1e-9,
             fit: FitConfig::default(),
@@ -91,6 +118,14 @@ impl LHiRepsConfig {
             ));
         }
         check_positive("non_em_tolerance", self.non_em_tolerance)?;
+        if self.variant == LHiRepsVariant::NonEmExact && self.exact_iterations == 0 {
+            return Err(Error::invalid(
+                "exact_iterations",
+                0,
+                "the exact non-EM variant needs at least 1 alternation",
+            ));
+        }
+        check_positive("exact_tolerance", self.exact_tolerance)?;
         super::check_non_negative("baseline_ridge", self.baseline_ridge)?;
         self.fit.validate()
     }
@@ -149,6 +184,7 @@ impl Learner for LHiReps {
         match self.config.variant {
             LHiRepsVariant::Em => "lhireps-em",
             LHiRepsVariant::NonEm => "lhireps",
+            LHiRepsVariant::NonEmExact => "lhireps-exact",
         }
     }
 

@@ -19,7 +19,7 @@ pub use batch::{Batch, PreparedBatch};
 pub use gating_step::{gating_update, GatingDual, GatingProblem, GatingReport};
 pub use hireps::{HiReps, HiRepsConfig, HiRepsWeights};
 pub use independent::IndependentReps;
-pub use lhireps::{LHiReps, LHiRepsConfig, LHiRepsVariant};
+pub use lhireps::{LHiReps, LHiRepsConfig, LHiRepsVariant, ZetaStep};
 pub use option_step::OptionReport;
 pub use reps::{Reps, RepsConfig};
 
@@ -179,7 +179,8 @@ impl Algorithm {
         }
     }
 
-    /// The name used on the command line and in results (`reps`, `hireps`, `lhireps-em`, `lhireps`, `reps-independent`).
+    /// The name used on the command line and in results (`reps`, `hireps`, `lhireps-em`, `lhireps`, `lhireps-exact`,
+    /// `reps-independent`).
     #[must_use]
     pub fn label(&self) -> &'static str {
         match self {
@@ -188,6 +189,7 @@ impl Algorithm {
             Self::Lhireps(c) => match c.variant {
                 LHiRepsVariant::Em => "lhireps-em",
                 LHiRepsVariant::NonEm => "lhireps",
+                LHiRepsVariant::NonEmExact => "lhireps-exact",
             },
             Self::RepsIndependent(_) => "reps-independent",
         }
@@ -203,12 +205,16 @@ impl Algorithm {
                 ..LHiRepsConfig::default()
             }),
             "lhireps" => Self::Lhireps(LHiRepsConfig::default()),
+            "lhireps-exact" => Self::Lhireps(LHiRepsConfig {
+                variant: LHiRepsVariant::NonEmExact,
+                ..LHiRepsConfig::default()
+            }),
             "reps-independent" => Self::RepsIndependent(RepsConfig::default()),
             other => {
                 return Err(crate::Error::invalid(
                     "algo",
                     other,
-                    "one of reps, hireps, lhireps-em, lhireps, reps-independent",
+                    "one of reps, hireps, lhireps-em, lhireps, lhireps-exact, reps-independent",
                 ))
             }
         })

@@ -1,5 +1,18 @@
 //! The state of the non-EM option step (thesis §4.2) for one option j, in O(N) per alternation.
 //!
+//! What the alternation converges to (derived again; docs/non-em.md): ∂L/∂p̂ = 0 gives
+//! `ζ = −ξ p(a,s,o)/(p̂ p(a,s))`, which is −ξ once p̂ = p(a,s,o)/p(a,s). Then the ζ part of the
+//! option's reward offset, `Σ_o ζ p̂ − ζ_j = −ξ Σ_o p̂ + ξ`, is 0, and what is left,
+//! `q(o_j) ξ log p̂(o_j|s,a)` with p̂ the new weights' own responsibilities, is the stationarity
+//! condition of REPS under the entropy bound on the *new* responsibilities,
+//! `κ ≥ −Σ_o ∫ p(a,s,o) log(p(a,s,o)/p(a,s))`. By Gibbs' inequality EM's bound (the
+//! cross-entropy with the old q(o|s,a)) implies that one, so the exact non-EM step is the looser,
+//! greedier step (identical when ξ = 0). The cross-entropy at p̂ = p̂(p₀) is the tangent of that
+//! concave entropy at p₀, so alternating "solve with p̂ fixed, p̂ ← the new responsibilities"
+//! with ζ = 0 ([`ZetaStep::Frozen`](super::ZetaStep::Frozen)) converges to it:
+//! `LHiRepsVariant::NonEmExact`. The default procedure (ζ line search over t ∈ [0, 1] from
+//! ζ = 0, at most 10 alternations) stops between EM and that point.
+//!
 //! Option j's step changes only option j's mass p(a,s|o_j)q(o_j); every other option keeps its
 //! old q(o|s,a). So, per sample i, the responsibilities after any alternation are
 //! `log p̂ᵢₒ = log q(o|sᵢ,aᵢ) − λᵢ` for every o ≠ j, with one normaliser λᵢ, and `log p̂ᵢⱼ` on
@@ -264,8 +277,9 @@ pub(crate) fn line_search(exponent: &[f64], slope: &[f64], eta: f64, constant_sl
 }
 
 /// One ζ and p̂ update from a solved dual with exponents `exponent` (mᵢ + cᵢ/η at the
-/// solution) and log-weights `log_weights`: ζ ← ζ + t(ζ* − ζ) with the exact line search, then
-/// p̂ ← p(a,s,o)/p(a,s) at the new ζ. Returns (ζ, p̂, largest change of p̂).
+/// solution) and log-weights `log_weights`: ζ ← ζ + t(ζ* − ζ) with the exact line search (or
+/// t = 1 without `line_search`), then p̂ ← p(a,s,o)/p(a,s) at the new ζ. Returns (ζ, p̂,
+/// largest change of p̂).
 pub(crate) fn zeta_and_hat_update(
     context: &OptionContext<'_>,
     exponent: &[f64],
@@ -273,6 +287,7 @@ pub(crate) fn zeta_and_hat_update(
     (eta, xi): (f64, f64),
     hat: &Hat,
     zeta: Option<&Zeta>,
+    line_search_t: bool,
 ) -> (Zeta, Hat, f64) {
     let n = context.prepared.n;
     let fresh = context.hat_from_log_weights(log_weights);
@@ -322,7 +337,11 @@ pub(crate) fn zeta_and_hat_update(
         .zip(weighted.iter().zip(&others))
         .map(|(q, (w, d))| q * (w - d))
         .sum();
-    let t = line_search(exponent, &slope, eta, constant_slope / n as f64);
+    let t = if line_search_t {
+        line_search(exponent, &slope, eta, constant_slope / n as f64)
+    } else {
+        1.0
+    };
     let new_zeta = Zeta {
         own: old_own.iter().zip(&own).map(|(z, d)| z + t * d).collect(),
         others: old_others

@@ -14,13 +14,14 @@
 //! The thesis's A.2 writes `η log p̂` in the last sum where the Lagrangian gives `ξ log p̂`.
 //! EM: p̂ = p̃ = q(o|s,a) fixed and ζ = 0. Non-EM: alternate the dual in (η, θ, ξ), the ζ update
 //! `ζ* = −ξ p(o|s,a)/p̂(o|s,a)` with an exact line search of the dual along ζ* − ζ (t ∈ [0, 1]),
-//! and `p̂ ← p(a,s,o)/p(a,s)`.
+//! and `p̂ ← p(a,s,o)/p(a,s)`. Exact non-EM: the same alternation with ζ = 0 until p̂ stops
+//! moving (the KKT point, where ζ = −ξ and its terms cancel; see `non_em.rs`).
 
 use serde::Serialize;
 
 use super::non_em::{zeta_and_hat_update, Hat, OptionContext, Zeta};
 use super::solve::{check_converged, solve_dual, solve_dual_with};
-use super::{LHiRepsConfig, LHiRepsVariant, PreparedBatch};
+use super::{LHiRepsConfig, LHiRepsVariant, PreparedBatch, ZetaStep};
 use crate::math::{log_sum_exp, simd, DualProblem, NewtonOptions, NewtonOutcome};
 use crate::{DualFailure, Error, Result};
 
@@ -49,6 +50,10 @@ pub struct OptionReport {
     pub inner_iterations: usize,
     /// A non-EM alternation's dual could not be solved: the last solved step was kept.
     pub non_em_failed: bool,
+    /// Non-EM variants: the largest |p̂(o|s,a) − p(a,s,o)/p(a,s)| at the returned step, i.e. how
+    /// far p̂ is from the responsibilities of the step's own weights (0 at the KKT point, where
+    /// ζ = −ξ); 0 for EM.
+    pub non_em_residual: f64,
 }
 
 /// One option's result: the weights p(aᵢ, sᵢ | o_j) (summing to one; all zero when dead).
@@ -206,6 +211,20 @@ fn solve_with_xi(
     )
 }
 
+/// The dual's exponents mᵢ + cᵢ/η at `x` and the normalised log-weights they give.
+fn exponent_and_log_weights(problem: &DualProblem, x: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let offsets = problem.offsets(&x[1..]);
+    let exponent: Vec<f64> = problem
+        .base()
+        .iter()
+        .zip(&offsets)
+        .map(|(b, c)| b + c / x[0])
+        .collect();
+    let lse = log_sum_exp(&exponent);
+    let log_weights = exponent.iter().map(|e| e - lse).collect();
+    (exponent, log_weights)
+}
+
 /// Runs the option step for option `j`.
 ///
 /// The first solve is the EM step (p̂ = q(o|s,a), ζ = 0). The non-EM variant then alternates
@@ -272,26 +291,42 @@ pub(crate) fn option_step(
     )?;
     let mut raises = solved.kappa_raises;
     let mut inner = 1;
-    if config.variant == LHiRepsVariant::NonEm {
-        for _ in 0..config.non_em_iterations {
+    let alternation = match config.variant {
+        LHiRepsVariant::Em => None,
+        LHiRepsVariant::NonEm => Some((
+            config.non_em_iterations,
+            config.non_em_tolerance,
+            config.non_em_zeta,
+        )),
+        LHiRepsVariant::NonEmExact => Some((
+            config.exact_iterations,
+            config.exact_tolerance,
+            ZetaStep::Frozen,
+        )),
+    };
+    if let Some((iterations, tolerance, zeta_step)) = alternation {
+        for _ in 0..iterations {
             let x = &solved.x;
-            let offsets = problem.offsets(&x[1..]);
-            let exponent: Vec<f64> = problem
-                .base()
-                .iter()
-                .zip(&offsets)
-                .map(|(b, c)| b + c / x[0])
-                .collect();
-            let lse = log_sum_exp(&exponent);
-            let log_weights: Vec<f64> = exponent.iter().map(|e| e - lse).collect();
-            let (new_zeta, new_hat, change) = zeta_and_hat_update(
-                &context,
-                &exponent,
-                &log_weights,
-                (x[0], x[m]),
-                &hat,
-                zeta.as_ref(),
-            );
+            let (exponent, log_weights) = exponent_and_log_weights(&problem, x);
+            let (new_zeta, new_hat, change) = match zeta_step {
+                ZetaStep::Frozen => {
+                    let fresh = context.hat_from_log_weights(&log_weights);
+                    let change = fresh.change_from(&hat);
+                    (None, fresh, change)
+                }
+                step => {
+                    let (z, h, c) = zeta_and_hat_update(
+                        &context,
+                        &exponent,
+                        &log_weights,
+                        (x[0], x[m]),
+                        &hat,
+                        zeta.as_ref(),
+                        step == ZetaStep::LineSearch,
+                    );
+                    (Some(z), h, c)
+                }
+            };
             let mut kappa_try = kappa_used;
             // A candidate that cannot be built (a non-finite term) fails like one that cannot
             // be solved: the last solved step is kept.
@@ -301,7 +336,7 @@ pub(crate) fn option_step(
                 config.option_epsilon,
                 config.baseline_ridge,
                 &new_hat,
-                Some(&new_zeta),
+                new_zeta.as_ref(),
             )
             .and_then(|mut candidate| {
                 solve(
@@ -320,7 +355,7 @@ pub(crate) fn option_step(
                     problem = candidate;
                     kappa_used = kappa_try;
                     hat = new_hat;
-                    zeta = Some(new_zeta);
+                    zeta = new_zeta;
                     inner += 1;
                 }
                 Err(_) => {
@@ -328,10 +363,12 @@ pub(crate) fn option_step(
                     break;
                 }
             }
-            if change < config.non_em_tolerance {
+            if change < tolerance {
                 break;
             }
         }
+        let (_, log_weights) = exponent_and_log_weights(&problem, &solved.x);
+        report.non_em_residual = context.hat_from_log_weights(&log_weights).change_from(&hat);
     }
     let x = &solved.x;
     let weights = problem.weights(x[0], &x[1..]);

@@ -18,7 +18,9 @@ pub struct GaussianTaskConfig {
     pub heights: Vec<f64>,
     /// Initial option means are drawn from U(lo, hi). Default (−10, 10).
     pub initial_mean_range: (f64, f64),
-    /// Initial option standard deviation. Default 1.5.
+    /// Initial option standard deviation. Default 0.5: calibrated against the thesis's EM
+    /// diversity curve (fig. 5.10: a bit above 75 % for K = 10); the sensitivity to it is in
+    /// docs/defaults.md.
     pub initial_std: f64,
 }
 
@@ -28,7 +30,7 @@ impl Default for GaussianTaskConfig {
             means: vec![-7.5, -4.5, -1.5, 1.5, 4.5, 7.5],
             heights: vec![0.6, 0.8, 0.5, 1.0, 0.4, 0.7],
             initial_mean_range: (-10.0, 10.0),
-            initial_std: 1.5,
+            initial_std: 0.5,
         }
     }
 }
@@ -70,18 +72,20 @@ impl GaussianTask {
             ));
         }
         let (lo, hi) = config.initial_mean_range;
-        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+        // hi − lo must be finite as well: the uniform draw scales by it.
+        if !(lo < hi && (hi - lo).is_finite()) {
             return Err(Error::invalid(
                 "initial_mean_range",
                 format!("({lo}, {hi})"),
-                "finite with lo < hi",
+                "finite with lo < hi and a finite width hi − lo",
             ));
         }
-        if !(config.initial_std.is_finite() && config.initial_std > 0.0) {
+        // The variance must be a normal f64 too: a std of 1e-200 squares to 0.
+        if !(config.initial_std > 0.0 && config.initial_std.powi(2).is_normal()) {
             return Err(Error::invalid(
                 "initial_std",
                 config.initial_std,
-                "must be finite and > 0",
+                "must be finite and > 0, with a normal f64 square",
             ));
         }
         let present = (0..config.means.len()).collect();
@@ -375,16 +379,43 @@ mod tests {
                 ..
             })
         ));
-        let bad = GaussianTaskConfig {
-            initial_std: 0.0,
-            ..GaussianTaskConfig::default()
-        };
-        assert!(matches!(
-            GaussianTask::new(bad),
-            Err(Error::InvalidParameter {
-                name: "initial_std",
-                ..
-            })
-        ));
+        for std in [0.0, -0.5, 1e-200, f64::NAN, f64::INFINITY] {
+            let bad = GaussianTaskConfig {
+                initial_std: std,
+                ..GaussianTaskConfig::default()
+            };
+            assert!(
+                matches!(
+                    GaussianTask::new(bad),
+                    Err(Error::InvalidParameter {
+                        name: "initial_std",
+                        ..
+                    })
+                ),
+                "{std}"
+            );
+        }
+        for range in [
+            (1.0, 1.0),
+            (2.0, -2.0),
+            (f64::NEG_INFINITY, 0.0),
+            (0.0, f64::NAN),
+            (-f64::MAX, f64::MAX),
+        ] {
+            let bad = GaussianTaskConfig {
+                initial_mean_range: range,
+                ..GaussianTaskConfig::default()
+            };
+            assert!(
+                matches!(
+                    GaussianTask::new(bad),
+                    Err(Error::InvalidParameter {
+                        name: "initial_mean_range",
+                        ..
+                    })
+                ),
+                "{range:?}"
+            );
+        }
     }
 }
