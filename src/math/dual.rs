@@ -54,6 +54,9 @@ pub struct DualProblem {
     columns: Vec<f64>,
     /// Groups as `(start, end, weight π_g, log n_g)` over contiguous atom ranges.
     groups: Vec<Group>,
+    /// For many groups of one small size (the exact gating dual), the atoms' data transposed
+    /// once at construction, so that evaluations run across groups without transposing.
+    small_groups: Option<small_groups::Transposed>,
 }
 
 /// A contiguous range of atoms normalised together.
@@ -258,17 +261,17 @@ impl DualProblem {
             gradient[i + 1] = self.linear[i] + self.ridge[i] * v[i];
             hessian[(i + 1, i + 1)] = self.ridge[i];
         }
-        let offsets = self.offsets(v);
-        if let Some(k) = self.uniform_small_groups() {
+        if let Some(transposed) = &self.small_groups {
             self.accumulate_small_groups(
                 eta,
-                k,
-                &offsets,
+                transposed,
+                v,
                 &mut value,
                 &mut gradient,
                 &mut hessian,
             )?;
         } else {
+            let offsets = self.offsets(v);
             self.accumulate_groups(eta, &offsets, &mut value, &mut gradient, &mut hessian)?;
         }
         for a in 0..dim {

@@ -95,6 +95,7 @@ impl DualProblem {
                 weight: 1.0,
                 log_norm: (n as f64).ln(),
             }],
+            small_groups: None,
         })
     }
 
@@ -153,6 +154,7 @@ impl DualProblem {
         }
         check_length("dual groups (atoms covered)", self.atoms(), next)?;
         self.groups = groups;
+        self.small_groups = self.transposed_small_groups();
         Ok(self)
     }
 

@@ -4,7 +4,20 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::DualProblem;
-use crate::math::exp_in_place;
+use crate::math::{exp_in_place, simd};
+
+/// The atoms' data of K uniform small groups, transposed to K rows of one entry per group.
+#[derive(Debug, Clone)]
+pub(super) struct Transposed {
+    /// The group size K.
+    k: usize,
+    /// `m_k`, transposed.
+    base: Vec<f64>,
+    /// `r_k`, transposed.
+    reward: Vec<f64>,
+    /// Each multiplier's column of J, transposed.
+    columns: Vec<Vec<f64>>,
+}
 
 impl DualProblem {
     /// `Some(K)` when the atoms are many consecutive groups of one small size K (the exact
@@ -23,21 +36,10 @@ impl DualProblem {
         uniform.then_some(k)
     }
 
-    /// The groups' terms for uniform small groups, vectorised across groups: every array is
-    /// transposed to K rows of one entry per group, so each step is a pass over all groups.
-    /// Same maths as the per-group path (reference atom, centred moments), tested against it.
-    #[inline(always)]
-    pub(super) fn accumulate_small_groups(
-        &self,
-        eta: f64,
-        k: usize,
-        offsets: &[f64],
-        value: &mut f64,
-        gradient: &mut DVector<f64>,
-        hessian: &mut DMatrix<f64>,
-    ) -> Option<()> {
+    /// The transposed data for uniform small groups (computed once, by `with_groups`).
+    pub(super) fn transposed_small_groups(&self) -> Option<Transposed> {
+        let k = self.uniform_small_groups()?;
         let groups = self.groups.len();
-        let m = self.multipliers();
         let transpose = |x: &[f64]| -> Vec<f64> {
             let mut t = vec![0.0; x.len()];
             for (g, row) in x.chunks_exact(k).enumerate() {
@@ -47,10 +49,41 @@ impl DualProblem {
             }
             t
         };
+        Some(Transposed {
+            k,
+            base: transpose(&self.base),
+            reward: transpose(&self.reward),
+            columns: (0..self.multipliers())
+                .map(|a| transpose(self.column(a)))
+                .collect(),
+        })
+    }
+
+    /// The groups' terms for uniform small groups, vectorised across groups: every array is
+    /// transposed to K rows of one entry per group, so each step is a pass over all groups.
+    /// Same maths as the per-group path (reference atom, centred moments), tested against it.
+    #[inline(always)]
+    pub(super) fn accumulate_small_groups(
+        &self,
+        eta: f64,
+        transposed: &Transposed,
+        v: &[f64],
+        value: &mut f64,
+        gradient: &mut DVector<f64>,
+        hessian: &mut DMatrix<f64>,
+    ) -> Option<()> {
+        let groups = self.groups.len();
+        let m = self.multipliers();
+        let k = transposed.k;
         let row = |o: usize| o * groups..(o + 1) * groups;
-        let c = transpose(offsets);
-        let b = transpose(&self.base);
-        let j: Vec<Vec<f64>> = (0..m).map(|a| transpose(self.column(a))).collect();
+        // The offsets c = r + J v, entry by entry as `offsets` computes them, in the
+        // transposed order.
+        let mut c = transposed.reward.clone();
+        for (va, column) in v.iter().zip(&transposed.columns) {
+            simd::axpy(*va, column, &mut c);
+        }
+        let b = &transposed.base;
+        let j = &transposed.columns;
         let mut w: Vec<f64> = b.iter().zip(&c).map(|(b, c)| b + c / eta).collect();
         let mut top = vec![f64::NEG_INFINITY; groups];
         for o in 0..k {
@@ -104,7 +137,7 @@ impl DualProblem {
                 *t += wv;
                 *md += wv * (cc - rf);
             }
-            for (mj, ja) in mean_j.iter_mut().zip(&j) {
+            for (mj, ja) in mean_j.iter_mut().zip(j) {
                 for ((x, wv), jv) in mj.iter_mut().zip(&w[r.clone()]).zip(&ja[r.clone()]) {
                     *x += wv * jv;
                 }

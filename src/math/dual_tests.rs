@@ -83,6 +83,7 @@ fn many_small_groups_take_the_cross_group_path_with_the_same_result() {
         .with_groups(group_list.clone())
         .unwrap();
     assert_eq!(uniform.uniform_small_groups(), Some(k));
+    assert!(uniform.small_groups.is_some());
     // An empty trailing group changes nothing but sends the problem down the per-group path.
     let mut with_empty = group_list;
     with_empty.push(Group {
@@ -93,6 +94,7 @@ fn many_small_groups_take_the_cross_group_path_with_the_same_result() {
     });
     let general = uniform.clone().with_groups(with_empty).unwrap();
     assert_eq!(general.uniform_small_groups(), None);
+    assert!(general.small_groups.is_none());
     for (eta, v) in [(0.8, [0.4, -0.3]), (0.05, [1.5, 0.2]), (7.0, [0.0, 0.0])] {
         let (a, b) = (
             uniform.evaluate(eta, &v).unwrap(),

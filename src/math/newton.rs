@@ -164,6 +164,9 @@ pub struct NewtonOutcome {
     pub gradient_norm: f64,
     /// Newton iterations used.
     pub iterations: usize,
+    /// Evaluations of the objective (value, gradient and Hessian), the start included: each
+    /// costs a pass over the dual's atoms, so this, not the iterations, is the solve's cost.
+    pub evaluations: usize,
     /// Why the solve ended.
     pub stop: StopReason,
     /// Per variable: whether a positive variable ended at its log-box.
@@ -249,8 +252,10 @@ where
     let n = x0.len();
     let (lo, hi) = options.log_bounds;
     let coords = Coordinates { positive, lo, hi };
+    let mut evaluations = 0;
     // Value, gradient and Hessian in the solver's coordinates u.
     let mut eval_u = |u: &[f64]| -> Option<Evaluation> {
+        evaluations += 1;
         let x = coords.to_natural(u);
         let (f, g, h) = objective(&x)?;
         if !f.is_finite() || g.iter().any(|v| !v.is_finite()) || h.iter().any(|v| !v.is_finite()) {
@@ -352,6 +357,7 @@ where
         value: f,
         gradient_norm,
         iterations,
+        evaluations,
         stop,
         at_bound,
     })
