@@ -298,9 +298,14 @@ pub fn gating_update(
         return Ok((old.clone(), report));
     }
     let problem = build(step)?;
-    let first = solve(&problem, 1.0, 0.0, false).map_err(|_| Error::DualFailed {
-        dual: "gating".into(),
-        reason: DualFailure::NotFiniteAtStart,
+    // η starts where tilting the option rewards' spread realises KL = ε (with β = 0, τ = η and
+    // the offsets are the option rewards): a start near the optimum saves the unit steps in
+    // log η from 1.
+    let first = solve(&problem, problem.initial_eta(&[0.0]), 0.0, false).map_err(|_| {
+        Error::DualFailed {
+            dual: "gating".into(),
+            reason: DualFailure::NotFiniteAtStart,
+        }
     })?;
     let eta = first.x[0];
     let (gating, kl, h) = directly_updated(old, option_reward, features, log_gating, eta, 0.0);
@@ -399,6 +404,42 @@ mod tests {
             }
         };
         tau * body + eta * 0.5 - alpha * beta
+    }
+
+    /// The η solve (β = 0) started at [`DualProblem::initial_eta`] reaches the optimum of the
+    /// start at η = 1, in fewer evaluations on these batches.
+    #[test]
+    fn the_eta_solve_reaches_the_same_optimum_from_the_spread_start() {
+        let (mut new_evaluations, mut old_evaluations) = (0, 0);
+        for (k, n, seed) in [(3, 150, 4), (5, 300, 9), (8, 400, 2)] {
+            let p = prepared(k, n, seed);
+            let theta = DMatrix::from_fn(k, 3, |o, c| ((o * 3 + c) as f64 * 0.77).sin());
+            let options: Vec<usize> = (0..p.n).map(|i| i % p.k).collect();
+            let problem = build(&GatingProblem {
+                option_reward: &theta,
+                features: &p.gating_features,
+                log_gating: &p.log_gating,
+                sampled_options: &options,
+                epsilon: 0.5,
+                alpha: 0.0,
+                dual: GatingDual::Exact,
+            })
+            .unwrap();
+            let new = solve(&problem, problem.initial_eta(&[0.0]), 0.0, false).unwrap();
+            let old = solve(&problem, 1.0, 0.0, false).unwrap();
+            assert!(new.converged() && old.converged());
+            assert!(
+                (new.x[0] - old.x[0]).abs() <= 1e-6 * old.x[0],
+                "{new:?} vs {old:?}"
+            );
+            assert!((new.value - old.value).abs() <= 1e-8 * old.value.abs().max(1.0));
+            new_evaluations += new.evaluations;
+            old_evaluations += old.evaluations;
+        }
+        assert!(
+            new_evaluations < old_evaluations,
+            "{new_evaluations} vs {old_evaluations}"
+        );
     }
 
     #[test]

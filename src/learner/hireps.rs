@@ -9,7 +9,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::reps::check_epsilon_feasible;
-use super::solve::solve_dual;
+use super::solve::{solve_dual, FreedStart};
 use super::{
     check_positive, policy_kl, Batch, FitConfig, Learner, OptionReport, PreparedBatch, Update,
     UpdateReport,
@@ -108,6 +108,15 @@ impl HiReps {
     /// The joint weights p(aᵢ, sᵢ, o) as an N × K matrix summing to one, (η, θ…, ξ), κ and
     /// which of η, ξ ended at a bound.
     pub fn weights(&self, prepared: &PreparedBatch) -> Result<HiRepsWeights> {
+        self.weights_from(prepared, FreedStart::Newton)
+    }
+
+    /// [`HiReps::weights`] with the ξ solve started by `freed_start`.
+    pub(crate) fn weights_from(
+        &self,
+        prepared: &PreparedBatch,
+        freed_start: FreedStart,
+    ) -> Result<HiRepsWeights> {
         let (n, k) = (prepared.n, prepared.k);
         check_epsilon_feasible(self.config.epsilon, n)?;
         let kappa = self.config.kappa.unwrap_or(prepared.observed_entropy);
@@ -132,18 +141,16 @@ impl HiReps {
         // Active set: first with ξ = 0; keep it if the entropy bound already holds.
         let mut free = vec![true; m + 1];
         free[m] = false;
-        let (mut x, mut outcome, gradient) =
-            solve_dual(&problem, &start, &free, &positive, "hireps")?;
-        let grad_xi = gradient[m];
+        let held = solve_dual(&problem, &start, &free, &positive, "hireps")?;
+        let grad_xi = held.gradient(m);
         let mut xi_at_bound = false;
+        let (mut x, mut outcome) = (held.x.clone(), held.outcome.clone());
         if grad_xi < -1e-9 {
-            let mut start = x.clone();
-            start[m] = 0.1 * x[0];
-            let (x2, o2, _) =
-                solve_dual(&problem, &start, &vec![true; m + 1], &positive, "hireps")?;
-            xi_at_bound = o2.at_bound[m];
-            x = x2;
-            outcome = o2;
+            let start = freed_start.point(&held, m);
+            let freed = solve_dual(&problem, &start, &vec![true; m + 1], &positive, "hireps")?;
+            xi_at_bound = freed.outcome.at_bound[m];
+            x = freed.x;
+            outcome = freed.outcome;
         }
         super::solve::check_converged(&outcome, "hireps")?;
         let w = problem.weights(x[0], &x[1..]);
@@ -253,6 +260,43 @@ mod tests {
         }
         let linear: f64 = theta.iter().zip(&phi_hat).map(|(t, f)| t * f).sum();
         0.5 * eta + kappa * xi + linear + eta * (sum / p.n as f64).ln()
+    }
+
+    /// The Newton start of the ξ solve reaches the optimum of the old start (ξ = η/10):
+    /// 1e-8 relative on the dual value, 1e-6 on the multipliers, 1e-6 of the largest weight on
+    /// the joint weights.
+    #[test]
+    fn the_newton_start_of_the_xi_solve_reaches_the_old_optimum() {
+        let learner = HiReps::new(HiRepsConfig::default());
+        let mut active = 0;
+        for (k, n, seed) in [
+            (3, 200, 1),
+            (3, 400, 7),
+            (5, 300, 11),
+            (8, 500, 3),
+            (2, 150, 5),
+        ] {
+            let p = prepared(k, n, seed);
+            let (new, x, kappa, _) = learner.weights_from(&p, FreedStart::Newton).unwrap();
+            let (old, y, _, _) = learner.weights_from(&p, FreedStart::Tenth).unwrap();
+            if *x.last().unwrap() == 0.0 {
+                assert_eq!(*y.last().unwrap(), 0.0);
+                continue;
+            }
+            active += 1;
+            let problem = learner.dual(&p, kappa).unwrap();
+            let value = |x: &[f64]| problem.evaluate(x[0], &x[1..]).unwrap().value;
+            let (a, b) = (value(&x), value(&y));
+            assert!((a - b).abs() <= 1e-8 * a.abs().max(1.0), "dual {a} vs {b}");
+            for (u, v) in x.iter().zip(&y) {
+                assert!((u - v).abs() <= 1e-6 * u.abs().max(1.0), "{x:?} vs {y:?}");
+            }
+            let top = new.iter().copied().fold(0.0, f64::max);
+            for (u, v) in new.iter().zip(old.iter()) {
+                assert!((u - v).abs() <= 1e-6 * top, "weights {u} vs {v}");
+            }
+        }
+        assert!(active >= 2, "ξ active in {active} batches only");
     }
 
     #[test]

@@ -19,9 +19,9 @@
 use serde::Serialize;
 
 use super::non_em::{zeta_and_hat_update, Hat, OptionContext, Zeta};
-use super::solve::{check_converged, solve_dual, solve_dual_with};
+use super::solve::{check_converged, solve_dual, solve_dual_with, DualSolution, FreedStart};
 use super::{LHiRepsConfig, LHiRepsVariant, PreparedBatch};
-use crate::math::{log_sum_exp, simd, DualProblem, NewtonOptions, NewtonOutcome};
+use crate::math::{log_sum_exp, simd, DualProblem, NewtonOptions};
 use crate::{DualFailure, Error, Result};
 
 /// What one option's dual did.
@@ -110,20 +110,36 @@ struct Solved {
     eta_at_bound: bool,
     xi_active: bool,
     kappa_raises: usize,
+    /// Dual evaluations of every solve this took (each a pass over the N atoms); read by the
+    /// tests that compare the starts of the ξ solve.
+    #[cfg_attr(not(test), allow(dead_code))]
+    evaluations: usize,
 }
 
 /// Active set on ξ, and κ raised when the entropy bound cannot be met within the KL bound.
 ///
 /// Each round first solves with ξ = 0 and keeps that solution when the entropy bound already
-/// holds (ξ = 0 is then the exact multiplier); otherwise it solves with ξ > 0. When ξ runs to
-/// its box or the solver stalls, κ is raised by 10 % (at least 0.01) and the round repeats
-/// (thesis §4.2).
+/// holds (ξ = 0 is then the exact multiplier); otherwise it solves with ξ > 0, started by one
+/// Newton step from the ξ = 0 solution ([`FreedStart::Newton`]). When ξ runs to its box or the
+/// solver stalls, κ is raised by 10 % (at least 0.01) and the round repeats (thesis §4.2).
 fn solve(
     problem: &mut DualProblem,
     start: &[f64],
     kappa: &mut f64,
     retries: usize,
     name: &str,
+) -> Result<Solved> {
+    solve_from(problem, start, kappa, retries, name, FreedStart::Newton)
+}
+
+/// [`solve`] with the start of the ξ solve chosen by `freed_start`.
+fn solve_from(
+    problem: &mut DualProblem,
+    start: &[f64],
+    kappa: &mut f64,
+    retries: usize,
+    name: &str,
+    freed_start: FreedStart,
 ) -> Result<Solved> {
     let m = problem.multipliers();
     let mut positive = vec![false; m + 1];
@@ -133,47 +149,59 @@ fn solve(
     free[m] = false;
     // Warm start from an active bound (the non-EM alternations): try ξ > 0 first. A solution
     // with ξ strictly inside its box satisfies the KKT conditions, so the ξ = 0 solve is skipped.
+    let mut evaluations = 0;
     if start[m] > 0.0 {
-        let (x, outcome, _) = solve_with_xi(problem, start, &positive, name)?;
-        if outcome.converged() && !outcome.at_bound[m] {
+        let warm = solve_with_xi(problem, start, &positive, name)?;
+        evaluations += warm.outcome.evaluations;
+        if warm.outcome.converged() && !warm.outcome.at_bound[m] {
             return Ok(Solved {
-                eta_at_bound: outcome.at_bound[0],
-                x,
+                eta_at_bound: warm.outcome.at_bound[0],
+                x: warm.x,
                 xi_active: true,
                 kappa_raises: 0,
+                evaluations,
             });
         }
     }
     let mut first = start.to_vec();
     first[m] = 0.0;
     for raises in 0..=retries {
-        let (x, outcome, gradient) = solve_dual(problem, &first, &free, &positive, name)?;
-        let grad_xi = gradient[m];
+        let held = solve_dual(problem, &first, &free, &positive, name)?;
+        evaluations += held.outcome.evaluations;
+        let grad_xi = held.gradient(m);
         if grad_xi >= -1e-9 * (1.0 + kappa.abs()) {
-            check_converged(&outcome, name)?;
+            check_converged(&held.outcome, name)?;
             return Ok(Solved {
-                eta_at_bound: outcome.at_bound[0],
-                x,
+                eta_at_bound: held.outcome.at_bound[0],
+                x: held.x,
                 xi_active: false,
                 kappa_raises: raises,
+                evaluations,
             });
         }
-        let mut with_xi = x.clone();
-        with_xi[m] = if start[m] > 0.0 { start[m] } else { 0.1 * x[0] };
-        let (x2, outcome, _) = solve_with_xi(problem, &with_xi, &positive, name)?;
-        if outcome.converged() && !outcome.at_bound[m] {
+        let with_xi = if start[m] > 0.0 {
+            let mut x = held.x.clone();
+            x[m] = start[m];
+            x
+        } else {
+            freed_start.point(&held, m)
+        };
+        let freed = solve_with_xi(problem, &with_xi, &positive, name)?;
+        evaluations += freed.outcome.evaluations;
+        if freed.outcome.converged() && !freed.outcome.at_bound[m] {
             return Ok(Solved {
-                eta_at_bound: outcome.at_bound[0],
-                x: x2,
+                eta_at_bound: freed.outcome.at_bound[0],
+                x: freed.x,
                 xi_active: true,
                 kappa_raises: raises,
+                evaluations,
             });
         }
         // The bound cannot be met within the KL ball: raise κ and retry.
         let step = 0.1 * kappa.abs().max(1e-1);
         *kappa += step;
         problem.add_to_linear(m - 1, step)?; // ξ's constant term is the last one
-        first = x;
+        first = held.x;
     }
     Err(Error::DualFailed {
         dual: name.to_string(),
@@ -191,7 +219,7 @@ fn solve_with_xi(
     start: &[f64],
     positive: &[bool],
     name: &str,
-) -> Result<(Vec<f64>, NewtonOutcome, Vec<f64>)> {
+) -> Result<DualSolution> {
     let options = NewtonOptions {
         stop_at_upper_bound: true,
         ..NewtonOptions::default()
@@ -400,6 +428,83 @@ mod tests {
             );
             check_derivatives(&problem, &x);
         }
+    }
+
+    /// The Newton start of the ξ solve reaches the optimum the old start (ξ = η/10) reached,
+    /// in fewer dual evaluations. Fixed batches of the unit tests' policy, κ = the batch's
+    /// observed entropy (the default); tolerances: 1e-8 relative on the dual value, 1e-6 on
+    /// the multipliers (relative, at least absolute), 1e-6 of the largest weight on the weights.
+    #[test]
+    fn the_newton_start_of_the_xi_solve_reaches_the_old_optimum() {
+        let (mut active, mut new_evaluations, mut old_evaluations) = (0, 0, 0);
+        for (k, n, seed) in [
+            (3, 200, 2),
+            (3, 400, 7),
+            (5, 300, 11),
+            (8, 500, 3),
+            (2, 150, 5),
+        ] {
+            let p = prepared(k, n, seed);
+            for j in 0..k {
+                let context = OptionContext::new(&p, j);
+                let solve_with = |freed_start| {
+                    let mut problem = build(
+                        &context,
+                        p.observed_entropy,
+                        0.5,
+                        1e-9,
+                        &context.initial_hat(),
+                        None,
+                    )
+                    .unwrap();
+                    let mut start = vec![0.0; problem.multipliers() + 1];
+                    start[0] = problem.initial_eta(&start[1..]);
+                    let mut kappa = p.observed_entropy;
+                    let solved =
+                        solve_from(&mut problem, &start, &mut kappa, 20, "test", freed_start)
+                            .unwrap();
+                    (solved, problem)
+                };
+                let (new, problem) = solve_with(FreedStart::Newton);
+                let (old, _) = solve_with(FreedStart::Tenth);
+                assert_eq!(
+                    new.xi_active, old.xi_active,
+                    "option {j} of {k}, seed {seed}"
+                );
+                assert_eq!(new.kappa_raises, old.kappa_raises);
+                if !new.xi_active {
+                    continue;
+                }
+                active += 1;
+                new_evaluations += new.evaluations;
+                old_evaluations += old.evaluations;
+                let value = |x: &[f64]| problem.evaluate(x[0], &x[1..]).unwrap().value;
+                let (a, b) = (value(&new.x), value(&old.x));
+                assert!((a - b).abs() <= 1e-8 * a.abs().max(1.0), "dual {a} vs {b}");
+                for (x, y) in new.x.iter().zip(&old.x) {
+                    assert!(
+                        (x - y).abs() <= 1e-6 * x.abs().max(1.0),
+                        "{:?} vs {:?}",
+                        new.x,
+                        old.x
+                    );
+                }
+                let (wa, wb) = (
+                    problem.weights(new.x[0], &new.x[1..]),
+                    problem.weights(old.x[0], &old.x[1..]),
+                );
+                let top = wa.iter().copied().fold(0.0, f64::max);
+                for (x, y) in wa.iter().zip(&wb) {
+                    assert!((x - y).abs() <= 1e-6 * top, "weights {x} vs {y}");
+                }
+            }
+        }
+        // The comparison means something only where ξ was freed.
+        assert!(active >= 5, "ξ active in {active} option steps only");
+        assert!(
+            new_evaluations < old_evaluations,
+            "{new_evaluations} evaluations with the Newton start, {old_evaluations} without"
+        );
     }
 
     #[test]

@@ -113,7 +113,8 @@ impl Reps {
         start[0] = 1.0;
         let mut positive = vec![false; 1 + db];
         positive[0] = true;
-        let (x, outcome, _) = solve_dual(&problem, &start, &vec![true; 1 + db], &positive, "reps")?;
+        let solved = solve_dual(&problem, &start, &vec![true; 1 + db], &positive, "reps")?;
+        let (x, outcome) = (solved.x, solved.outcome);
         super::solve::check_converged(&outcome, "reps")?;
         // KL(w ‖ uniform) = Σ w (log w + log N), from the log-weights (no logarithm per sample).
         let log_weights = problem.log_weights(x[0], &x[1..]);

@@ -1,26 +1,47 @@
-//! Solving a [`DualProblem`] with some multipliers held fixed (the active-set step for ξ and β).
+//! Solving a [`DualProblem`] with some multipliers held fixed (the active-set step for ξ and β),
+//! and the start of the solve that frees such a multiplier ([`newton_start`]).
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::math::{minimize, DualProblem, NewtonOptions, NewtonOutcome};
+use crate::math::{minimize, DualEvaluation, DualProblem, NewtonOptions, NewtonOutcome};
 use crate::{DualFailure, Error, Result};
 
 /// A solve that stalled with every gradient entry below this is used: ∂g/∂η = ε − KL, so the
 /// realised KL is then within 1e-4 of its bound and the feature constraints within 1e-4.
 pub(crate) const ACCEPTABLE_GRADIENT: f64 = 1e-4;
 
+/// A solve's minimiser, the solver's outcome, and the dual's full evaluation there (fixed
+/// directions included: the active-set checks read ∂g/∂ξ, [`newton_start`] the Hessian).
+#[derive(Debug)]
+pub(crate) struct DualSolution {
+    /// The minimiser, fixed entries included.
+    pub x: Vec<f64>,
+    /// What the solver did.
+    pub outcome: NewtonOutcome,
+    /// Value, gradient and Hessian at `x`; `None` when the dual is not finite there.
+    pub at_minimum: Option<DualEvaluation>,
+}
+
+impl DualSolution {
+    /// ∂g/∂x_index at the minimiser (NaN when the dual is not finite there).
+    pub(crate) fn gradient(&self, index: usize) -> f64 {
+        self.at_minimum
+            .as_ref()
+            .map_or(f64::NAN, |e| e.gradient[index])
+    }
+}
+
 /// Minimises `problem` over the variables marked `free` (η is index 0; the rest follow the
 /// problem's multipliers), starting from `start` (fixed entries keep their value). `positive`
-/// marks variables optimised in log-coordinates. Returns the minimiser, the solver's outcome
-/// and the full gradient there (fixed directions included: the active-set checks read ∂g/∂ξ),
-/// taken from the solver's last evaluation when that was at the minimiser.
+/// marks variables optimised in log-coordinates. The evaluation at the minimiser is the
+/// solver's last one when that was there (no extra pass over the atoms).
 pub(crate) fn solve_dual(
     problem: &DualProblem,
     start: &[f64],
     free: &[bool],
     positive: &[bool],
     name: &str,
-) -> Result<(Vec<f64>, NewtonOutcome, Vec<f64>)> {
+) -> Result<DualSolution> {
     solve_dual_with(
         problem,
         start,
@@ -39,12 +60,12 @@ pub(crate) fn solve_dual_with(
     positive: &[bool],
     name: &str,
     options: NewtonOptions,
-) -> Result<(Vec<f64>, NewtonOutcome, Vec<f64>)> {
+) -> Result<DualSolution> {
     let idx: Vec<usize> = (0..start.len()).filter(|&i| free[i]).collect();
     let mut full = start.to_vec();
     let x0: Vec<f64> = idx.iter().map(|&i| start[i]).collect();
     let pos: Vec<bool> = idx.iter().map(|&i| positive[i]).collect();
-    let mut last: Option<(Vec<f64>, Vec<f64>)> = None;
+    let mut last: Option<(Vec<f64>, DualEvaluation)> = None;
     let outcome = minimize(
         |x| {
             let mut point = start.to_vec();
@@ -54,8 +75,9 @@ pub(crate) fn solve_dual_with(
             let e = problem.evaluate(point[0], &point[1..])?;
             let g = DVector::from_iterator(idx.len(), idx.iter().map(|&i| e.gradient[i]));
             let h = DMatrix::from_fn(idx.len(), idx.len(), |a, b| e.hessian[(idx[a], idx[b])]);
-            last = Some((point, e.gradient.iter().copied().collect()));
-            Some((e.value, g, h))
+            let value = e.value;
+            last = Some((point, e));
+            Some((value, g, h))
         },
         &x0,
         &pos,
@@ -68,15 +90,79 @@ pub(crate) fn solve_dual_with(
     for (k, &i) in idx.iter().enumerate() {
         full[i] = outcome.x[k];
     }
-    let gradient = match last {
-        Some((point, gradient)) if point == full => gradient,
-        _ => problem.evaluate(full[0], &full[1..]).map_or_else(
-            || vec![f64::NAN; full.len()],
-            |e| e.gradient.iter().copied().collect(),
-        ),
+    let at_minimum = match last {
+        Some((point, e)) if point == full => Some(e),
+        _ => problem.evaluate(full[0], &full[1..]),
     };
-    Ok((full, outcome, gradient))
+    Ok(DualSolution {
+        x: full,
+        outcome,
+        at_minimum,
+    })
 }
+
+/// Where the solve with multiplier `freed` free starts, from the solution `x` with it held at 0
+/// (the active-set step for ξ): one Newton step of the whole dual from there,
+/// `x − H⁻¹∇g`, with the value, gradient and Hessian `at_x` that the first solve ended with.
+///
+/// Its other entries of ∇g are zero to the solver's tolerance and ∂g/∂x_freed < 0 (that is
+/// why the multiplier is freed), so the step predicts the freed multiplier
+/// `−(H⁻¹)_ff ∂g/∂x_freed > 0` together with the change of η and θ it causes; the old start
+/// (the multiplier at η/10, everything else unchanged) left the solver to find both. The step
+/// is halved until η keeps at least half its value (a step that would shrink η further is
+/// outside the region where the quadratic model is trusted) and the freed multiplier stays
+/// positive. `None` when H is not positive definite or no such step exists: the caller then
+/// falls back to the old start.
+pub(crate) fn newton_start(x: &[f64], at_x: &DualEvaluation, freed: usize) -> Option<Vec<f64>> {
+    let step = at_x.hessian.clone().cholesky()?.solve(&(-&at_x.gradient));
+    if !step.iter().all(|v| v.is_finite()) || step[freed] <= 0.0 {
+        return None;
+    }
+    let mut t = 1.0;
+    for _ in 0..NEWTON_START_HALVINGS {
+        let y: Vec<f64> = x.iter().zip(step.iter()).map(|(x, d)| x + t * d).collect();
+        if y[0] >= 0.5 * x[0] && y[freed] > 0.0 {
+            return Some(y);
+        }
+        t *= 0.5;
+    }
+    None
+}
+
+/// How the solve with a freed multiplier starts from the solution with it held at 0.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum FreedStart {
+    /// [`newton_start`], falling back to [`FreedStart::Tenth`] where it gives none.
+    Newton,
+    /// The multiplier at η/10, everything else unchanged: the start before [`newton_start`],
+    /// kept so that tests can check both reach the same optimum.
+    #[cfg(test)]
+    Tenth,
+}
+
+impl FreedStart {
+    /// The start for freeing multiplier `freed` (index in x, η being 0) after `held`.
+    pub(crate) fn point(self, held: &DualSolution, freed: usize) -> Vec<f64> {
+        let tenth = || {
+            let mut x = held.x.clone();
+            x[freed] = 0.1 * x[0];
+            x
+        };
+        match self {
+            Self::Newton => held
+                .at_minimum
+                .as_ref()
+                .and_then(|e| newton_start(&held.x, e, freed))
+                .unwrap_or_else(tenth),
+            #[cfg(test)]
+            Self::Tenth => tenth(),
+        }
+    }
+}
+
+/// Halvings of the Newton start's step before falling back: 2⁻¹⁰ of the step leaves η and the
+/// freed multiplier where the old start would have put them anyway.
+const NEWTON_START_HALVINGS: usize = 10;
 
 /// Errors unless `outcome` converged or stalled with every gradient entry below
 /// [`ACCEPTABLE_GRADIENT`]; the error carries the solver's stop reason.
@@ -105,9 +191,9 @@ mod tests {
             max_iterations: 1,
             ..NewtonOptions::default()
         };
-        let (_, outcome, _) =
+        let solution =
             solve_dual_with(&problem, &[1e3], &[true], &[true], "reps", options).unwrap();
-        let err = check_converged(&outcome, "reps").unwrap_err();
+        let err = check_converged(&solution.outcome, "reps").unwrap_err();
         match &err {
             Error::DualFailed {
                 dual,
@@ -125,6 +211,44 @@ mod tests {
             other => panic!("{other:?}"),
         }
         assert!(err.to_string().contains("iteration cap"), "{err}");
+    }
+
+    /// f(x) = ½ (x − x*)ᵀ A (x − x*) + c: one Newton step from anywhere lands on x*.
+    fn quadratic(x: &[f64], minimiser: &[f64], a: &DMatrix<f64>) -> DualEvaluation {
+        let d = DVector::from_iterator(x.len(), x.iter().zip(minimiser).map(|(x, m)| x - m));
+        DualEvaluation {
+            value: 0.5 * d.dot(&(a * &d)) + 1.0,
+            gradient: a * &d,
+            hessian: a.clone(),
+        }
+    }
+
+    #[test]
+    fn the_newton_start_is_the_minimiser_of_a_quadratic() {
+        let a = DMatrix::from_row_slice(3, 3, &[2.0, 0.3, -0.4, 0.3, 1.0, 0.2, -0.4, 0.2, 0.5]);
+        let minimiser = [0.8, -0.3, 0.6];
+        let x = [1.0, 0.2, 0.0];
+        let start = newton_start(&x, &quadratic(&x, &minimiser, &a), 2).unwrap();
+        for (s, m) in start.iter().zip(&minimiser) {
+            assert!((s - m).abs() < 1e-12, "{start:?}");
+        }
+        // A step that would more than halve η is halved until it does not.
+        let far = [0.1, -0.3, 0.6];
+        let start = newton_start(&x, &quadratic(&x, &far, &a), 2).unwrap();
+        assert!(
+            start[0] >= 0.5 && start[0] < 1.0 && start[2] > 0.0,
+            "{start:?}"
+        );
+    }
+
+    #[test]
+    fn no_newton_start_without_a_positive_definite_hessian_or_a_positive_multiplier() {
+        let x = [1.0, 0.0];
+        let indefinite = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+        assert!(newton_start(&x, &quadratic(&x, &[1.0, 0.5], &indefinite), 1).is_none());
+        // The minimiser has the freed multiplier below 0: it stays held at 0.
+        let a = DMatrix::identity(2, 2);
+        assert!(newton_start(&x, &quadratic(&x, &[1.0, -0.5], &a), 1).is_none());
     }
 
     #[test]
