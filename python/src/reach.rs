@@ -50,27 +50,23 @@ impl ReachEnv {
         }
     }
 
-    /// Runs `episode` on every (context, action) pair, in parallel, in order.
+    /// Runs `chunk` on each thread's share of the (context, action) pairs, in parallel, on the
+    /// kept simulators, and returns the results in order.
     fn run_all<O: Send>(
         &self,
         contexts: &[DVector<f64>],
         actions: &[DVector<f64>],
-        episode: impl Fn(&ReachTask, &mut ReachWorker, &DVector<f64>, &DVector<f64>) -> Result<O> + Sync,
+        chunk: impl Fn(&ReachTask, &mut ReachWorker, &[DVector<f64>], &[DVector<f64>]) -> Result<Vec<O>>
+            + Sync,
     ) -> Result<Vec<O>> {
         let threads = rayon::current_num_threads().max(1);
-        let chunk = contexts.len().div_ceil(threads).max(1);
-        let chunks = contexts.len().div_ceil(chunk);
-        let mut workers = self.take_workers(chunks)?;
+        let size = contexts.len().div_ceil(threads).max(1);
+        let mut workers = self.take_workers(contexts.len().div_ceil(size))?;
         let result = contexts
-            .par_chunks(chunk)
-            .zip(actions.par_chunks(chunk))
+            .par_chunks(size)
+            .zip(actions.par_chunks(size))
             .zip(workers.par_iter_mut())
-            .map(|((ss, aa), worker)| {
-                ss.iter()
-                    .zip(aa)
-                    .map(|(s, a)| episode(&self.task, worker, s, a))
-                    .collect::<Result<Vec<O>>>()
-            })
+            .map(|((ss, aa), worker)| chunk(&self.task, worker, ss, aa))
             .collect::<Result<Vec<Vec<O>>>>();
         self.give_back(workers);
         Ok(result?.into_iter().flatten().collect())
@@ -79,23 +75,12 @@ impl ReachEnv {
     /// The episodes' rewards, each thread's share simulated as one batch
     /// ([`Task::evaluate_batch`]: many arms per Rapier world, lanes on the analytic backend).
     fn rewards(&self, contexts: &[DVector<f64>], actions: &[DVector<f64>]) -> Result<Vec<f64>> {
-        let threads = rayon::current_num_threads().max(1);
-        let chunk = contexts.len().div_ceil(threads).max(1);
-        let mut workers = self.take_workers(contexts.len().div_ceil(chunk))?;
-        let result = contexts
-            .par_chunks(chunk)
-            .zip(actions.par_chunks(chunk))
-            .zip(workers.par_iter_mut())
-            .map(|((ss, aa), worker)| {
-                self.task
-                    .evaluate_batch(worker, ss, aa)
-                    .into_iter()
-                    .map(|e| e.map(|e| e.reward))
-                    .collect::<Result<Vec<f64>>>()
-            })
-            .collect::<Result<Vec<Vec<f64>>>>();
-        self.give_back(workers);
-        Ok(result?.into_iter().flatten().collect())
+        self.run_all(contexts, actions, |task, worker, ss, aa| {
+            task.evaluate_batch(worker, ss, aa)
+                .into_iter()
+                .map(|e| e.map(|e| e.reward))
+                .collect()
+        })
     }
 
     fn check_batch(&self, contexts: &[DVector<f64>], actions: &[DVector<f64>]) -> PyResult<()> {
@@ -240,10 +225,15 @@ impl ReachEnv {
         let steps = self.via_point_steps();
         let results: Vec<(Evaluation, Vec<[f64; 2]>)> = py
             .detach(|| {
-                self.run_all(&contexts, &actions, |t, w, s, a| {
-                    let r = t.rollout(w, s, a)?;
-                    let tips = steps.iter().map(|&k| r.tip[k]).collect();
-                    Ok((r.evaluation, tips))
+                self.run_all(&contexts, &actions, |task, worker, ss, aa| {
+                    ss.iter()
+                        .zip(aa)
+                        .map(|(s, a)| {
+                            let r = task.rollout(worker, s, a)?;
+                            let tips = steps.iter().map(|&k| r.tip[k]).collect();
+                            Ok((r.evaluation, tips))
+                        })
+                        .collect()
                 })
             })
             .map_err(to_py)?;
