@@ -6,7 +6,10 @@
 
 use nalgebra::DVector;
 
-use super::{nearest_squared_distance, ReachTask, ReachWorker, ACCELERATION_TERM, OBSTACLE_TERM};
+use super::{
+    checked_context, nearest_squared_distance, ReachTask, ReachWorker, ACCELERATION_TERM,
+    OBSTACLE_TERM,
+};
 use crate::dmp::Trajectory;
 use crate::robot::JointReference;
 use crate::task::{Evaluation, RewardTerm};
@@ -254,19 +257,8 @@ impl ReachTask {
         context: &DVector<f64>,
         action: &DVector<f64>,
     ) -> Result<Vec<f64>> {
-        if context.len() != 1 {
-            return Err(Error::ShapeMismatch {
-                what: "reaching task context",
-                expected: "1".into(),
-                found: context.len().to_string(),
-            });
-        }
-        if !context[0].is_finite() {
-            return Err(Error::NonFinite {
-                what: "reaching task context",
-            });
-        }
-        let q0 = self.start_pose(context[0]);
+        let offset = checked_context(context)?;
+        let q0 = self.start_pose(offset);
         worker.dmp.rollout_into(
             &q0,
             &self.start.goal,

@@ -116,6 +116,23 @@ pub struct Rollout {
     pub smallest_obstacle_distance: Option<f64>,
 }
 
+/// The start-pose offset a reaching context holds: one finite value, else a typed error.
+fn checked_context(context: &DVector<f64>) -> Result<f64> {
+    if context.len() != 1 {
+        return Err(Error::ShapeMismatch {
+            what: "reaching task context",
+            expected: "1".into(),
+            found: context.len().to_string(),
+        });
+    }
+    if !context[0].is_finite() {
+        return Err(Error::NonFinite {
+            what: "reaching task context",
+        });
+    }
+    Ok(context[0])
+}
+
 impl ReachTask {
     /// Loads the URDF once and checks the configuration against the arm.
     ///
@@ -272,20 +289,9 @@ impl ReachTask {
         all_terms: bool,
         mut visit: impl FnMut(usize, &dyn ArmSimulator),
     ) -> Result<Evaluation> {
-        if context.len() != 1 {
-            return Err(Error::ShapeMismatch {
-                what: "reaching task context",
-                expected: "1".into(),
-                found: context.len().to_string(),
-            });
-        }
-        if !context[0].is_finite() {
-            return Err(Error::NonFinite {
-                what: "reaching task context",
-            });
-        }
+        let offset = checked_context(context)?;
         // Length and finiteness of the weights are checked by the DMP (typed errors).
-        let q0 = self.start_pose(context[0]);
+        let q0 = self.start_pose(offset);
         let ReachWorker {
             simulator,
             trajectory,
