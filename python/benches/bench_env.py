@@ -9,7 +9,9 @@
    10 ms joint trajectory, one core. It computes no DMP and no reward, so it is a lower bound
    on the cost of the crate's episode in such a loop.
 3. `opt.ask` + `opt.tell` for 1,000 samples, K = 10, 15-D actions, against the Rust update
-   alone (`tell` minus its Python-side work is measured by the update's own time).
+   alone (the update's own wall time, measured inside `tell` around the crate's
+   `AskTell::tell`): the overhead is everything else, drawing the actions included, split
+   into the ask and the rest of tell.
 """
 
 import argparse
@@ -99,7 +101,7 @@ def reward(a):
 
 actions, _ = opt.ask(1000)
 opt.tell(actions, reward(actions))
-python_side, rust_side = [], []
+asks, tells, updates = [], [], []
 for _ in range(30):
     start = time.perf_counter()
     actions, _ = opt.ask(1000)
@@ -108,8 +110,12 @@ for _ in range(30):
     told = time.perf_counter()
     opt.tell(actions, r)
     done = time.perf_counter()
-    python_side.append((asked - start) + (done - told))
-    rust_side.append(opt._opt.last_update_seconds)
-py_ms, rust_ms = np.median(python_side) * 1e3, np.median(rust_side) * 1e3
-print(f"\nLHiREPS-EM K=10, 1000 samples, 15-D: ask + tell {py_ms:.3f} ms, of which the Rust update "
-      f"{rust_ms:.3f} ms: overhead {100 * (py_ms - rust_ms) / rust_ms:.1f} % (medians of 30)")
+    asks.append(asked - start)
+    tells.append(done - told)
+    updates.append(opt._opt.last_update_seconds)
+ask_ms, tell_ms, rust_ms = (np.median(x) * 1e3 for x in (asks, tells, updates))
+py_ms = ask_ms + tell_ms
+print(f"\nLHiREPS-EM K=10, 1000 samples, 15-D (medians of 30): ask {ask_ms:.3f} ms + tell "
+      f"{tell_ms:.3f} ms = {py_ms:.3f} ms; the Rust update inside tell {rust_ms:.3f} ms: "
+      f"overhead {100 * (py_ms - rust_ms) / rust_ms:.1f} % (ask {100 * ask_ms / rust_ms:.1f} %, "
+      f"the rest of tell {100 * (tell_ms - rust_ms) / rust_ms:.1f} %)")

@@ -14,6 +14,17 @@ pub(crate) fn rows(array: &PyReadonlyArray2<'_, f64>) -> Vec<DVector<f64>> {
         .collect()
 }
 
+/// Whether the rows of `array` are `vectors` (same count, same values).
+pub(crate) fn same_rows(array: &PyReadonlyArray2<'_, f64>, vectors: &[DVector<f64>]) -> bool {
+    let view = array.as_array();
+    view.nrows() == vectors.len()
+        && view
+            .rows()
+            .into_iter()
+            .zip(vectors)
+            .all(|(r, v)| r.len() == v.len() && r.iter().zip(v.iter()).all(|(a, b)| a == b))
+}
+
 /// `vectors` as the rows of an N × `width` array (`width` also when there is no row).
 pub(crate) fn matrix<'py>(
     py: Python<'py>,

@@ -11,7 +11,7 @@ use versatile::learner::{Algorithm, Learner, RunShape};
 use versatile::policy::{Features, LinearGaussian, MixedOptions};
 use versatile::{Error, Result};
 
-use crate::arrays::{matrix, rows};
+use crate::arrays::{matrix, rows, same_rows};
 use crate::policy::Policy;
 use crate::{to_py, value_error};
 
@@ -291,19 +291,25 @@ impl Optimizer {
         contexts: Option<PyReadonlyArray2<'_, f64>>,
         options: Option<PyReadonlyArray1<'_, i64>>,
     ) -> PyResult<String> {
-        let actions = rows(&actions);
         let rewards: Vec<f64> = rewards.as_array().iter().copied().collect();
-        let asked = self
-            .driver
-            .asked()
-            .filter(|a| a.actions.len() == actions.len());
-        let same_as_asked =
-            contexts.is_none() && options.is_none() && asked.is_some_and(|a| a.actions == actions);
+        let asked = self.driver.asked();
+        // The usual loop tells the asked actions back: compare in place, convert only when they
+        // differ.
+        let same_as_asked = contexts.is_none()
+            && options.is_none()
+            && asked.is_some_and(|a| same_rows(&actions, &a.actions));
+        let actions = if same_as_asked {
+            Vec::new()
+        } else {
+            rows(&actions)
+        };
         let started = std::time::Instant::now();
         let report = if same_as_asked {
             let driver = &mut self.driver;
             py.detach(|| driver.tell(&rewards)).map_err(to_py)?
         } else {
+            // Without contexts or options, the last ask's are taken when it drew as many rows.
+            let asked = asked.filter(|a| a.actions.len() == actions.len());
             let contexts = match contexts {
                 Some(c) => self.context_rows(Some(c), 0)?,
                 None => match asked {

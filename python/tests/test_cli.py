@@ -3,6 +3,7 @@ same metrics, and a policy trained in Python is evaluated by `versatile eval`.""
 
 import csv
 import json
+import pathlib
 import subprocess
 
 import numpy as np
@@ -11,8 +12,13 @@ import pytest
 import versatile
 
 
+# The repository root: the CLI's default URDF path (robots/planar_3link.urdf) is relative to it,
+# so the tests pass wherever pytest is started from.
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
 def run_cli(cli, *args):
-    done = subprocess.run([cli, *args], capture_output=True, text=True)
+    done = subprocess.run([cli, *args], capture_output=True, text=True, cwd=ROOT)
     assert done.returncode == 0, done.stderr
     return done.stdout
 

@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use super::sampling::{iteration_batch, Samples};
 use super::RunConfig;
 use crate::learner::{Algorithm, Learner, LearnerMemory, RunShape, UpdateReport};
-use crate::policy::MixedOptions;
+use crate::policy::{MixedOptions, Sampler};
 use crate::task::Task;
 use crate::{Error, Result};
 
@@ -191,9 +191,14 @@ impl<L: Learner> AskTell<L> {
                 self.context_dim.get_or_insert(x.len());
             }
         }
-        let mut asked = Asked::default();
+        let mut asked = Asked {
+            contexts: Vec::with_capacity(contexts.len()),
+            actions: Vec::with_capacity(contexts.len()),
+            options: Vec::with_capacity(contexts.len()),
+        };
+        let mut sampler = Sampler::new(&self.policy);
         for x in contexts {
-            let (o, a) = self.policy.sample(x.as_slice(), &mut self.rng);
+            let (o, a) = sampler.sample(x.as_slice(), &mut self.rng);
             asked.contexts.push(x.clone());
             asked.actions.push(a);
             asked.options.push(o);
@@ -231,27 +236,39 @@ impl<L: Learner> AskTell<L> {
     /// strict) an update that fails. On an error nothing changes: the same `tell` may be
     /// repeated with corrected rewards.
     pub fn tell(&mut self, rewards: &[f64]) -> Result<UpdateReport> {
-        let asked = self.asked.as_ref().ok_or_else(|| {
-            Error::invalid(
+        let Some(asked) = self.asked.take() else {
+            return Err(Error::invalid(
                 "tell",
                 "before ask",
                 "ask for samples before telling rewards",
-            )
-        })?;
+            ));
+        };
         if rewards.len() != asked.actions.len() {
-            return Err(Error::ShapeMismatch {
+            let error = Error::ShapeMismatch {
                 what: "rewards",
                 expected: format!("{} rewards, one per asked action", asked.actions.len()),
                 found: format!("{} rewards", rewards.len()),
-            });
+            };
+            self.asked = Some(asked);
+            return Err(error);
         }
+        // The asked samples move into the update; a failed update hands them back, so that the
+        // same tell may be repeated.
         let samples = Samples {
-            contexts: asked.contexts.clone(),
-            actions: asked.actions.clone(),
-            options: asked.options.clone(),
+            contexts: asked.contexts,
+            actions: asked.actions,
+            options: asked.options,
             rewards: rewards.to_vec(),
         };
-        self.update_from(samples)
+        self.update_from(samples).map_err(|failed| {
+            let (error, samples) = *failed;
+            self.asked = Some(Asked {
+                contexts: samples.contexts,
+                actions: samples.actions,
+                options: samples.options,
+            });
+            error
+        })
     }
 
     /// Updates the policy from samples the caller made: the policy's contexts, the actions,
@@ -274,6 +291,7 @@ impl<L: Learner> AskTell<L> {
             options,
             rewards,
         })
+        .map_err(|failed| failed.0)
     }
 
     fn check_context(&self, i: usize, x: &DVector<f64>) -> Result<()> {
@@ -371,23 +389,34 @@ impl<L: Learner> AskTell<L> {
         Ok(())
     }
 
-    fn update_from(&mut self, fresh: Samples) -> Result<UpdateReport> {
-        self.check_samples(&fresh)?;
+    /// The update from `fresh`; on an error, nothing changed and `fresh` comes back.
+    fn update_from(
+        &mut self,
+        fresh: Samples,
+    ) -> std::result::Result<UpdateReport, Box<(Error, Samples)>> {
+        let checked = self.check_samples(&fresh).and_then(|()| {
+            self.learner
+                .check(&RunShape::new(self.policy.len(), fresh.rewards.len()))
+        });
+        if let Err(error) = checked {
+            return Err(Box::new((error, fresh)));
+        }
         if let Some(x) = fresh.contexts.first() {
             self.context_dim.get_or_insert(x.len());
         }
-        self.learner
-            .check(&RunShape::new(self.policy.len(), fresh.rewards.len()))?;
         let action_dim = self.policy.action_dim();
         let reused = self.previous.as_ref().filter(|_| self.reuse_previous);
         let batch = iteration_batch(reused, &fresh, action_dim);
-        let update = super::runner::update_or_keep_with(
+        let update = match super::runner::update_or_keep_with(
             &self.learner,
             self.strict,
             &self.policy,
             &batch,
             &mut self.memory,
-        )?;
+        ) {
+            Ok(update) => update,
+            Err(error) => return Err(Box::new((error, fresh))),
+        };
         self.policy = update.policy;
         self.previous = Some(fresh);
         self.asked = None;

@@ -6,7 +6,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use crate::learner::Batch;
-use crate::policy::MixedOptions;
+use crate::policy::{MixedOptions, Sampler};
 use crate::task::{Evaluation, Task};
 use crate::{Error, Result};
 
@@ -81,11 +81,12 @@ pub(super) fn draw_actions<T: Task>(
         actions: Vec::with_capacity(n),
         options: Vec::with_capacity(n),
     };
+    let mut sampler = Sampler::new(policy);
     for _ in 0..n {
         let s = task.sample_context(rng);
         let x = task.policy_context(&s);
         check_policy_context_len(task, drawn.contexts.first(), &x)?;
-        let (o, a) = policy.sample(x.as_slice(), rng);
+        let (o, a) = sampler.sample(x.as_slice(), rng);
         drawn.raw.push(s);
         drawn.contexts.push(x);
         drawn.actions.push(a);

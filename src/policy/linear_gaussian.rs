@@ -203,13 +203,43 @@ impl LinearGaussian {
         m
     }
 
-    /// Draws an action.
+    /// Draws an action: b + A φ₁(s) + L z for standard normals z (drawn first, in order).
+    ///
+    /// Each entry sums its terms in the order of `mean(features) + &L * z` (the mean's axpys;
+    /// L's columns left to right, as nalgebra's product takes them), so the action is that
+    /// expression's, bit for bit; the terms skipped are the exact zeros above L's diagonal. One
+    /// allocation (the action) where that expression made three.
     pub fn sample<R: Rng + ?Sized>(&self, features: &[f64], rng: &mut R) -> DVector<f64> {
-        let z = DVector::from_iterator(
-            self.action_dim(),
-            (0..self.action_dim()).map(|_| StandardNormal.sample(rng)),
-        );
-        self.mean(features) + &self.cholesky * z
+        const STACK: usize = 32;
+        let d = self.action_dim();
+        let (mut stack, mut heap) = ([0.0; STACK], Vec::new());
+        let z: &mut [f64] = if d <= STACK {
+            &mut stack[..d]
+        } else {
+            heap.resize(d, 0.0);
+            &mut heap
+        };
+        z.iter_mut()
+            .for_each(|v| *v = StandardNormal.sample(&mut *rng));
+        // Column-major storage: column j of L is l[j * d..(j + 1) * d].
+        let l = self.cholesky.as_slice();
+        let mut out = DVector::from_iterator(d, l[..d].iter().map(|v| v * z[0]));
+        let noise = out.as_mut_slice();
+        for j in 1..d {
+            let zj = z[j];
+            for (t, v) in noise[j..].iter_mut().zip(&l[j * d + j..(j + 1) * d]) {
+                *t += v * zj;
+            }
+        }
+        let gain = self.gain.as_slice();
+        for (i, t) in noise.iter_mut().enumerate() {
+            let mut mean = self.bias[i];
+            for (j, f) in features.iter().enumerate() {
+                mean += f * gain[j * d + i];
+            }
+            *t += mean;
+        }
+        out
     }
 
     /// log N(a | b + A φ₁(s), Σ).
@@ -372,6 +402,31 @@ impl LinearGaussian {
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    /// The in-place draw is `mean(features) + &L * z` for the same normals, bit for bit.
+    #[test]
+    fn sample_is_the_dense_expression() {
+        let d = 7;
+        let a = DMatrix::from_fn(d, d, |i, j| ((i * 3 + j * 5) % 7) as f64 * 0.1 - 0.3);
+        let covariance = &a * a.transpose() + DMatrix::identity(d, d) * 0.2;
+        let p = LinearGaussian::new(
+            DVector::from_fn(d, |i, _| i as f64 * 0.7 - 2.0),
+            DMatrix::from_fn(d, 2, |i, j| (i as f64 - j as f64) * 0.3),
+            covariance,
+        )
+        .unwrap();
+        let features = [0.25, -1.5];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut reference = rng.clone();
+        for _ in 0..200 {
+            let drawn = p.sample(&features, &mut rng);
+            let z =
+                DVector::from_iterator(d, (0..d).map(|_| StandardNormal.sample(&mut reference)));
+            let expected = p.mean(&features) + &p.cholesky * z;
+            let bits = |x: &DVector<f64>| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&drawn), bits(&expected));
+        }
+    }
 
     #[test]
     fn log_density_matches_the_closed_form_in_one_dimension() {

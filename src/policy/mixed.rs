@@ -323,12 +323,22 @@ impl MixedOptions {
     ) -> Vec<f64> {
         let mut total = vec![0.0; self.len()];
         let mut n = 0usize;
+        // A run of one context (every context of a policy without contexts) asks the same
+        // softmax: keep its probabilities while the context's bits stay the same.
+        let mut last: Option<&[f64]> = None;
+        let mut probabilities = Vec::with_capacity(self.len());
         for s in contexts {
-            for (t, l) in total
-                .iter_mut()
-                .zip(self.gating.log_probabilities(&self.gating_features.of(s)))
-            {
-                *t += l.exp();
+            let same = last.is_some_and(|l| {
+                l.len() == s.len() && l.iter().zip(s).all(|(a, b)| a.to_bits() == b.to_bits())
+            });
+            if !same {
+                self.gating
+                    .log_probabilities_into(&self.gating_features.of(s), &mut probabilities);
+                probabilities.iter_mut().for_each(|l| *l = l.exp());
+                last = Some(s);
+            }
+            for (t, p) in total.iter_mut().zip(&probabilities) {
+                *t += p;
             }
             n += 1;
         }

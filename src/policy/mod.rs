@@ -4,8 +4,10 @@ mod features;
 mod gating;
 mod linear_gaussian;
 mod mixed;
+mod sampler;
 
 pub use features::Features;
 pub use gating::{SoftmaxGating, LOG_PROBABILITY_FLOOR};
 pub use linear_gaussian::{KlTerms, LinearGaussian};
 pub use mixed::MixedOptions;
+pub use sampler::Sampler;
