@@ -8,10 +8,12 @@
 //!
 //! the entropy bound on the *new* responsibilities. The reference is written from that
 //! statement alone (no code of the crate): on small batches (N = 7–9, K = 2–3) the KKT
-//! conditions pᵢ ∝ q_j(i) exp(Rᵢ/η) p̂ᵢⱼ(p)^β, β = ξ q(o_j)/η, are solved by nested bisection
-//! over (β, η) with a per-sample root for the self-consistent pᵢ, and a random search over
-//! 50,000 weight vectors checks that no feasible point does better. Tolerances: weights to
-//! 1e-6, expected reward to 1e-8 (the crate's dual stops at a gradient of about 1e-10).
+//! conditions pᵢ ∝ q_j(i) exp(Rᵢ/η) p̂ᵢⱼ(p)^β, β = ξ q(o_j)/η, are solved by bisection over β
+//! (H_new = κ) around a bisection over log η (KL = ε), with the normaliser by safeguarded Newton
+//! and each self-consistent pᵢ by safeguarded Newton in log space inside a bracket known in closed
+//! form; a random search over 50,000 weight vectors per option checks that no feasible point does
+//! better. Tolerances: weights to 1e-6, expected reward to 1e-8 (the crate's dual stops at a
+//! gradient of about 1e-10). The whole test takes about 3 s in release.
 
 #![allow(clippy::needless_range_loop)] // index loops mirror the formulas
 
@@ -154,28 +156,37 @@ impl Problem {
         p.iter().zip(&self.rewards).map(|(p, r)| p * r).sum()
     }
 
-    /// The self-consistent pᵢ = A p̂ᵢ(pᵢ)^β with log A = `log_a`, by Newton on x = log pᵢ
-    /// (h' = 1 − β(1 − p̂) > 0 for β < 1: one root, below log A).
-    fn sample_weight(&self, i: usize, log_a: f64, beta: f64) -> f64 {
+    /// log p̂ᵢⱼ at log pᵢ = x, in log space: exp(x) underflows for the small η the bisection
+    /// tries, and log(0) there would send the root's bracket search off to −∞.
+    fn log_responsibility(&self, i: usize, x: f64) -> f64 {
+        let own = self.qj.ln() + x;
+        let other = self.others[i].ln();
+        let top = own.max(other);
+        own - (top + ((own - top).exp() + (other - top).exp()).ln())
+    }
+
+    /// The self-consistent pᵢ = A p̂ᵢ(pᵢ)^β with log A = `log_a`: the root of
+    /// h(x) = x − log A − β log p̂ᵢ(x), x = log pᵢ. h' = 1 − β(1 − p̂) > 0 for β < 1 (one root),
+    /// h(log A) = −β log p̂ ≥ 0 and h(log A − s) < 0 for s = 1 + β|log p̂(log A)|/(1 − β)
+    /// (log p̂ falls by at most s on the way), so the bracket is known; safeguarded Newton.
+    /// Returns x and h'(x) (dx/d log A = 1/h'(x)).
+    fn sample_weight(&self, i: usize, log_a: f64, beta: f64) -> (f64, f64) {
         if beta == 0.0 {
-            return log_a.exp();
+            return (log_a, 1.0);
         }
         let h = |x: f64| {
-            let own = self.qj * x.exp();
-            let log_hat = (own / (own + self.others[i])).ln();
+            let log_hat = self.log_responsibility(i, x);
             (
                 x - log_a - beta * log_hat,
-                1.0 - beta * (1.0 - own / (own + self.others[i])),
+                1.0 - beta * (1.0 - log_hat.exp()),
             )
         };
-        let (mut lo, mut hi) = (log_a - 10.0, log_a);
-        while h(lo).0 > 0.0 {
-            lo -= 10.0;
-        }
+        let (mut lo, mut hi) = (log_a - 1.0 - h(log_a).0 / (1.0 - beta), log_a);
+        debug_assert!(h(lo).0 <= 0.0);
         let mut x = hi;
         for _ in 0..200 {
             let (v, d) = h(x);
-            if v.abs() < 1e-15 {
+            if v == 0.0 {
                 break;
             }
             if v > 0.0 {
@@ -189,13 +200,13 @@ impl Problem {
             } else {
                 0.5 * (lo + hi)
             };
-            let done = (next - x).abs() < 1e-13 * (1.0 + x.abs()) || hi - lo < 1e-13;
+            let done = (next - x).abs() < 1e-14 * (1.0 + x.abs()) || hi - lo < 1e-13;
             x = next;
             if done {
                 break;
             }
         }
-        x.exp()
+        (x, h(x).1)
     }
 
     /// The normalised weights of the KKT conditions at (η, β).
@@ -207,23 +218,38 @@ impl Problem {
             .map(|(q, r)| q.ln() + r / eta)
             .collect();
         let top = base.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let total = |c: f64| -> (f64, Vec<f64>) {
-            let p: Vec<f64> = (0..base.len())
+        // The normaliser c with Σᵢ pᵢ(c) = 1: g(c) = log Σᵢ pᵢ(c) rises with c, and
+        // g'(c) = Σᵢ (pᵢ/Σp) / h'ᵢ; Newton inside the bracket [−50, 50], bisection as fallback.
+        let at = |c: f64| -> (f64, f64, Vec<f64>) {
+            let roots: Vec<(f64, f64)> = (0..base.len())
                 .map(|i| self.sample_weight(i, base[i] - top + c, beta))
                 .collect();
-            (p.iter().sum(), p)
+            let high = roots.iter().map(|r| r.0).fold(f64::NEG_INFINITY, f64::max);
+            let p: Vec<f64> = roots.iter().map(|r| (r.0 - high).exp()).collect();
+            let s: f64 = p.iter().sum();
+            let slope = roots.iter().zip(&p).map(|(r, p)| p / s / r.1).sum();
+            (high + s.ln(), slope, p.iter().map(|x| x / s).collect())
         };
         let (mut lo, mut hi) = (-50.0, 50.0);
-        for _ in 0..50 {
-            let mid = 0.5 * (lo + hi);
-            if total(mid).0 > 1.0 {
-                hi = mid;
-            } else {
-                lo = mid;
+        let mut c = 0.0;
+        for _ in 0..100 {
+            let (g, slope, p) = at(c);
+            if g.abs() < 1e-14 {
+                return p;
             }
+            if g > 0.0 {
+                hi = c;
+            } else {
+                lo = c;
+            }
+            let newton = c - g / slope;
+            c = if newton > lo && newton < hi {
+                newton
+            } else {
+                0.5 * (lo + hi)
+            };
         }
-        let (s, p) = total(0.5 * (lo + hi));
-        p.iter().map(|x| x / s).collect()
+        at(c).2
     }
 
     /// η with KL = ε at β (KL falls as η grows), by bisection on log η.
@@ -301,13 +327,18 @@ fn cases() -> Vec<Case> {
             actions: vec![-1.2, -0.3, 0.2, 0.5, 1.1, 2.5, 3.4],
             rewards: vec![-0.5, 0.3, 1.1, 0.2, -0.1, 0.6, 0.9],
         },
+        // The best rewards where the two options overlap: moving weight there raises the
+        // responsibilities' entropy, so the bound binds for both.
+        Case {
+            means: vec![-1.0, 1.0],
+            variances: vec![0.5, 0.5],
+            actions: vec![-1.9, -1.2, -0.6, -0.2, 0.1, 0.4, 0.9, 1.5],
+            rewards: vec![0.0, 0.3, 0.8, 0.4, 0.5, 0.9, 0.3, 0.0],
+        },
     ]
 }
 
-/// Heavy (the nested bisection takes minutes without optimisation): run it with
-/// `cargo test --release --test non_em_exact -- --ignored`.
 #[test]
-#[ignore = "heavy: cargo test --release --test non_em_exact -- --ignored"]
 fn the_exact_step_solves_reps_under_the_entropy_bound_on_the_new_responsibilities() {
     let exact = LHiReps::new(LHiRepsConfig {
         variant: LHiRepsVariant::NonEmExact,
