@@ -14,7 +14,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::results::{load_results, CellData};
-use crate::stats::{holm_adjusted, mann_whitney_u, welch_t_test};
+use crate::stats::{holm_adjusted, mann_whitney_u, welch_t_test, wilcoxon_signed_rank};
 use versatile::experiment::records::LOOP_COLUMNS;
 use versatile::math::mean_std;
 use versatile::task::Metric;
@@ -412,4 +412,156 @@ pub fn compare(first: &Path, second: &Path, options: &CompareOptions) -> Result<
         min_trials: options.min_trials,
         different_settings,
     })
+}
+
+/// A metric's final value per trial of one configuration, keyed by trial index: a
+/// `metrics.csv` column ([`ROW_METRICS`] or a task column) at the last iteration, or else a
+/// per-trial final metric of `trials/trial-NNN.json` (e.g. `leave_one_out_diversity`).
+fn per_trial_values(cell: &CellData, metric: &str) -> Result<Vec<(usize, f64)>> {
+    let from_rows = ROW_METRICS.contains(&metric)
+        || cell
+            .rows
+            .first()
+            .is_some_and(|r| r.task_metric(metric).is_some());
+    if from_rows {
+        let last = cell.rows.iter().map(|r| r.iteration).max().unwrap_or(0);
+        return Ok(cell
+            .rows
+            .iter()
+            .filter(|r| r.iteration == last)
+            .filter_map(|r| {
+                let v = match metric {
+                    "best_option_reward" => r.best_option_reward,
+                    "active_options" => r.active_options as f64,
+                    _ => r.task_metric(metric)?,
+                };
+                v.is_finite().then_some((r.trial, v))
+            })
+            .collect());
+    }
+    let mut values = Vec::new();
+    for trial in 0..cell.summary.trials {
+        let path = cell.dir.join(format!("trials/trial-{trial:03}.json"));
+        let Ok(bytes) = std::fs::read(&path) else {
+            continue;
+        };
+        let parsed: TrialFinal =
+            serde_json::from_slice(&bytes).map_err(|e| crate::results::damaged(&path, e))?;
+        values.extend(
+            parsed
+                .final_metrics
+                .iter()
+                .filter(|m| m.name == metric && m.value.is_finite())
+                .map(|m| (trial, m.value)),
+        );
+    }
+    Ok(values)
+}
+
+/// One paired comparison: a metric of two configurations run with the same seed, trial t of
+/// one against trial t of the other (the same initial policy and sample stream seed).
+#[derive(Debug, Clone, Serialize)]
+pub struct PairedComparison {
+    /// Task, learner and K of the first configuration (`gaussian/lhireps-plus-k10`).
+    pub first: String,
+    /// The same of the second.
+    pub second: String,
+    /// Metric name.
+    pub metric: String,
+    /// Trials with a value in both.
+    pub pairs: usize,
+    /// Median over the first's trials (of those paired).
+    pub first_median: f64,
+    /// Median over the second's trials (of those paired).
+    pub second_median: f64,
+    /// Mean and std over the first's paired trials.
+    pub first_mean: (f64, f64),
+    /// Mean and std over the second's paired trials.
+    pub second_mean: (f64, f64),
+    /// Median of the per-trial differences first − second.
+    pub median_difference: f64,
+    /// The Wilcoxon signed-rank p (two-sided; NaN with fewer than `min_trials` pairs).
+    pub p: f64,
+    /// Holm–Bonferroni adjusted `p` over the rows of the table it was computed in.
+    pub adjusted_p: f64,
+}
+
+fn median(values: &[f64]) -> f64 {
+    if values.is_empty() {
+        return f64::NAN;
+    }
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Paired comparisons of (first, second, metric) triples, each by the Wilcoxon signed-rank test
+/// over the trials both have, with Holm–Bonferroni over the table's tested rows. A row with
+/// fewer than `min_trials` pairs is kept with NaN p-values and left out of the adjustment.
+///
+/// # Errors
+/// A damaged trial file; [`Error::InvalidParameter`] when `min_trials` < 2, or when the two
+/// configurations of a row ran with different iterations, samples or seeds (not paired).
+pub fn paired_table(
+    rows: &[(&CellData, &CellData, &str)],
+    min_trials: usize,
+) -> Result<Vec<PairedComparison>> {
+    if min_trials < 2 {
+        return Err(Error::invalid(
+            "min-trials",
+            min_trials,
+            "at least 2 pairs for a paired test",
+        ));
+    }
+    let name = |c: &CellData| format!("{}/{}-k{}", c.task, c.algo, c.options);
+    let mut out = Vec::new();
+    for &(a, b, metric) in rows {
+        if let Some(why) = incomparable(a, b) {
+            return Err(Error::invalid("paired comparison", name(a), why));
+        }
+        if a.config.seed != b.config.seed {
+            return Err(Error::invalid(
+                "paired comparison",
+                format!("{} and {}", name(a), name(b)),
+                format!(
+                    "seeds {} and {}: trials are paired only under one seed",
+                    a.config.seed, b.config.seed
+                ),
+            ));
+        }
+        let x = per_trial_values(a, metric)?;
+        let y = per_trial_values(b, metric)?;
+        let (xs, ys): (Vec<f64>, Vec<f64>) = x
+            .iter()
+            .filter_map(|(t, v)| y.iter().find(|(u, _)| u == t).map(|(_, w)| (*v, *w)))
+            .unzip();
+        let differences: Vec<f64> = xs.iter().zip(&ys).map(|(u, v)| u - v).collect();
+        out.push(PairedComparison {
+            first: name(a),
+            second: name(b),
+            metric: metric.to_string(),
+            pairs: xs.len(),
+            first_median: median(&xs),
+            second_median: median(&ys),
+            first_mean: mean_std(&xs),
+            second_mean: mean_std(&ys),
+            median_difference: median(&differences),
+            p: if xs.len() >= min_trials {
+                wilcoxon_signed_rank(&xs, &ys).p
+            } else {
+                f64::NAN
+            },
+            adjusted_p: f64::NAN,
+        });
+    }
+    let raw: Vec<f64> = out.iter().map(|r| r.p).collect();
+    for (r, p) in out.iter_mut().zip(holm_adjusted(&raw)) {
+        r.adjusted_p = p;
+    }
+    Ok(out)
 }

@@ -97,6 +97,92 @@ pub fn mann_whitney_u(a: &[f64], b: &[f64]) -> TestResult {
     }
 }
 
+/// The Wilcoxon signed-rank test of paired samples (`a[i]` with `b[i]`, e.g. two learners on
+/// the same trial seed), two-sided; the statistic is W⁺, the rank sum of the positive
+/// differences a − b. Zero differences are dropped (Wilcoxon's convention). Without ties among
+/// the |differences| and with at most [`EXACT_SIGNED_RANK_MAX`] pairs the p-value is exact (the
+/// null distribution of W⁺ counted over the 2ⁿ sign patterns); otherwise it is the normal
+/// approximation with the tie correction and a continuity correction of 0.5. NaN p when the
+/// lengths differ or no pair is left; p = 1 when every difference is zero.
+#[must_use]
+pub fn wilcoxon_signed_rank(a: &[f64], b: &[f64]) -> TestResult {
+    let nan = TestResult {
+        statistic: f64::NAN,
+        p: f64::NAN,
+    };
+    if a.len() != b.len() || a.is_empty() {
+        return nan;
+    }
+    let mut diffs: Vec<f64> = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| x - y)
+        .filter(|d| *d != 0.0)
+        .collect();
+    if diffs.iter().any(|d| !d.is_finite()) {
+        return nan;
+    }
+    if diffs.is_empty() {
+        return TestResult {
+            statistic: 0.0,
+            p: 1.0,
+        };
+    }
+    diffs.sort_by(|x, y| x.abs().total_cmp(&y.abs()));
+    let n = diffs.len();
+    let (mut w_plus, mut tie_term, mut tied) = (0.0, 0.0, false);
+    let mut i = 0;
+    while i < n {
+        let mut j = i;
+        while j + 1 < n && diffs[j + 1].abs() == diffs[i].abs() {
+            j += 1;
+        }
+        let rank = (i + j) as f64 / 2.0 + 1.0;
+        let ties = (j - i + 1) as f64;
+        tied |= j > i;
+        tie_term += ties * ties * ties - ties;
+        w_plus += rank * diffs[i..=j].iter().filter(|d| **d > 0.0).count() as f64;
+        i = j + 1;
+    }
+    let fnn = n as f64;
+    let mean = fnn * (fnn + 1.0) / 4.0;
+    if !tied && n <= EXACT_SIGNED_RANK_MAX {
+        // counts[s] = number of sign patterns with W⁺ = s (ranks 1..n, each in or out).
+        let max = n * (n + 1) / 2;
+        let mut counts = vec![0.0_f64; max + 1];
+        counts[0] = 1.0;
+        for r in 1..=n {
+            for s in (r..=max).rev() {
+                counts[s] += counts[s - r];
+            }
+        }
+        let total = 2.0_f64.powi(n as i32);
+        let w = w_plus as usize;
+        let lower: f64 = counts[..=w.min(max - w)].iter().sum();
+        return TestResult {
+            statistic: w_plus,
+            p: (2.0 * lower / total).min(1.0),
+        };
+    }
+    let variance = fnn * (fnn + 1.0) * (2.0 * fnn + 1.0) / 24.0 - tie_term / 48.0;
+    if variance <= 0.0 {
+        return TestResult {
+            statistic: w_plus,
+            p: 1.0,
+        };
+    }
+    let z = ((w_plus - mean).abs() - 0.5).max(0.0) / variance.sqrt();
+    TestResult {
+        statistic: w_plus,
+        p: (2.0 * normal_upper_tail(z)).min(1.0),
+    }
+}
+
+/// Up to this many pairs without ties, [`wilcoxon_signed_rank`] counts the exact null
+/// distribution (our choice: 2⁶⁰ patterns are still exact in f64 counts of at most C(60, 30)
+/// ≈ 1.2e17, and 60 trials is more than any grid runs).
+pub const EXACT_SIGNED_RANK_MAX: usize = 60;
+
 /// Holm–Bonferroni adjusted p-values (same order as `p`; NaN entries stay NaN and do not count).
 #[must_use]
 pub fn holm_adjusted(p: &[f64]) -> Vec<f64> {
@@ -162,6 +248,34 @@ mod tests {
         assert_eq!(welch_t_test(&[1.0, 1.0], &[1.0, 1.0]).p, 1.0);
         assert!(mann_whitney_u(&A, &A).p > 0.9);
         assert!(welch_t_test(&[1.0], &A).p.is_nan());
+    }
+
+    #[test]
+    fn wilcoxon_signed_rank_counts_the_exact_null_distribution() {
+        // Five positive differences: W⁺ = 15, the largest of 32 sign patterns.
+        let r = wilcoxon_signed_rank(&[2.0, 3.0, 4.0, 5.0, 6.0], &[1.0; 5]);
+        assert_eq!(r.statistic, 15.0);
+        assert!((r.p - 2.0 / 32.0).abs() < 1e-15, "{}", r.p);
+        // Six differences, the smallest negative: W⁺ = 20; W⁺ ≥ 20 in 2 of 64 patterns.
+        let a = [0.9, 2.2, 3.3, 4.4, 5.5, 6.6];
+        let r = wilcoxon_signed_rank(&a, &[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(r.statistic, 20.0);
+        assert!((r.p - 4.0 / 64.0).abs() < 1e-15, "{}", r.p);
+        // Symmetric in the two samples; zeros dropped; all-equal pairs say nothing.
+        let back = wilcoxon_signed_rank(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0], &a);
+        assert!((back.p - r.p).abs() < 1e-15);
+        assert_eq!(wilcoxon_signed_rank(&A, &A).p, 1.0);
+        assert!(wilcoxon_signed_rank(&A, &B).p.is_nan());
+    }
+
+    #[test]
+    fn wilcoxon_signed_rank_with_ties_uses_the_corrected_normal() {
+        // |d| = 1, 1, 2, 3: ranks 1.5, 1.5, 3, 4, all positive: W⁺ = 10, mean 5,
+        // variance 4·5·9/24 − (8 − 2)/48 = 7.375.
+        let r = wilcoxon_signed_rank(&[1.0, 1.0, 2.0, 3.0], &[0.0; 4]);
+        assert_eq!(r.statistic, 10.0);
+        let z: f64 = 4.5 / 7.375_f64.sqrt();
+        assert!((r.p - 2.0 * normal_upper_tail(z)).abs() < 1e-15, "{}", r.p);
     }
 
     #[test]
