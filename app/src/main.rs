@@ -94,7 +94,10 @@ enum Grid {
     /// Gaussian Task, K = 10: HiREPS, LHiREPS-EM, LHiREPS × initial option std 0.5, 1.0, 1.5,
     /// 2.5 (the sensitivity to the initial width); not sharded.
     GaussianWidth,
-    /// Both grids and the width grid (with --shard: both grids only).
+    /// LHiREPS-plus against LHiREPS-EM and LHiREPS: Gaussian Task K = 10, reaching task K = 5
+    /// and 10, paired by trial seed; not sharded.
+    Plus,
+    /// Both grids, the width grid and the plus grid (with --shard: both grids only).
     All,
     /// Run nothing: rebuild summary.json, the figures and REPRODUCTION.md from DIR.
     Report,
@@ -559,7 +562,7 @@ fn reproduce(args: &ReproduceArgs) -> Result<()> {
     let tasks = match args.grid {
         Grid::Gaussian => vec![GridTask::Gaussian],
         Grid::Reach => vec![GridTask::Reach],
-        Grid::GaussianWidth => Vec::new(),
+        Grid::GaussianWidth | Grid::Plus => Vec::new(),
         _ => vec![GridTask::Gaussian, GridTask::Reach],
     };
     if args.init.any() && args.grid == Grid::Reach {
@@ -593,6 +596,7 @@ fn reproduce(args: &ReproduceArgs) -> Result<()> {
         shard: args.shard,
         gaussian,
         width_grid: matches!(args.grid, Grid::GaussianWidth | Grid::All),
+        plus_grid: matches!(args.grid, Grid::Plus | Grid::All),
     };
     let report = versatile_app::reproduce::reproduce(&config)?;
     for g in &report.grids {

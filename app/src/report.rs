@@ -303,6 +303,7 @@ pub fn markdown(
         embed(&mut text, figures, prefix, task);
     }
     crate::report_width::section(&mut text, paths.out)?;
+    crate::report_plus::section(&mut text, paths.out)?;
     Ok(text)
 }
 

@@ -41,6 +41,13 @@ pub fn present(out: &Path) -> bool {
 /// The number of `task`'s modes that a live option of `policy` holds ([`HELD_DISTANCE`]).
 #[must_use]
 pub fn modes_held(task: &GaussianTask, policy: &MixedOptions) -> usize {
+    modes_held_within(task, policy, HELD_DISTANCE)
+}
+
+/// The number of `task`'s modes with a live option of `policy` whose mean is within `distance`
+/// of the mode's centre.
+#[must_use]
+pub fn modes_held_within(task: &GaussianTask, policy: &MixedOptions, distance: f64) -> usize {
     let (_, live) = option_liveness(policy, [&[][..]]);
     task.config()
         .means
@@ -50,7 +57,7 @@ pub fn modes_held(task: &GaussianTask, policy: &MixedOptions) -> usize {
                 .options()
                 .iter()
                 .zip(&live)
-                .any(|(o, l)| *l && (o.bias()[0] - **mu).abs() < HELD_DISTANCE)
+                .any(|(o, l)| *l && (o.bias()[0] - **mu).abs() < distance)
         })
         .count()
 }

@@ -62,6 +62,8 @@ pub struct ReproduceConfig {
     pub gaussian: GaussianTaskConfig,
     /// Also run the initial-width grid ([`crate::width_grid`]) after `tasks` (never sharded).
     pub width_grid: bool,
+    /// Also run the LHiREPS-plus grid ([`crate::plus_grid`]) after the others (never sharded).
+    pub plus_grid: bool,
 }
 
 impl Default for ReproduceConfig {
@@ -82,6 +84,7 @@ impl Default for ReproduceConfig {
             shard: None,
             gaussian: GaussianTaskConfig::default(),
             width_grid: false,
+            plus_grid: false,
         }
     }
 }
@@ -151,7 +154,7 @@ impl Observer for GridProgress<'_> {
 }
 
 /// The reaching task's configuration for a grid run.
-fn reach_config(config: &ReproduceConfig) -> ReachTaskConfig {
+pub(crate) fn reach_config(config: &ReproduceConfig) -> ReachTaskConfig {
     let mut task_config = ReachTaskConfig {
         urdf: config.urdf.clone(),
         ..ReachTaskConfig::default()
@@ -299,6 +302,13 @@ pub fn reproduce(config: &ReproduceConfig) -> Result<ReproduceReport> {
     if config.trials == 0 {
         return Err(Error::invalid("trials", 0, "at least one trial"));
     }
+    if config.plus_grid && config.shard.is_some() && config.tasks.is_empty() {
+        return Err(Error::invalid(
+            "--shard",
+            crate::plus_grid::PLUS_GRID,
+            "the LHiREPS-plus grid is not sharded: run it without --shard",
+        ));
+    }
     if config.width_grid && config.shard.is_some() && config.tasks.is_empty() {
         return Err(Error::invalid(
             "--shard",
@@ -308,9 +318,13 @@ pub fn reproduce(config: &ReproduceConfig) -> Result<ReproduceReport> {
     }
     // With --shard, `all` runs only the thesis's grids.
     let width_grid = config.width_grid && config.shard.is_none();
+    let plus_grid = config.plus_grid && config.shard.is_none();
     check_cells(config)?;
     if width_grid {
         crate::width_grid::check_width_cells(config)?;
+    }
+    if plus_grid {
+        crate::plus_grid::check_plus_cells(config)?;
     }
     std::fs::create_dir_all(&config.out).map_err(|e| Error::io(&config.out, e))?;
     let total: usize = config
@@ -361,6 +375,12 @@ pub fn reproduce(config: &ReproduceConfig) -> Result<ReproduceReport> {
         }
         grids.push(crate::width_grid::run_width_grid(config)?);
     }
+    if plus_grid {
+        if config.progress {
+            eprintln!("reproduce {}: running", crate::plus_grid::PLUS_GRID);
+        }
+        grids.push(crate::plus_grid::run_plus_grid(config)?);
+    }
     if config.shard.is_some() {
         // A shard holds part of every configuration: there is nothing to summarise until
         // `reproduce report --from` has merged all of them.
@@ -389,8 +409,12 @@ pub fn reproduce(config: &ReproduceConfig) -> Result<ReproduceReport> {
 pub fn rebuild(out: &Path, publish: Option<&Path>) -> Result<(Vec<Summary>, Vec<PathBuf>)> {
     let cells = match results::load_results(out, "out") {
         Ok(cells) => cells,
-        // Only the initial-width grid was run: its section is the report.
-        Err(Error::InvalidParameter { .. }) if crate::report_width::present(out) => Vec::new(),
+        // Only the initial-width or the plus grid was run: their sections are the report.
+        Err(Error::InvalidParameter { .. })
+            if crate::report_width::present(out) || crate::report_plus::present(out) =>
+        {
+            Vec::new()
+        }
         Err(Error::InvalidParameter {
             name,
             value,

@@ -296,6 +296,7 @@ pub fn algo_name(algo: &str) -> &'static str {
         "lhireps-em" => "LHiREPS EM",
         "lhireps" => "LHiREPS non-EM",
         "lhireps-exact" => "LHiREPS exact non-EM",
+        "lhireps-plus" => "LHiREPS-plus",
         "reps" => "REPS",
         _ => "?",
     }
