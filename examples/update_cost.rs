@@ -1,0 +1,35 @@
+//! One learner's update on the batch of `benches/learners.rs`, repeated: for instruction counts
+//! under callgrind, which are repeatable on a loaded machine where wall times are not.
+//!
+//! ```text
+//! cargo build --release --example update_cost
+//! valgrind --tool=callgrind --callgrind-out-file=/tmp/cg.%p target/release/examples/update_cost lhireps-plus 3
+//! ```
+//!
+//! The per-update count is the difference of two runs (`UPDATES` = 3 and 1) over 2, which
+//! removes the batch's construction. Arguments: `LABEL [UPDATES]` (default 1).
+
+use std::hint::black_box;
+
+use versatile::learner::{Algorithm, Learner};
+
+#[path = "../benches/support/update_batch.rs"]
+mod update_batch;
+
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+fn main() -> versatile::Result<()> {
+    let mut args = std::env::args().skip(1);
+    let label = args.next().unwrap_or_else(|| "lhireps-plus".into());
+    let updates = args
+        .next()
+        .map_or(Ok(1), |t| t.parse::<usize>())
+        .map_err(|e| versatile::Error::invalid("UPDATES", e, "a number of updates"))?;
+    let learner = Algorithm::from_label(&label)?;
+    let (policy, batch) = update_batch::setup(10);
+    for _ in 0..updates {
+        black_box(learner.update(black_box(&policy), black_box(&batch))?);
+    }
+    Ok(())
+}
