@@ -308,6 +308,68 @@ fn reach_batches_are_the_one_at_a_time_evaluations() {
     }
 }
 
+/// The analytic lanes are compiled per number of joints: the 2- and 5-link arms, with gravity,
+/// batch bit for bit too (one lane pushed into its position limits).
+#[test]
+fn other_chain_lengths_batch_bit_for_bit() {
+    for file in ["robots/planar_2link.urdf", "robots/planar_5link.urdf"] {
+        let chain = PlanarChain::from_urdf_file(manifest(file)).unwrap();
+        let n = chain.dof();
+        let config = SimConfig::default()
+            .with_backend(Backend::Analytic)
+            .with_gravity([0.0, -9.81, 0.0])
+            .with_lanes(6);
+        let starts: Vec<Vec<f64>> = (0..5)
+            .map(|l| (0..n).map(|i| 0.2 * i as f64 - 0.05 * l as f64).collect())
+            .collect();
+        // Lane l moves every joint by 0.4 (l + 1) rad along a minimum-jerk profile.
+        let reference = |l: usize, k: usize| -> [Vec<f64>; 3] {
+            let s = k as f64 / STEPS as f64;
+            let p = 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
+            let v = 30.0 * s.powi(2) - 60.0 * s.powi(3) + 30.0 * s.powi(4);
+            let a = 60.0 * s - 180.0 * s.powi(2) + 120.0 * s.powi(3);
+            let d = 0.4 * (l + 1) as f64;
+            [
+                starts[l].iter().map(|q| q + d * p).collect(),
+                vec![d * v; n],
+                vec![d * a; n],
+            ]
+        };
+        let refs: Vec<Vec<[Vec<f64>; 3]>> = (0..starts.len())
+            .map(|l| (0..STEPS).map(|k| reference(l, k)).collect())
+            .collect();
+        let mut batch = make_batch(&chain, &config).unwrap();
+        let q0: Vec<&[f64]> = starts.iter().map(Vec::as_slice).collect();
+        let zeros = vec![0.0; n];
+        batch.reset(&q0, &vec![zeros.as_slice(); q0.len()]).unwrap();
+        let mut failed: Vec<Option<versatile::Error>> = (0..q0.len()).map(|_| None).collect();
+        let mut sims: Vec<_> = starts
+            .iter()
+            .map(|q| {
+                let mut sim = make_simulator(&chain, &config).unwrap();
+                sim.reset(q, &zeros).unwrap();
+                sim
+            })
+            .collect();
+        for k in 0..STEPS {
+            let references: Vec<JointReference<'_>> = refs
+                .iter()
+                .map(|r| JointReference::new(&r[k][0], &r[k][1], &r[k][2]))
+                .collect();
+            batch.step_tracking(&references, &mut failed).unwrap();
+            for (l, sim) in sims.iter_mut().enumerate() {
+                sim.step_tracking(&references[l]).unwrap();
+                assert!(failed[l].is_none(), "{file} lane {l} step {k}");
+                assert_eq!(
+                    bits(batch.q(l), batch.qd(l), batch.applied_torque(l)),
+                    bits(sim.q(), sim.qd(), sim.applied_torque()),
+                    "{file} lane {l} step {k}"
+                );
+            }
+        }
+    }
+}
+
 #[test]
 fn a_user_factory_batch_is_a_loop_of_its_simulators() {
     let factory = SimulatorFactory::new("mine", make_simulator);

@@ -3,6 +3,7 @@
 
 mod dual;
 mod exp;
+pub(crate) mod lanes;
 mod newton;
 mod regression;
 pub mod simd;

@@ -35,6 +35,7 @@ mod analytic_lanes;
 pub mod batch;
 pub mod controller;
 pub mod dynamics;
+mod lanes_step;
 pub mod sim;
 mod sim_arm;
 mod sim_batch;

@@ -9,6 +9,8 @@
 // fdlibm's coefficients are kept digit for digit as published, even where f64 rounds them.
 #![allow(clippy::excessive_precision)]
 
+use crate::math::lanes::Lanes4;
+
 const FRAC_2_PI: f64 = std::f64::consts::FRAC_2_PI;
 /// π/2 split into a head with zero low bits and the tail (fdlibm's pio2_1, pio2_1t).
 const PIO2_HI: f64 = 1.570_796_326_734_125_6;
@@ -61,11 +63,11 @@ pub(crate) fn sin_cos(x: f64) -> (f64, f64) {
     }
 }
 
-/// [`sin_cos`] without branches, for lanes of the vector code: the same bits for arguments of
+/// [`sin_cos`] without branches, the scalar form of [`sin_cos_lanes`]: the same bits for arguments of
 /// its fast range (not NaN, |x| < 1e6), which the flag reports; outside it the values are
 /// meaningless and the caller must use [`sin_cos`].
-#[inline(always)]
-pub(crate) fn sin_cos_fast(x: f64) -> (f64, f64, bool) {
+#[cfg(test)]
+fn sin_cos_fast(x: f64) -> (f64, f64, bool) {
     let fast = !(x.is_nan() || x.abs() >= 1e6);
     const SHIFTER: f64 = 6_755_399_441_055_744.0;
     let k = (x * FRAC_2_PI + SHIFTER) - SHIFTER;
@@ -85,9 +87,49 @@ pub(crate) fn sin_cos_fast(x: f64) -> (f64, f64, bool) {
     (sin, cos, fast)
 }
 
+/// The branch-free `sin_cos_fast` on four lanes at once: the same operations in the same order, the quadrant
+/// picked by selects, so each lane has the bits of [`sin_cos`] where the mask (the fast range)
+/// holds it.
+#[inline(always)]
+pub(crate) fn sin_cos_lanes<V: Lanes4>(x: V) -> (V, V, V::Mask) {
+    let fast = x.abs().lt(V::splat(1e6));
+    const SHIFTER: f64 = 6_755_399_441_055_744.0;
+    let shifter = V::splat(SHIFTER);
+    let k = (x * V::splat(FRAC_2_PI) + shifter) - shifter;
+    let r = (x - k * V::splat(PIO2_HI)) - k * V::splat(PIO2_LO);
+    let z = r * r;
+    let s = r + r
+        * z
+        * (V::splat(S1)
+            + z * (V::splat(S2)
+                + z * (V::splat(S3) + z * (V::splat(S4) + z * (V::splat(S5) + z * V::splat(S6))))));
+    let hz = V::splat(0.5) * z;
+    let one = V::splat(1.0);
+    let w = one - hz;
+    let c = w
+        + (((one - w) - hz)
+            + z * z
+                * (V::splat(C1)
+                    + z * (V::splat(C2)
+                        + z * (V::splat(C3)
+                            + z * (V::splat(C4) + z * (V::splat(C5) + z * V::splat(C6)))))));
+    let quadrant = k - V::splat(4.0) * (k * V::splat(0.25)).floor();
+    // Quadrants 0..3: (s, c), (c, −s), (−s, −c), (−c, s).
+    let q1 = quadrant.eq(V::splat(1.0));
+    let q2 = quadrant.eq(V::splat(2.0));
+    let q3 = !(quadrant.eq(V::splat(0.0)) | q1 | q2);
+    let odd = q1 | q3;
+    let sin = V::select(odd, c, s);
+    let sin = V::select(q2 | q3, -sin, sin);
+    let cos = V::select(odd, s, c);
+    let cos = V::select(q1 | q2, -cos, cos);
+    (sin, cos, fast)
+}
+
 #[cfg(test)]
 mod tests {
     use super::sin_cos;
+    use crate::math::lanes::{dispatch_lanes, Array4, Lanes4, WithLanes};
 
     #[test]
     fn the_branch_free_form_gives_the_same_bits() {
@@ -105,6 +147,53 @@ mod tests {
         }
         for x in [f64::NAN, 1e6, -1e7, f64::INFINITY] {
             assert!(!super::sin_cos_fast(x).2);
+        }
+    }
+
+    /// The lanes' form, on both lane implementations, against the scalar one.
+    struct Lanes(Vec<f64>);
+
+    impl WithLanes for Lanes {
+        type Output = Vec<(u64, u64, bool)>;
+        #[inline(always)]
+        fn run<V: Lanes4>(self) -> Self::Output {
+            let mut out = Vec::new();
+            for x in self.0.chunks_exact(4) {
+                let (s, c, fast) = super::sin_cos_lanes(V::from_array([x[0], x[1], x[2], x[3]]));
+                let fast = V::mask_to_array(fast);
+                let (s, c) = (s.to_array(), c.to_array());
+                out.extend((0..4).map(|l| (s[l].to_bits(), c[l].to_bits(), fast[l])));
+            }
+            out
+        }
+    }
+
+    #[test]
+    fn the_lanes_give_the_same_bits() {
+        let mut xs: Vec<f64> = (0..16_000)
+            .map(|i| -2000.0 + 0.250_037 * i as f64)
+            .collect();
+        xs.extend([
+            0.0,
+            -0.0,
+            1e-300,
+            f64::NAN,
+            1e6,
+            -1e7,
+            f64::INFINITY,
+            999_999.9,
+        ]);
+        while !xs.len().is_multiple_of(4) {
+            xs.push(0.5);
+        }
+        let arrays = Lanes(xs.clone()).run::<Array4>();
+        assert_eq!(dispatch_lanes(Lanes(xs.clone())), arrays);
+        for (x, (s, c, fast)) in xs.iter().zip(arrays) {
+            let (s0, c0, fast0) = super::sin_cos_fast(*x);
+            assert_eq!(fast, fast0, "x = {x}");
+            if fast {
+                assert_eq!((s, c), (s0.to_bits(), c0.to_bits()), "x = {x}");
+            }
         }
     }
 
