@@ -100,8 +100,11 @@ impl RawArm {
         for (d, &urdf) in mb.damping_mut().iter_mut().zip(&chain.damping()) {
             *d = urdf as f32;
         }
+        // One solver iteration, as `SimConfig::default()` (rapier's default is four: a loop
+        // four times as expensive as the crate's, not its ceiling).
         let params = IntegrationParameters {
             dt: 0.01,
+            num_solver_iterations: 1,
             ..IntegrationParameters::default()
         };
         Self {
