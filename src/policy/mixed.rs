@@ -328,9 +328,7 @@ impl MixedOptions {
         let mut last: Option<&[f64]> = None;
         let mut probabilities = Vec::with_capacity(self.len());
         for s in contexts {
-            let same = last.is_some_and(|l| {
-                l.len() == s.len() && l.iter().zip(s).all(|(a, b)| a.to_bits() == b.to_bits())
-            });
+            let same = last.is_some_and(|l| super::sampler::same_bits(l, s));
             if !same {
                 self.gating
                     .log_probabilities_into(&self.gating_features.of(s), &mut probabilities);

@@ -93,7 +93,7 @@ impl<'a> Sampler<'a> {
 
 /// Whether `a` and `b` hold the same values bit for bit (so that `-0.0` and `0.0`, whose
 /// features may differ in the sign of a zero, are not taken for one another).
-fn same_bits(a: &[f64], b: &[f64]) -> bool {
+pub(super) fn same_bits(a: &[f64], b: &[f64]) -> bool {
     a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
 }
 
