@@ -27,7 +27,9 @@ fn main() -> versatile::Result<()> {
         .map_or(Ok(1), |t| t.parse::<usize>())
         .map_err(|e| versatile::Error::invalid("UPDATES", e, "a number of updates"))?;
     let learner = Algorithm::from_label(&label)?;
-    let (policy, batch) = update_batch::setup(10);
+    // REPS learns one option; the others are measured on the benchmark's ten.
+    let options = if label == "reps" { 1 } else { 10 };
+    let (policy, batch) = update_batch::setup(options);
     for _ in 0..updates {
         black_box(learner.update(black_box(&policy), black_box(&batch))?);
     }

@@ -5,7 +5,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::math::{log_sum_exp, weighted_least_squares};
+use crate::math::{log_sum_exp_rows_except, weighted_least_squares};
 use crate::policy::LinearGaussian;
 use crate::Result;
 
@@ -84,14 +84,9 @@ pub(crate) fn uniform_share_row(
     }
     let scores = features * parameters.transpose(); // N × K
     let offset = (1.0 / (k as f64 - 1.0)).ln();
-    let targets = DMatrix::from_iterator(
-        features.nrows(),
-        1,
-        (0..features.nrows()).map(|i| {
-            let others: Vec<f64> = (0..k).filter(|&j| j != o).map(|j| scores[(i, j)]).collect();
-            offset + log_sum_exp(&others)
-        }),
-    );
+    let others = log_sum_exp_rows_except(&scores, Some(o));
+    let targets =
+        DMatrix::from_iterator(features.nrows(), 1, others.iter().map(|lse| offset + lse));
     let weights = vec![1.0; features.nrows()];
     let fit = weighted_least_squares(features, &targets, &weights, 1e-12)?;
     let row = fit.column(0).into_owned();
@@ -119,6 +114,7 @@ pub(crate) fn batch_seed(rewards: &[f64], counter: u64) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::math::log_sum_exp;
 
     fn option(mean: &[f64], variances: &[f64]) -> LinearGaussian {
         LinearGaussian::new(

@@ -39,6 +39,60 @@ pub fn log_sum_exp(values: &[f64]) -> f64 {
     )
 }
 
+/// The log-sum-exp of every row of an N × K matrix over its columns except `skip`: for row i,
+/// exactly [`log_sum_exp`] of `(values[(i, j)])_{j ≠ skip}` in column order, to the bit. Works
+/// down the columns, so that the exponentials of all rows run in SIMD lanes where a call per
+/// row would take them one at a time (the rows of a gating are a few entries long).
+#[must_use]
+pub fn log_sum_exp_rows_except(values: &nalgebra::DMatrix<f64>, skip: Option<usize>) -> Vec<f64> {
+    const CHUNK: usize = 16; // log_sum_exp's partial sums
+    let (n, k) = values.shape();
+    let columns: Vec<usize> = (0..k).filter(|&j| Some(j) != skip).collect();
+    let full = columns.len() - columns.len() % CHUNK;
+    let column = |j: usize| &values.as_slice()[j * n..(j + 1) * n];
+    let mut max = vec![f64::NEG_INFINITY; n];
+    for &j in &columns {
+        for (m, v) in max.iter_mut().zip(column(j)) {
+            *m = m.max(*v);
+        }
+    }
+    simd::dispatch(
+        #[inline(always)]
+        || {
+            // acc[l] sums the entries at positions l, l + 16, … of the full chunks; rest the
+            // remainder in order, as log_sum_exp does.
+            let mut acc = vec![[0.0; CHUNK]; if full > 0 { n } else { 0 }];
+            let mut rest = vec![0.0; n];
+            let mut shifted = vec![0.0; n];
+            for (position, &j) in columns.iter().enumerate() {
+                for ((s, v), m) in shifted.iter_mut().zip(column(j)).zip(&max) {
+                    *s = v - m;
+                }
+                exp_in_place(&mut shifted);
+                if position < full {
+                    let l = position % CHUNK;
+                    for (a, s) in acc.iter_mut().zip(&shifted) {
+                        a[l] += s;
+                    }
+                } else {
+                    for (r, s) in rest.iter_mut().zip(&shifted) {
+                        *r += s;
+                    }
+                }
+            }
+            (0..n)
+                .map(|i| {
+                    if !max[i].is_finite() {
+                        return max[i];
+                    }
+                    let partial = acc.get(i).map_or(0.0, |a| a.iter().sum::<f64>());
+                    max[i] + (partial + rest[i]).ln()
+                })
+                .collect()
+        },
+    )
+}
+
 /// Normalises every row of an N × K matrix of log-masses in log space (`v − LSE(row)`), floored
 /// at `floor`. Works down the columns, so that every pass is contiguous and vectorises.
 pub fn log_normalise_rows(values: &mut nalgebra::DMatrix<f64>, floor: f64) {
@@ -128,6 +182,25 @@ pub fn mean_std(values: &[f64]) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn row_log_sum_exp_is_log_sum_exp_of_each_row_to_the_bit() {
+        for k in [1, 2, 10, 16, 17, 18, 40] {
+            let values = nalgebra::DMatrix::from_fn(7, k, |i, j| {
+                ((i * 31 + j * 17) as f64 * 0.37).sin() * 30.0 - if j == 3 { 1e3 } else { 0.0 }
+            });
+            for skip in [None, Some(0), Some(k / 2)] {
+                let rows = log_sum_exp_rows_except(&values, skip);
+                for (i, lse) in rows.iter().enumerate() {
+                    let row: Vec<f64> = (0..k)
+                        .filter(|&j| Some(j) != skip)
+                        .map(|j| values[(i, j)])
+                        .collect();
+                    assert_eq!(lse.to_bits(), log_sum_exp(&row).to_bits(), "k {k} {skip:?}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn log_sum_exp_is_stable_for_large_values() {
