@@ -1,6 +1,7 @@
 //! A batch of samples, and the quantities every learner derives from it once.
 
 use nalgebra::DMatrix;
+use rayon::prelude::*;
 
 use crate::math::{log_sum_exp, mean_std};
 use crate::policy::MixedOptions;
@@ -184,8 +185,13 @@ impl PreparedBatch {
         // densities, so none of them is computed.
         let (log_responsibilities, responsibilities, log_priors) = if k > 1 {
             let mut log_responsibilities = log_gating.clone();
-            for (o, option) in policy.options().iter().enumerate() {
-                let dens = option.log_densities(&option_features, &batch.actions);
+            // One task per option: each density is independent of the others.
+            let densities: Vec<Vec<f64>> = policy
+                .options()
+                .par_iter()
+                .map(|option| option.log_densities(&option_features, &batch.actions))
+                .collect();
+            for (o, dens) in densities.into_iter().enumerate() {
                 for (v, d) in log_responsibilities.as_mut_slice()[o * n..(o + 1) * n]
                     .iter_mut()
                     .zip(dens)

@@ -71,43 +71,101 @@ pub struct GatingProblem<'a> {
     pub dual: GatingDual,
 }
 
-/// Builds the dual in (τ, β): `g = τε − (ε + α)β + Σ_g π_g τ LSE(m + (R − β log q)/τ)`.
-fn build(problem: &GatingProblem<'_>) -> Result<DualProblem> {
+/// R_so = θ_oᵀφ₂(s) for every state and option (N × K), each entry summed over the features
+/// in their order, as `Iterator::sum` does (from −0.0).
+fn option_rewards(option_reward: &DMatrix<f64>, features: &DMatrix<f64>) -> DMatrix<f64> {
+    let (n, k, d) = (features.nrows(), option_reward.nrows(), features.ncols());
+    let mut rewards = DMatrix::from_element(n, k, -0.0);
+    for o in 0..k {
+        let column = &mut rewards.as_mut_slice()[o * n..(o + 1) * n];
+        for c in 0..d {
+            let theta = option_reward[(o, c)];
+            for (r, f) in column.iter_mut().zip(features.column(c).iter()) {
+                *r += theta * f;
+            }
+        }
+    }
+    rewards
+}
+
+/// The states with identical φ₂(s), in order of first appearance: (a representative state,
+/// how many states share its features).
+fn distinct_states(features: &DMatrix<f64>) -> Vec<(usize, usize)> {
+    let (n, d) = features.shape();
+    let mut bits = vec![0_u64; n * d]; // row-major, so that a state's key is one slice
+    for c in 0..d {
+        for (i, v) in features.column(c).iter().enumerate() {
+            bits[i * d + c] = v.to_bits();
+        }
+    }
+    let key = |i: usize| &bits[i * d..(i + 1) * d];
+    let mut index: std::collections::HashMap<&[u64], usize, BitsHasher> =
+        std::collections::HashMap::with_capacity_and_hasher(n, BitsHasher);
+    let mut representatives: Vec<(usize, usize)> = Vec::new();
+    for i in 0..n {
+        match index.entry(key(i)) {
+            std::collections::hash_map::Entry::Occupied(g) => representatives[*g.get()].1 += 1,
+            std::collections::hash_map::Entry::Vacant(slot) => {
+                slot.insert(representatives.len());
+                representatives.push((i, 1));
+            }
+        }
+    }
+    representatives
+}
+
+/// A multiply–rotate hash of feature bits: the keys are not chosen by an adversary, and
+/// SipHash's cost showed in the gating step's profile.
+#[derive(Clone, Copy, Default)]
+struct BitsHasher;
+
+impl std::hash::BuildHasher for BitsHasher {
+    type Hasher = BitsHash;
+    fn build_hasher(&self) -> BitsHash {
+        BitsHash(0)
+    }
+}
+
+struct BitsHash(u64);
+
+impl std::hash::Hasher for BitsHash {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for chunk in bytes.chunks(8) {
+            let mut word = [0_u8; 8];
+            word[..chunk.len()].copy_from_slice(chunk);
+            self.write_u64(u64::from_le_bytes(word));
+        }
+    }
+    fn write_u64(&mut self, word: u64) {
+        self.0 = (self.0.rotate_left(5) ^ word).wrapping_mul(0x517c_c1b7_2722_0a95);
+    }
+    fn write_usize(&mut self, word: usize) {
+        self.write_u64(word as u64);
+    }
+}
+
+/// Builds the dual in (τ, β): `g = τε − (ε + α)β + Σ_g π_g τ LSE(m + (R − β log q)/τ)`, with
+/// `rewards` the [`option_rewards`] of the step.
+fn build(problem: &GatingProblem<'_>, rewards_so: &DMatrix<f64>) -> Result<DualProblem> {
     let GatingProblem {
-        option_reward,
         features,
         log_gating,
         sampled_options,
         epsilon,
         alpha,
         dual,
+        ..
     } = *problem;
     let (n, k) = (log_gating.nrows(), log_gating.ncols());
-    let reward = |i: usize, o: usize| -> f64 {
-        option_reward
-            .row(o)
-            .iter()
-            .zip(features.row(i).iter())
-            .map(|(t, f)| t * f)
-            .sum()
-    };
+    let reward = |i: usize, o: usize| -> f64 { rewards_so[(i, o)] };
     match dual {
         GatingDual::Exact => {
             // States with identical φ₂(s) share one group (weight = their share of the batch):
             // on a context-free task the whole batch is a single group.
-            let mut index: std::collections::HashMap<Vec<u64>, usize> =
-                std::collections::HashMap::new();
-            let mut representatives: Vec<(usize, usize)> = Vec::new(); // (state, count)
-            for i in 0..n {
-                let key: Vec<u64> = features.row(i).iter().map(|v| v.to_bits()).collect();
-                match index.get(&key) {
-                    Some(&g) => representatives[g].1 += 1,
-                    None => {
-                        index.insert(key, representatives.len());
-                        representatives.push((i, 1));
-                    }
-                }
-            }
+            let representatives = distinct_states(features);
             let groups_n = representatives.len();
             let mut base = Vec::with_capacity(groups_n * k);
             let mut rewards = Vec::with_capacity(groups_n * k);
@@ -274,18 +332,10 @@ pub fn gating_update(
         dual,
     };
     // When no state distinguishes the options there is nothing to learn: keep q.
+    let rewards_so = option_rewards(option_reward, features);
     let spread = (0..features.nrows())
         .map(|i| {
-            let r: Vec<f64> = (0..k)
-                .map(|o| {
-                    option_reward
-                        .row(o)
-                        .iter()
-                        .zip(features.row(i).iter())
-                        .map(|(t, f)| t * f)
-                        .sum()
-                })
-                .collect();
+            let r = rewards_so.row(i);
             r.iter().copied().fold(f64::NEG_INFINITY, f64::max)
                 - r.iter().copied().fold(f64::INFINITY, f64::min)
         })
@@ -297,7 +347,7 @@ pub fn gating_update(
         report.kept_old_gating = true;
         return Ok((old.clone(), report));
     }
-    let problem = build(step)?;
+    let problem = build(step, &rewards_so)?;
     // η starts where tilting the option rewards' spread realises KL = ε (with β = 0, τ = η and
     // the offsets are the option rewards): a start near the optimum saves the unit steps in
     // log η from 1.
@@ -406,6 +456,38 @@ mod tests {
         tau * body + eta * 0.5 - alpha * beta
     }
 
+    /// The option rewards and the distinct states are what the per-state formulas give, to the
+    /// bit (zero products and −0.0 included).
+    #[test]
+    fn option_rewards_and_distinct_states_match_the_per_state_formulas() {
+        let features = DMatrix::from_row_slice(
+            5,
+            3,
+            &[
+                1.0, -0.5, 0.25, 1.0, 0.0, -0.0, 1.0, -0.5, 0.25, 1.0, 2.0, 4.0, 1.0, 0.0, 0.0,
+            ],
+        );
+        let theta =
+            DMatrix::from_row_slice(3, 3, &[0.3, -1.1, 0.7, 0.0, 0.0, 0.0, -0.0, 2.0, 1e-3]);
+        let rewards = option_rewards(&theta, &features);
+        for i in 0..5 {
+            for o in 0..3 {
+                let direct: f64 = theta
+                    .row(o)
+                    .iter()
+                    .zip(features.row(i).iter())
+                    .map(|(t, f)| t * f)
+                    .sum();
+                assert_eq!(rewards[(i, o)].to_bits(), direct.to_bits(), "({i}, {o})");
+            }
+        }
+        // Rows 0 and 2 are equal; row 1 (with −0.0) and row 4 (with 0.0) differ in their bits.
+        assert_eq!(
+            distinct_states(&features),
+            vec![(0, 2), (1, 1), (3, 1), (4, 1)]
+        );
+    }
+
     /// The η solve (β = 0) started at [`DualProblem::initial_eta`] reaches the optimum of the
     /// start at η = 1, in fewer evaluations on these batches.
     #[test]
@@ -415,15 +497,18 @@ mod tests {
             let p = prepared(k, n, seed);
             let theta = DMatrix::from_fn(k, 3, |o, c| ((o * 3 + c) as f64 * 0.77).sin());
             let options: Vec<usize> = (0..p.n).map(|i| i % p.k).collect();
-            let problem = build(&GatingProblem {
-                option_reward: &theta,
-                features: &p.gating_features,
-                log_gating: &p.log_gating,
-                sampled_options: &options,
-                epsilon: 0.5,
-                alpha: 0.0,
-                dual: GatingDual::Exact,
-            })
+            let problem = build(
+                &GatingProblem {
+                    option_reward: &theta,
+                    features: &p.gating_features,
+                    log_gating: &p.log_gating,
+                    sampled_options: &options,
+                    epsilon: 0.5,
+                    alpha: 0.0,
+                    dual: GatingDual::Exact,
+                },
+                &option_rewards(&theta, &p.gating_features),
+            )
             .unwrap();
             let new = solve(&problem, problem.initial_eta(&[0.0]), 0.0, false).unwrap();
             let old = solve(&problem, 1.0, 0.0, false).unwrap();
@@ -448,15 +533,18 @@ mod tests {
         let theta = rewards();
         let options: Vec<usize> = (0..p.n).map(|i| i % p.k).collect();
         for dual in [GatingDual::Exact, GatingDual::Sampled] {
-            let problem = build(&GatingProblem {
-                option_reward: &theta,
-                features: &p.gating_features,
-                log_gating: &p.log_gating,
-                sampled_options: &options,
-                epsilon: 0.5,
-                alpha: 0.6,
-                dual,
-            })
+            let problem = build(
+                &GatingProblem {
+                    option_reward: &theta,
+                    features: &p.gating_features,
+                    log_gating: &p.log_gating,
+                    sampled_options: &options,
+                    epsilon: 0.5,
+                    alpha: 0.6,
+                    dual,
+                },
+                &option_rewards(&theta, &p.gating_features),
+            )
             .unwrap();
             for (eta, beta) in [(0.7, 0.3), (2.0, 0.05)] {
                 let value = problem.evaluate(eta + beta, &[beta]).unwrap().value;

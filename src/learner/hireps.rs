@@ -6,6 +6,7 @@
 //! `g(η, θ, ξ) = ηε + κξ + θᵀφ̂ + η log( (1/N) Σᵢ Σ_o exp((1+ξ/η) log p̃ᵢₒ + (Rᵢ − θᵀφᵢ)/η) )`
 //! (the thesis writes `θᵀφ(s)` for `θᵀφ̂`). p̃^(1+ξ/η) is evaluated as exp((1+ξ/η)·log p̃).
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::reps::check_epsilon_feasible;
@@ -191,21 +192,33 @@ impl Learner for HiReps {
             kappa,
             ..UpdateReport::default()
         };
-        for o in 0..k {
-            let column: Vec<f64> = weights.column(o).iter().copied().collect();
-            let mass: f64 = column.iter().sum();
-            let effective = prepared.effective_samples(o);
-            let refit = if mass > 1e-12 && effective > 0 {
-                policy.options()[o].refit(
-                    &prepared.option_features,
-                    &batch.actions,
-                    &column,
-                    self.config.fit.covariance_prior_weight,
-                    self.config.fit.covariance_floor,
-                )
-            } else {
-                None
-            };
+        // The option refits and the gating refit are independent: one task each.
+        let (refits, gating): (Vec<_>, _) = rayon::join(
+            || {
+                (0..k)
+                    .into_par_iter()
+                    .map(|o| {
+                        let column: Vec<f64> = weights.column(o).iter().copied().collect();
+                        let mass: f64 = column.iter().sum();
+                        let effective = prepared.effective_samples(o);
+                        let refit = if mass > 1e-12 && effective > 0 {
+                            policy.options()[o].refit(
+                                &prepared.option_features,
+                                &batch.actions,
+                                &column,
+                                self.config.fit.covariance_prior_weight,
+                                self.config.fit.covariance_floor,
+                            )
+                        } else {
+                            None
+                        };
+                        (refit, effective)
+                    })
+                    .collect()
+            },
+            || policy.gating().refit(&prepared.gating_features, &weights),
+        );
+        for (o, (refit, effective)) in refits.into_iter().enumerate() {
             let dead = refit.is_none();
             if let Some(option) = refit {
                 new.set_option(o, option)?;
@@ -221,7 +234,7 @@ impl Learner for HiReps {
                 ..OptionReport::default()
             });
         }
-        new.set_gating(policy.gating().refit(&prepared.gating_features, &weights))?;
+        new.set_gating(gating)?;
         if bounds[0] {
             report.at_bound.push("eta".into());
         }

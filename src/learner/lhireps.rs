@@ -210,7 +210,39 @@ impl LHiReps {
         let k = policy.len();
         let alpha = self.config.alpha_for(k);
         check_alpha(alpha, k)?;
-        let (weights, option_reports, kappa) = self.option_weights(prepared)?;
+        check_epsilon_feasible(self.config.option_epsilon, prepared.n)?;
+        let kappa = self.config.kappa.unwrap_or(prepared.observed_entropy);
+        // Each option's step, refit and reward fit depend on that option alone: one task each.
+        let targets = DMatrix::from_column_slice(prepared.n, 1, &prepared.rewards);
+        let steps: Vec<_> = (0..k)
+            .into_par_iter()
+            .map(|j| {
+                let step = option_step(prepared, j, &self.config, kappa)?;
+                let (refit, theta) = if step.report.dead {
+                    (None, None)
+                } else {
+                    let refit = policy.options()[j].refit(
+                        &prepared.option_features,
+                        &batch.actions,
+                        &step.weights,
+                        self.config.fit.covariance_prior_weight,
+                        self.config.fit.covariance_floor,
+                    );
+                    // Option reward estimation (§4.3): weighted least squares of R on φ₂
+                    // with p(a,s|o).
+                    let theta = refit.as_ref().and_then(|_| {
+                        weighted_least_squares(
+                            &prepared.gating_features,
+                            &targets,
+                            &step.weights,
+                            1e-10,
+                        )
+                    });
+                    (refit, theta)
+                };
+                Ok((step.report, refit, theta))
+            })
+            .collect::<Result<_>>()?;
         let mut new = policy.clone();
         let mut report = UpdateReport {
             kappa,
@@ -225,30 +257,11 @@ impl LHiReps {
         let mut option_reward = DMatrix::zeros(k, d2);
         let mut kl_sum = 0.0;
         let mut live = 0usize;
-        for (j, mut r) in option_reports.into_iter().enumerate() {
-            let column: Vec<f64> = weights.column(j).iter().copied().collect();
-            let refit = if r.dead {
-                None
-            } else {
-                policy.options()[j].refit(
-                    &prepared.option_features,
-                    &batch.actions,
-                    &column,
-                    self.config.fit.covariance_prior_weight,
-                    self.config.fit.covariance_floor,
-                )
-            };
+        for (j, (mut r, refit, theta)) in steps.into_iter().enumerate() {
             match refit {
                 Some(option) => new.set_option(j, option)?,
                 None => r.dead = true,
             }
-            // Option reward estimation (§4.3): weighted least squares of R on φ₂ with p(a,s|o).
-            let theta = if r.dead {
-                None
-            } else {
-                let targets = DMatrix::from_column_slice(prepared.n, 1, &prepared.rewards);
-                weighted_least_squares(&prepared.gating_features, &targets, &column, 1e-10)
-            };
             match theta {
                 Some(t) => option_reward.row_mut(j).copy_from(&t.transpose()),
                 None => {

@@ -163,16 +163,19 @@ impl DualProblem {
     pub fn initial_eta(&self, v: &[f64]) -> f64 {
         let offsets = self.offsets(v);
         let mut variance = 0.0;
+        let mut buffer = Vec::new(); // one allocation for every group
         for g in &self.groups {
             let base = &self.base[g.start..g.end];
             let top = base.iter().copied().fold(f64::NEG_INFINITY, f64::max);
             if top == f64::NEG_INFINITY {
                 continue;
             }
-            let mass: Vec<f64> = base.iter().map(|m| super::exp(m - top)).collect();
+            buffer.clear();
+            buffer.extend(base.iter().map(|m| super::exp(m - top)));
+            let mass = &buffer[..];
             let c = &offsets[g.start..g.end];
-            let total = simd::sum(&mass);
-            let mean = simd::dot(&mass, c) / total;
+            let total = simd::sum(mass);
+            let mean = simd::dot(mass, c) / total;
             let spread: f64 = mass
                 .iter()
                 .zip(c)
