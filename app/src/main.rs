@@ -176,6 +176,11 @@ struct ReachArgs {
     /// `sim.backend` [default: the task file's, else rapier]
     #[arg(long)]
     backend: Option<Backend>,
+    /// Episodes simulated together in one batch (1 to 256): SIMD lanes of the analytic
+    /// backend, arms of one rapier world. Only the speed changes, never a result. Replaces
+    /// the task file's `sim.lanes` [default: the task file's, else 32]
+    #[arg(long)]
+    lanes: Option<usize>,
 }
 
 /// `versatile robot PATH`.
@@ -489,6 +494,9 @@ fn reach(args: &ReachArgs) -> Result<()> {
     }
     if let Some(backend) = args.backend {
         task_config.sim.backend = backend;
+    }
+    if let Some(lanes) = args.lanes {
+        task_config.sim.lanes = Some(lanes);
     }
     let task = ReachTask::new(task_config.clone())?;
     for w in task.warnings() {

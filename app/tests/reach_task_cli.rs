@@ -154,3 +154,54 @@ fn an_arm_with_a_task_file_of_its_own_is_pointed_to_it() {
     );
     assert!(!out.exists(), "nothing is written");
 }
+
+/// `--lanes` changes only the speed: one episode at a time and 7 to a batch give the same
+/// metrics to the bit, a run resumes with another batch size, and 0 lanes is refused by name.
+#[test]
+fn lanes_change_no_result_and_zero_is_refused() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let metrics = |lanes: &str, name: &str| {
+        let out_dir = dir.path().join(name);
+        let mut args = vec![
+            "reach",
+            "--backend",
+            "analytic",
+            "--iterations",
+            "3",
+            "--lanes",
+            lanes,
+            "--out",
+            out_dir.to_str().unwrap(),
+        ];
+        args.extend(SMALL);
+        let out = versatile(&args);
+        assert!(out.status.success(), "{}", stderr(&out));
+        std::fs::read_to_string(out_dir.join("metrics.csv")).unwrap()
+    };
+    let one = metrics("1", "one");
+    assert_eq!(one, metrics("7", "seven"));
+    // The same directory again with another batch size and --resume is the same experiment.
+    let out_dir = dir.path().join("one");
+    let mut args = vec![
+        "reach",
+        "--backend",
+        "analytic",
+        "--iterations",
+        "3",
+        "--lanes",
+        "32",
+        "--resume",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ];
+    args.extend(SMALL);
+    let out = versatile(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let out = versatile(&["reach", "--backend", "analytic", "--lanes", "0", "--quiet"]);
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    assert!(
+        err.contains("lanes") && err.contains("between 1 and 256"),
+        "{err}"
+    );
+}

@@ -17,8 +17,9 @@ const QUOTE_LIMIT: usize = 80;
 ///
 /// `record` is the `run.json` this run would write. The directory's own `run.json` must agree
 /// with it in everything but `config.trials` (trial t depends only on the seed and t, so more or
-/// fewer trials of the same settings are the same experiment) and `config.strict` (which only
-/// decides whether a failed update stops the run). A directory with trial files or results but
+/// fewer trials of the same settings are the same experiment), `config.strict` (which only
+/// decides whether a failed update stops the run) and `task_config.sim.lanes` (the simulator's
+/// batch size, which changes no result). A directory with trial files or results but
 /// no `run.json` is refused too: nothing says which settings made them. An empty or new
 /// directory is accepted.
 pub(crate) fn check_results_dir<L: Serialize + DeserializeOwned>(
@@ -64,6 +65,15 @@ pub(crate) fn check_results_dir<L: Serialize + DeserializeOwned>(
         if let Some(config) = value.get_mut("config").and_then(Value::as_object_mut) {
             config.remove("trials");
             config.remove("strict");
+        }
+        // How many episodes a simulator batch holds changes only the speed (tests/batch.rs
+        // checks the bits), so a run may resume with another batch size.
+        if let Some(sim) = value
+            .get_mut("task_config")
+            .and_then(|t| t.get_mut("sim"))
+            .and_then(Value::as_object_mut)
+        {
+            sim.remove("lanes");
         }
     }
     // The most telling difference first: another task, another crate version, another task
@@ -236,6 +246,22 @@ mod tests {
         .unwrap_err();
         assert!(
             err.to_string().contains("`config.seed` was 1, now 9"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn another_simulator_batch_size_is_the_same_experiment() {
+        let dir = tempfile::tempdir().unwrap();
+        let record = |sim: Value| json!({"task": "reach", "task_config": {"sim": sim}, "config": RunConfig::default()});
+        let old = record(json!({"backend": "analytic", "dt": 0.01}));
+        std::fs::write(dir.path().join("run.json"), old.to_string()).unwrap();
+        let lanes = record(json!({"backend": "analytic", "dt": 0.01, "lanes": 8}));
+        check_results_dir::<crate::learner::Algorithm>(dir.path(), &lanes).unwrap();
+        let other = record(json!({"backend": "analytic", "dt": 0.02, "lanes": 8}));
+        let err = check_results_dir::<crate::learner::Algorithm>(dir.path(), &other).unwrap_err();
+        assert!(
+            matches!(&err, Error::ResultsMismatch { setting, .. } if setting == "task_config.sim.dt"),
             "{err}"
         );
     }
