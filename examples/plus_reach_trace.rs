@@ -1,0 +1,198 @@
+//! What LHiREPS-plus's birth–death step does on the reaching task (the measurements behind
+//! docs/lhireps-plus.md, "Reaching: why"): per trial, how often an option is re-initialised and
+//! why, and, for the trained policy, which via-point combination each live option's mean passes
+//! at context 0, its via-point reward, its spread, and the floored symmetric KL (per action
+//! dimension) to its nearest live neighbour.
+//!
+//! ```text
+//! cargo run --release --example plus_reach_trace -- --options 5 --trials 5 --seed 101
+//! ```
+
+use clap::Parser;
+use nalgebra::{DMatrix, DVector};
+use versatile::experiment::{run_experiment, NoObserver, Output, RunConfig};
+use versatile::learner::Algorithm;
+use versatile::policy::{LinearGaussian, MixedOptions};
+use versatile::task::{ReachTask, ReachTaskConfig, Task};
+use versatile::Result;
+
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+#[derive(Parser)]
+struct Args {
+    /// Learner label.
+    #[arg(long, default_value = "lhireps-plus")]
+    algo: String,
+    /// Options K.
+    #[arg(long, default_value_t = 5)]
+    options: usize,
+    /// Trials.
+    #[arg(long, default_value_t = 5)]
+    trials: usize,
+    /// Iterations.
+    #[arg(long, default_value_t = 100)]
+    iterations: usize,
+    /// Master seed.
+    #[arg(long, default_value_t = 101)]
+    seed: u64,
+    /// Also print one line per pair of live options: `pair,trial,o,j,sKL/d,same p50,same p100`.
+    #[arg(long)]
+    pairs: bool,
+}
+
+/// Σ floored at σ₀²I: the eigenvalues below σ₀² raised to it.
+fn floored(o: &LinearGaussian, variance: f64) -> DMatrix<f64> {
+    let e = o.covariance().clone().symmetric_eigen();
+    let lifted = DMatrix::from_diagonal(&e.eigenvalues.map(|l| l.max(variance)));
+    &e.eigenvectors * lifted * e.eigenvectors.transpose()
+}
+
+/// E_s over s ∈ {−0.5, 0, 0.5} of the symmetric KL of the two options' floored Gaussians.
+fn symmetric_kl(
+    a: &LinearGaussian,
+    b: &LinearGaussian,
+    variance: f64,
+    policy: &MixedOptions,
+) -> f64 {
+    let (sa, sb) = (floored(a, variance), floored(b, variance));
+    let (ia, ib) = (
+        sa.clone().try_inverse().expect("floored is invertible"),
+        sb.clone().try_inverse().expect("floored is invertible"),
+    );
+    let d = a.action_dim() as f64;
+    let trace = ((&ib * &sa).trace() + (&ia * &sb).trace() - 2.0 * d) / 2.0;
+    let contexts = [-0.5, 0.0, 0.5];
+    contexts
+        .iter()
+        .map(|s| {
+            let f = policy.option_features().of(&[*s]);
+            let gap: DVector<f64> = a.mean(&f) - b.mean(&f);
+            trace + 0.5 * ((gap.transpose() * (&ia + &ib) * &gap)[0])
+        })
+        .sum::<f64>()
+        / contexts.len() as f64
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    let task_config = ReachTaskConfig {
+        sim: versatile::robot::SimConfig {
+            backend: versatile::robot::Backend::Analytic,
+            ..ReachTaskConfig::default().sim
+        },
+        ..ReachTaskConfig::default()
+    };
+    let task = ReachTask::new(task_config.clone())?;
+    let json = serde_json::to_value(&task_config).expect("serialisable");
+    let run = RunConfig {
+        algorithm: Algorithm::from_label(&args.algo)?,
+        options: args.options,
+        trials: args.trials,
+        iterations: args.iterations,
+        samples: 500,
+        seed: args.seed,
+        ..RunConfig::default()
+    };
+    let result = run_experiment(&task, &json, &run, &Output::default(), &NoObserver)?;
+    let variance = task_config.initial_std.powi(2);
+    let p50 = &task_config.via_points[0].points;
+    let p100 = &task_config.via_points[1].points;
+    let nearest = |tip: [f64; 2], points: &[[f64; 2]]| {
+        (0..points.len())
+            .min_by(|&i, &j| {
+                let di = (tip[0] - points[i][0]).powi(2) + (tip[1] - points[i][1]).powi(2);
+                let dj = (tip[0] - points[j][0]).powi(2) + (tip[1] - points[j][1]).powi(2);
+                di.total_cmp(&dj)
+            })
+            .unwrap_or(0)
+    };
+    let mut worker = task.worker()?;
+    for t in &result.trials {
+        let loo = t
+            .final_metrics
+            .iter()
+            .find(|m| m.name == "leave_one_out_diversity")
+            .map_or(f64::NAN, |m| m.value);
+        let births: Vec<&str> = t
+            .warnings
+            .iter()
+            .filter(|w| w.message.contains("re-initialised"))
+            .map(|w| w.message.as_str())
+            .collect();
+        let count = |what: &str| births.iter().filter(|m| m.contains(what)).count();
+        let last_birth = t
+            .warnings
+            .iter()
+            .filter(|w| w.message.contains("re-initialised"))
+            .map(|w| w.iteration)
+            .max();
+        println!(
+            "trial {} loo {loo:.1}: {} re-initialisations (redundant {}, not live {}, flat {}; from archive {}, uniform {}), last at iteration {:?}",
+            t.trial,
+            births.len(),
+            count("redundant"),
+            count("not live"),
+            count("worst"),
+            count("best unexplained"),
+            count("uniform draw"),
+            last_birth,
+        );
+        let policy = &t.policy;
+        let gating = policy
+            .gating()
+            .log_probabilities(&policy.gating_features().of(&[0.0]));
+        let k = policy.len();
+        let mut points = Vec::with_capacity(k);
+        for (o, option) in policy.options().iter().enumerate() {
+            let share = gating[o].exp();
+            let mean = option.mean(&policy.option_features().of(&[0.0]));
+            let roll = task.rollout(&mut worker, &DVector::from_element(1, 0.0), &mean)?;
+            let tip50 = roll.tip[50];
+            let tip100 = roll.tip[100];
+            let via: f64 = roll
+                .evaluation
+                .terms
+                .iter()
+                .filter(|x| x.name.starts_with("via_point"))
+                .map(|x| x.value)
+                .sum();
+            let std = (option.covariance().trace() / option.action_dim() as f64).sqrt();
+            let nearest_kl = (0..k)
+                .filter(|&j| j != o)
+                .map(|j| symmetric_kl(option, &policy.options()[j], variance, policy))
+                .fold(f64::INFINITY, f64::min)
+                / option.action_dim() as f64;
+            let reinit: Vec<usize> = t
+                .warnings
+                .iter()
+                .filter(|w| w.message.starts_with(&format!("option {o} re-initialised")))
+                .map(|w| w.iteration)
+                .collect();
+            points.push((share, nearest(tip50, p50), nearest(tip100, p100)));
+            println!(
+                "  o{o}: share {share:.3} p50 #{} p100 #{} via reward {via:.1} rms std {std:.2} nearest floored sKL/d {nearest_kl:.3} re-initialised at {reinit:?}",
+                nearest(tip50, p50),
+                nearest(tip100, p100),
+            );
+        }
+        for o in 0..k {
+            for j in (o + 1)..k {
+                let (live_o, live_j) =
+                    (points[o].0 >= 0.1 / k as f64, points[j].0 >= 0.1 / k as f64);
+                if args.pairs && live_o && live_j {
+                    let kl =
+                        symmetric_kl(&policy.options()[o], &policy.options()[j], variance, policy)
+                            / policy.action_dim() as f64;
+                    println!(
+                        "pair,{},{o},{j},{kl:.4},{},{}",
+                        t.trial,
+                        points[o].1 == points[j].1,
+                        points[o].2 == points[j].2
+                    );
+                }
+            }
+        }
+    }
+    Ok(())
+}
