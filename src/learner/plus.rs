@@ -47,6 +47,7 @@
 use nalgebra::{DMatrix, DVector};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::plus_rule::{batch_seed, floored, mahalanobis_sq, symmetric_kl, uniform_share_row};
@@ -188,12 +189,14 @@ impl LHiRepsPlus {
         actions: &DMatrix<f64>,
         limit: f64,
     ) -> Vec<bool> {
+        // One task per kept option; the or over options does not depend on their order.
+        let distances: Vec<Vec<f64>> = kept
+            .par_iter()
+            .map(|option| mahalanobis_sq(option, features, actions))
+            .collect();
         let mut out = vec![false; actions.nrows()];
-        for option in kept {
-            for (e, m) in out
-                .iter_mut()
-                .zip(mahalanobis_sq(option, features, actions))
-            {
+        for distance in distances {
+            for (e, m) in out.iter_mut().zip(distance) {
                 *e |= m <= limit;
             }
         }
@@ -214,7 +217,7 @@ impl LHiRepsPlus {
         let d = new.action_dim() as f64;
         let floors: Vec<LinearGaussian> = new
             .options()
-            .iter()
+            .par_iter()
             .zip(&state.initial)
             .map(|(o, (_, floor))| floored(o, floor))
             .collect::<Result<_>>()?;
