@@ -3,9 +3,10 @@
 //! reproduction directory (`reproduce`, `results`, `figures`, `claims`, `report`) builds on this
 //! module, which depends on none of them.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use versatile::experiment::records::{to_json, write_atomic};
 use versatile::robot::Backend;
 use versatile::{Error, Result};
 
@@ -130,6 +131,23 @@ pub struct GridRecord {
     /// reaching grid and in records written before the initial options were flags.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gaussian_task: Option<versatile::task::GaussianTaskConfig>,
+}
+
+/// `OUT/reproduce-<grid>.json`: where the record of the grid named `grid` lives.
+#[must_use]
+pub fn record_path(out: &Path, grid: &str) -> PathBuf {
+    out.join(format!("reproduce-{grid}.json"))
+}
+
+/// Writes `record` to `OUT/reproduce-<its task>.json` ([`record_path`]).
+///
+/// # Errors
+/// What [`to_json`] or [`write_atomic`] refuses.
+pub fn write_grid_record(out: &Path, record: &GridRecord) -> Result<()> {
+    write_atomic(
+        &record_path(out, &record.task),
+        &to_json(record, "reproduce record")?,
+    )
 }
 
 /// One of `count` shards of a grid (`--shard I/N`, I counted from 0 as in a Slurm array's

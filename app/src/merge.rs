@@ -13,14 +13,14 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use versatile::experiment::records::{to_json, write_atomic};
+use versatile::experiment::records::write_atomic;
 use versatile::experiment::{
     check_output_dir, run_experiment, unfinished_trials, NoObserver, Output, RunConfig,
 };
 use versatile::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig, Task};
 use versatile::{Error, Result};
 
-use crate::grid::{GridRecord, GridTask};
+use crate::grid::{write_grid_record, GridRecord, GridTask};
 use crate::reproduce::{load_grid_records, rebuild};
 
 /// A configuration's settings as its `run.json` in a shard records them.
@@ -307,7 +307,7 @@ pub fn merge(
             _ => finish(&reach_task(settings)?, settings, &dst)?,
         }
     }
-    for (task, records) in &by_task {
+    for records in by_task.values() {
         let mut merged = records[0].clone();
         merged.command = command.to_string();
         merged.shard = None;
@@ -316,10 +316,7 @@ pub fn merge(
         merged.peak_rss_kb = records.iter().filter_map(|r| r.peak_rss_kb).max();
         merged.failed = records.iter().flat_map(|r| r.failed.clone()).collect();
         merged.merged_from = from.iter().map(|f| f.display().to_string()).collect();
-        write_atomic(
-            &out.join(format!("reproduce-{task}.json")),
-            &to_json(&merged, "reproduce record")?,
-        )?;
+        write_grid_record(out, &merged)?;
     }
     rebuild(out, publish)
 }

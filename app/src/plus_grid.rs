@@ -14,12 +14,11 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 use versatile::experiment::{check_output_dir, run_experiment, NoObserver, Output, RunConfig};
-use versatile::learner::Algorithm;
 use versatile::task::{GaussianTask, ReachTask};
 use versatile::{Error, Result};
 
-use crate::grid::{GridRecord, GridTask};
-use crate::reproduce::{peak_rss_kb, reach_config, ReproduceConfig};
+use crate::grid::{write_grid_record, GridRecord, GridTask};
+use crate::reproduce::{reach_config, ReproduceConfig};
 
 /// The grid's name: its subdirectory of `OUT` and its record `OUT/reproduce-<name>.json`.
 pub const PLUS_GRID: &str = "plus";
@@ -74,16 +73,7 @@ pub fn plus_cells() -> Vec<PlusCell> {
 }
 
 fn run_config(config: &ReproduceConfig, cell: &PlusCell) -> Result<RunConfig> {
-    Ok(RunConfig {
-        algorithm: Algorithm::from_label(cell.algo)?,
-        options: cell.options,
-        trials: config.trials,
-        iterations: config.iterations.unwrap_or(cell.task.iterations()),
-        samples: config.samples,
-        reuse_previous: true,
-        seed: config.seed,
-        strict: false,
-    })
+    config.grid_run_config(cell.algo, cell.options, cell.task.iterations())
 }
 
 fn task_json(config: &ReproduceConfig, task: GridTask) -> Result<serde_json::Value> {
@@ -147,43 +137,21 @@ fn run_cell(config: &ReproduceConfig, cell: &PlusCell) -> Result<usize> {
 /// A record that cannot be written.
 pub fn run_plus_grid(config: &ReproduceConfig) -> Result<GridRecord> {
     let start = Instant::now();
-    let outcomes: Vec<(PlusCell, Result<usize>)> = plus_cells()
+    let outcomes = plus_cells()
         .into_par_iter()
-        .map(|cell| (cell, run_cell(config, &cell)))
+        .map(|cell| (cell.dir(), run_cell(config, &cell)))
         .collect();
-    let mut resumed = 0;
-    let mut failed = Vec::new();
-    for (cell, outcome) in outcomes {
-        match outcome {
-            Ok(n) => resumed += n,
-            Err(e) => failed.push((cell.dir().display().to_string(), e.to_string())),
-        }
-    }
     let record = GridRecord {
-        task: PLUS_GRID.to_string(),
-        command: config.command.clone(),
-        seed: config.seed,
-        crate_version: env!("CARGO_PKG_VERSION").to_string(),
-        trials: config.trials,
-        iterations: config.iterations.unwrap_or(GridTask::Reach.iterations()),
-        samples: config.samples,
         backend: Some(config.backend),
-        threads: rayon::current_num_threads(),
-        wall_seconds: start.elapsed().as_secs_f64(),
-        resumed_trials: resumed,
-        peak_rss_kb: peak_rss_kb(),
-        failed,
-        shard: None,
-        merged_from: Vec::new(),
         gaussian_task: Some(config.gaussian.clone()),
+        ..config.grid_record(PLUS_GRID, GridTask::Reach.iterations(), start, outcomes)
     };
-    let bytes = versatile::experiment::records::to_json(&record, "reproduce record")?;
-    versatile::experiment::records::write_atomic(&record_path(&config.out), &bytes)?;
+    write_grid_record(&config.out, &record)?;
     Ok(record)
 }
 
 /// `OUT/reproduce-plus.json`.
 #[must_use]
 pub fn record_path(out: &Path) -> PathBuf {
-    out.join(format!("reproduce-{PLUS_GRID}.json"))
+    crate::grid::record_path(out, PLUS_GRID)
 }

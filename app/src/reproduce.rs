@@ -8,7 +8,6 @@
 //! `OUT/REPRODUCTION.md`.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -25,6 +24,7 @@ use versatile::robot::Backend;
 use versatile::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig, Task};
 use versatile::{Error, Result};
 
+use crate::grid::{record_path, write_grid_record};
 pub use crate::grid::{Cell, GridRecord, GridTask, Shard, ALGOS, GAUSSIAN_OPTIONS, REACH_OPTIONS};
 
 /// What `reproduce` runs, and where.
@@ -92,16 +92,67 @@ impl Default for ReproduceConfig {
 impl ReproduceConfig {
     /// The run loop's configuration of one cell.
     pub fn run_config(&self, cell: &Cell) -> Result<RunConfig> {
+        self.grid_run_config(cell.algo, cell.options, cell.task.iterations())
+    }
+
+    /// The run loop's configuration of learner `algo` with K = `options` in any grid (the
+    /// thesis's, the initial-width or the plus grid) whose trials run `default_iterations`
+    /// unless [`Self::iterations`] says otherwise.
+    pub(crate) fn grid_run_config(
+        &self,
+        algo: &str,
+        options: usize,
+        default_iterations: usize,
+    ) -> Result<RunConfig> {
         Ok(RunConfig {
-            algorithm: Algorithm::from_label(cell.algo)?,
-            options: cell.options,
+            algorithm: Algorithm::from_label(algo)?,
+            options,
             trials: self.trials,
-            iterations: self.iterations.unwrap_or(cell.task.iterations()),
+            iterations: self.iterations.unwrap_or(default_iterations),
             samples: self.samples,
             reuse_previous: true,
             seed: self.seed,
             strict: false,
         })
+    }
+
+    /// The record of the grid named `grid` that this call ran from `start` on, given each
+    /// configuration's directory (relative to `OUT`) and what running it came to (the trials
+    /// loaded instead of run, or the error it stopped with). Its simulator, shard and Gaussian
+    /// Task are left empty for the caller to set where the grid has them.
+    pub(crate) fn grid_record(
+        &self,
+        grid: &str,
+        default_iterations: usize,
+        start: Instant,
+        outcomes: Vec<(PathBuf, Result<usize>)>,
+    ) -> GridRecord {
+        let mut resumed = 0;
+        let mut failed = Vec::new();
+        for (dir, outcome) in outcomes {
+            match outcome {
+                Ok(n) => resumed += n,
+                Err(e) => failed.push((dir.display().to_string(), e.to_string())),
+            }
+        }
+        GridRecord {
+            task: grid.to_string(),
+            command: self.command.clone(),
+            seed: self.seed,
+            crate_version: env!("CARGO_PKG_VERSION").to_string(),
+            trials: self.trials,
+            iterations: self.iterations.unwrap_or(default_iterations),
+            samples: self.samples,
+            backend: None,
+            threads: rayon::current_num_threads(),
+            wall_seconds: start.elapsed().as_secs_f64(),
+            resumed_trials: resumed,
+            peak_rss_kb: peak_rss_kb(),
+            failed,
+            shard: None,
+            merged_from: Vec::new(),
+            gaussian_task: None,
+        }
     }
 }
 
@@ -214,53 +265,46 @@ fn cells_to_run(task: GridTask, config: &ReproduceConfig) -> Vec<(Cell, Vec<usiz
     }
 }
 
+/// Runs `cells` in parallel; one that fails does not stop the others. Each configuration's
+/// directory (relative to `OUT`) comes with the trials it loaded instead of running, or its error.
 fn run_cells<T: Task>(
     task: &T,
     task_json: &serde_json::Value,
     cells: &[(Cell, Vec<usize>)],
     config: &ReproduceConfig,
     bar: &ProgressBar,
-) -> (usize, Vec<(String, String)>) {
-    let resumed = AtomicUsize::new(0);
-    let outcomes: Vec<Result<()>> = cells
+) -> Vec<(PathBuf, Result<usize>)> {
+    cells
         .par_iter()
         .map(|(cell, trials)| {
-            let run = config.run_config(cell)?;
-            let dir = config.out.join(cell.dir());
-            let observer = GridProgress {
-                bar,
-                iterations: run.iterations,
-                seen: Mutex::new(vec![0; run.trials]),
+            let run_cell = || -> Result<usize> {
+                let run = config.run_config(cell)?;
+                let dir = config.out.join(cell.dir());
+                let observer = GridProgress {
+                    bar,
+                    iterations: run.iterations,
+                    seen: Mutex::new(vec![0; run.trials]),
+                };
+                let output = Output {
+                    dir: Some(dir),
+                    resume: config.resume,
+                    log_warnings: true,
+                };
+                if config.shard.is_some() {
+                    run_trials(task, task_json, &run, trials, &output, &observer)
+                } else {
+                    Ok(run_experiment(task, task_json, &run, &output, &observer)?.resumed_trials)
+                }
             };
-            let output = Output {
-                dir: Some(dir),
-                resume: config.resume,
-                log_warnings: true,
-            };
-            let loaded = if config.shard.is_some() {
-                run_trials(task, task_json, &run, trials, &output, &observer)?
-            } else {
-                run_experiment(task, task_json, &run, &output, &observer)?.resumed_trials
-            };
-            resumed.fetch_add(loaded, Ordering::Relaxed);
-            Ok(())
+            (cell.dir(), run_cell())
         })
-        .collect();
-    let failed = cells
-        .iter()
-        .zip(outcomes)
-        .filter_map(|((cell, _), r)| {
-            r.err()
-                .map(|e| (cell.dir().display().to_string(), e.to_string()))
-        })
-        .collect();
-    (resumed.into_inner(), failed)
+        .collect()
 }
 
 fn run_grid(task: GridTask, config: &ReproduceConfig, bar: &ProgressBar) -> Result<GridRecord> {
     let start = Instant::now();
     let cells = cells_to_run(task, config);
-    let (resumed, failed) = match task {
+    let outcomes = match task {
         GridTask::Gaussian => {
             let t = GaussianTask::new(config.gaussian.clone())?;
             let (_, json) = task_json(task, config)?;
@@ -276,22 +320,10 @@ fn run_grid(task: GridTask, config: &ReproduceConfig, bar: &ProgressBar) -> Resu
         }
     };
     Ok(GridRecord {
-        task: task.name().to_string(),
-        command: config.command.clone(),
-        seed: config.seed,
-        crate_version: env!("CARGO_PKG_VERSION").to_string(),
-        trials: config.trials,
-        iterations: config.iterations.unwrap_or(task.iterations()),
-        samples: config.samples,
         backend: (task == GridTask::Reach).then_some(config.backend),
-        threads: rayon::current_num_threads(),
-        wall_seconds: start.elapsed().as_secs_f64(),
-        resumed_trials: resumed,
-        peak_rss_kb: peak_rss_kb(),
-        failed,
         shard: config.shard,
-        merged_from: Vec::new(),
         gaussian_task: (task == GridTask::Gaussian).then(|| config.gaussian.clone()),
+        ..config.grid_record(task.name(), task.iterations(), start, outcomes)
     })
 }
 
@@ -351,13 +383,7 @@ pub fn reproduce(config: &ReproduceConfig) -> Result<ReproduceReport> {
     for &task in &config.tasks {
         bar.set_message(task.name());
         let record = run_grid(task, config, &bar)?;
-        let written = to_json(&record, "reproduce record").and_then(|bytes| {
-            write_atomic(
-                &config.out.join(format!("reproduce-{}.json", task.name())),
-                &bytes,
-            )
-        });
-        if let Err(cause) = written {
+        if let Err(cause) = write_grid_record(&config.out, &record) {
             // The record could not be written (a full disk): say which configurations had
             // already failed, and why, or that news is lost with it.
             return Err(Error::GridIncomplete {
@@ -476,7 +502,7 @@ pub fn load_grid_records(out: &Path) -> Vec<GridRecord> {
     [GridTask::Gaussian, GridTask::Reach]
         .iter()
         .filter_map(|t| {
-            let bytes = std::fs::read(out.join(format!("reproduce-{}.json", t.name()))).ok()?;
+            let bytes = std::fs::read(record_path(out, t.name())).ok()?;
             serde_json::from_slice(&bytes).ok()
         })
         .collect()

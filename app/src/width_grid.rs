@@ -11,12 +11,11 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 use versatile::experiment::{check_output_dir, run_experiment, NoObserver, Output, RunConfig};
-use versatile::learner::Algorithm;
 use versatile::task::{GaussianTask, GaussianTaskConfig};
 use versatile::{Error, Result};
 
-use crate::grid::{GridRecord, ALGOS};
-use crate::reproduce::{peak_rss_kb, ReproduceConfig};
+use crate::grid::{write_grid_record, GridRecord, ALGOS};
+use crate::reproduce::ReproduceConfig;
 
 /// The initial standard deviations of the grid (0.5 is the default; 1.5 the earlier guess).
 pub const WIDTHS: [f64; 4] = [0.5, 1.0, 1.5, 2.5];
@@ -64,16 +63,7 @@ fn task_config(config: &ReproduceConfig, cell: &WidthCell) -> GaussianTaskConfig
 }
 
 fn run_config(config: &ReproduceConfig, cell: &WidthCell) -> Result<RunConfig> {
-    Ok(RunConfig {
-        algorithm: Algorithm::from_label(cell.algo)?,
-        options: WIDTH_OPTIONS,
-        trials: config.trials,
-        iterations: config.iterations.unwrap_or(ITERATIONS),
-        samples: config.samples,
-        reuse_previous: true,
-        seed: config.seed,
-        strict: false,
-    })
+    config.grid_run_config(cell.algo, WIDTH_OPTIONS, ITERATIONS)
 }
 
 fn json(task: &GaussianTaskConfig) -> Result<serde_json::Value> {
@@ -111,7 +101,7 @@ pub fn check_width_cells(config: &ReproduceConfig) -> Result<()> {
 /// A record that cannot be written.
 pub fn run_width_grid(config: &ReproduceConfig) -> Result<GridRecord> {
     let start = Instant::now();
-    let outcomes: Vec<(WidthCell, Result<usize>)> = width_cells()
+    let outcomes = width_cells()
         .into_par_iter()
         .map(|cell| {
             let run = || -> Result<usize> {
@@ -127,42 +117,19 @@ pub fn run_width_grid(config: &ReproduceConfig) -> Result<GridRecord> {
                     run_experiment(&task, &json(&task_config)?, &run, &output, &NoObserver)?;
                 Ok(result.resumed_trials)
             };
-            (cell, run())
+            (cell.dir(), run())
         })
         .collect();
-    let mut resumed = 0;
-    let mut failed = Vec::new();
-    for (cell, outcome) in outcomes {
-        match outcome {
-            Ok(n) => resumed += n,
-            Err(e) => failed.push((cell.dir().display().to_string(), e.to_string())),
-        }
-    }
     let record = GridRecord {
-        task: WIDTH_GRID.to_string(),
-        command: config.command.clone(),
-        seed: config.seed,
-        crate_version: env!("CARGO_PKG_VERSION").to_string(),
-        trials: config.trials,
-        iterations: config.iterations.unwrap_or(ITERATIONS),
-        samples: config.samples,
-        backend: None,
-        threads: rayon::current_num_threads(),
-        wall_seconds: start.elapsed().as_secs_f64(),
-        resumed_trials: resumed,
-        peak_rss_kb: peak_rss_kb(),
-        failed,
-        shard: None,
-        merged_from: Vec::new(),
         gaussian_task: Some(config.gaussian.clone()),
+        ..config.grid_record(WIDTH_GRID, ITERATIONS, start, outcomes)
     };
-    let bytes = versatile::experiment::records::to_json(&record, "reproduce record")?;
-    versatile::experiment::records::write_atomic(&record_path(&config.out), &bytes)?;
+    write_grid_record(&config.out, &record)?;
     Ok(record)
 }
 
 /// `OUT/reproduce-gaussian-width.json`.
 #[must_use]
 pub fn record_path(out: &Path) -> PathBuf {
-    out.join(format!("reproduce-{WIDTH_GRID}.json"))
+    crate::grid::record_path(out, WIDTH_GRID)
 }
