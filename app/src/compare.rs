@@ -120,20 +120,27 @@ impl Comparison {
     }
 }
 
-/// Final-iteration values per trial of a `metrics.csv` column (a task's column: none when
-/// the task does not report it).
-fn final_row_values(cell: &CellData, metric: &str) -> Vec<f64> {
+/// Final-iteration values of a `metrics.csv` column (a task's column: none when the task does
+/// not report it), each with its trial.
+fn final_row_values(cell: &CellData, metric: &str) -> Vec<(usize, f64)> {
     let last = cell.rows.iter().map(|r| r.iteration).max().unwrap_or(0);
     cell.rows
         .iter()
         .filter(|r| r.iteration == last)
-        .filter_map(|r| match metric {
-            "best_option_reward" => Some(r.best_option_reward),
-            "active_options" => Some(r.active_options as f64),
-            _ => r.task_metric(metric),
+        .filter_map(|r| {
+            let v = match metric {
+                "best_option_reward" => r.best_option_reward,
+                "active_options" => r.active_options as f64,
+                _ => r.task_metric(metric)?,
+            };
+            v.is_finite().then_some((r.trial, v))
         })
-        .filter(|v| v.is_finite())
         .collect()
+}
+
+/// The values of `keyed` without their trials, for the unpaired tests.
+fn values(keyed: Vec<(usize, f64)>) -> Vec<f64> {
+    keyed.into_iter().map(|(_, v)| v).collect()
 }
 
 /// A task column that one configuration's `metrics.csv` has and the other's lacks cannot be
@@ -166,8 +173,9 @@ struct TrialFinal {
     final_metrics: Vec<Metric>,
 }
 
-/// A per-trial final metric read from `trials/trial-NNN.json`, for every trial that has it.
-fn trial_values(cell: &CellData, metric: &str) -> Result<Vec<f64>> {
+/// A per-trial final metric read from `trials/trial-NNN.json`, for every trial that has it,
+/// each with its trial.
+fn trial_values(cell: &CellData, metric: &str) -> Result<Vec<(usize, f64)>> {
     let mut values = Vec::new();
     for trial in 0..cell.summary.trials {
         let path = cell.dir.join(format!("trials/trial-{trial:03}.json"));
@@ -181,7 +189,7 @@ fn trial_values(cell: &CellData, metric: &str) -> Result<Vec<f64>> {
                 .final_metrics
                 .iter()
                 .filter(|m| m.name == metric && m.value.is_finite())
-                .map(|m| m.value),
+                .map(|m| (trial, m.value)),
         );
     }
     Ok(values)
@@ -314,15 +322,15 @@ pub fn compare(first: &Path, second: &Path, options: &CompareOptions) -> Result<
             check_same_task_column(cell, other, metric)?;
             pairs.push((
                 metric,
-                final_row_values(cell, metric),
-                final_row_values(other, metric),
+                values(final_row_values(cell, metric)),
+                values(final_row_values(other, metric)),
             ));
         }
         for metric in TRIAL_METRICS {
             pairs.push((
                 metric,
-                trial_values(cell, metric)?,
-                trial_values(other, metric)?,
+                values(trial_values(cell, metric)?),
+                values(trial_values(other, metric)?),
             ));
         }
         for (metric, x, y) in pairs {
@@ -424,38 +432,10 @@ fn per_trial_values(cell: &CellData, metric: &str) -> Result<Vec<(usize, f64)>> 
             .first()
             .is_some_and(|r| r.task_metric(metric).is_some());
     if from_rows {
-        let last = cell.rows.iter().map(|r| r.iteration).max().unwrap_or(0);
-        return Ok(cell
-            .rows
-            .iter()
-            .filter(|r| r.iteration == last)
-            .filter_map(|r| {
-                let v = match metric {
-                    "best_option_reward" => r.best_option_reward,
-                    "active_options" => r.active_options as f64,
-                    _ => r.task_metric(metric)?,
-                };
-                v.is_finite().then_some((r.trial, v))
-            })
-            .collect());
+        Ok(final_row_values(cell, metric))
+    } else {
+        trial_values(cell, metric)
     }
-    let mut values = Vec::new();
-    for trial in 0..cell.summary.trials {
-        let path = cell.dir.join(format!("trials/trial-{trial:03}.json"));
-        let Ok(bytes) = std::fs::read(&path) else {
-            continue;
-        };
-        let parsed: TrialFinal =
-            serde_json::from_slice(&bytes).map_err(|e| crate::results::damaged(&path, e))?;
-        values.extend(
-            parsed
-                .final_metrics
-                .iter()
-                .filter(|m| m.name == metric && m.value.is_finite())
-                .map(|m| (trial, m.value)),
-        );
-    }
-    Ok(values)
 }
 
 /// One paired comparison: a metric of two configurations run with the same seed, trial t of
