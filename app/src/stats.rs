@@ -84,17 +84,7 @@ pub fn mann_whitney_u(a: &[f64], b: &[f64]) -> TestResult {
     let u = rank_sum_a - fa * (fa + 1.0) / 2.0;
     let mean = fa * fb / 2.0;
     let variance = fa * fb / 12.0 * ((fnn + 1.0) - tie_term / (fnn * (fnn - 1.0)));
-    if variance <= 0.0 {
-        return TestResult {
-            statistic: u,
-            p: 1.0,
-        };
-    }
-    let z = ((u - mean).abs() - 0.5).max(0.0) / variance.sqrt();
-    TestResult {
-        statistic: u,
-        p: (2.0 * normal_upper_tail(z)).min(1.0),
-    }
+    normal_approximation(u, mean, variance)
 }
 
 /// The Wilcoxon signed-rank test of paired samples (`a[i]` with `b[i]`, e.g. two learners on
@@ -165,17 +155,7 @@ pub fn wilcoxon_signed_rank(a: &[f64], b: &[f64]) -> TestResult {
         };
     }
     let variance = fnn * (fnn + 1.0) * (2.0 * fnn + 1.0) / 24.0 - tie_term / 48.0;
-    if variance <= 0.0 {
-        return TestResult {
-            statistic: w_plus,
-            p: 1.0,
-        };
-    }
-    let z = ((w_plus - mean).abs() - 0.5).max(0.0) / variance.sqrt();
-    TestResult {
-        statistic: w_plus,
-        p: (2.0 * normal_upper_tail(z)).min(1.0),
-    }
+    normal_approximation(w_plus, mean, variance)
 }
 
 /// Up to this many pairs without ties, [`wilcoxon_signed_rank`] counts the exact null
@@ -196,6 +176,20 @@ pub fn holm_adjusted(p: &[f64]) -> Vec<f64> {
         out[i] = running;
     }
     out
+}
+
+/// The two-sided test of a rank statistic by its normal approximation with a continuity
+/// correction of 0.5; p = 1 when the (tie-corrected) `variance` leaves no spread (every value
+/// tied).
+fn normal_approximation(statistic: f64, mean: f64, variance: f64) -> TestResult {
+    if variance <= 0.0 {
+        return TestResult { statistic, p: 1.0 };
+    }
+    let z = ((statistic - mean).abs() - 0.5).max(0.0) / variance.sqrt();
+    TestResult {
+        statistic,
+        p: (2.0 * normal_upper_tail(z)).min(1.0),
+    }
 }
 
 /// P(Z > z) for a standard normal Z.
