@@ -139,6 +139,16 @@ pub fn record_path(out: &Path, grid: &str) -> PathBuf {
     out.join(format!("reproduce-{grid}.json"))
 }
 
+/// Whether `out` holds any of the grid named `grid`: its record, or a finished configuration
+/// (a `summary.json` in one of `dirs`, which are relative to `out`).
+#[must_use]
+pub fn grid_present(out: &Path, grid: &str, dirs: impl IntoIterator<Item = PathBuf>) -> bool {
+    record_path(out, grid).is_file()
+        || dirs
+            .into_iter()
+            .any(|d| out.join(d).join("summary.json").is_file())
+}
+
 /// Writes `record` to `OUT/reproduce-<its task>.json` ([`record_path`]).
 ///
 /// # Errors

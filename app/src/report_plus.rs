@@ -11,8 +11,8 @@ use versatile::task::{GaussianTask, GaussianTaskConfig};
 use versatile::{Error, Result};
 
 use crate::compare::{paired_table, PairedComparison};
-use crate::grid::GridRecord;
-use crate::plus_grid::{plus_cells, record_path, PLUS_GRID};
+use crate::grid::{grid_present, GridRecord};
+use crate::plus_grid::{plus_cells, record_path, PlusCell, PLUS_GRID};
 use crate::report_width::modes_held_within;
 use crate::results::{algo_name, find, load_cells, CellData};
 
@@ -35,10 +35,7 @@ const MIN_PAIRS: usize = crate::compare::DEFAULT_MIN_TRIALS;
 /// Whether `out` holds any of the plus grid: its record or a finished configuration.
 #[must_use]
 pub fn present(out: &Path) -> bool {
-    record_path(out).is_file()
-        || plus_cells()
-            .iter()
-            .any(|c| out.join(c.dir()).join("summary.json").is_file())
+    grid_present(out, PLUS_GRID, plus_cells().iter().map(PlusCell::dir))
 }
 
 /// The Gaussian Task's goal measures of one configuration.

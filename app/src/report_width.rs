@@ -11,8 +11,9 @@ use versatile::policy::MixedOptions;
 use versatile::task::{GaussianTask, GaussianTaskConfig};
 use versatile::{Error, Result};
 
+use crate::grid::grid_present;
 use crate::results::{algo_name, curve, task_value};
-use crate::width_grid::{record_path, width_cells, WidthCell, WIDTH_OPTIONS};
+use crate::width_grid::{width_cells, WidthCell, WIDTH_GRID, WIDTH_OPTIONS};
 
 /// A mode counts as held when a live option's mean is within this of its centre (our choice:
 /// the modes are 3 apart and each has unit width, so such an option sits on that mode's peak).
@@ -32,10 +33,7 @@ struct WidthRow {
 /// Whether `out` holds any of the width grid: its record or a finished configuration.
 #[must_use]
 pub fn present(out: &Path) -> bool {
-    record_path(out).is_file()
-        || width_cells()
-            .iter()
-            .any(|c| out.join(c.dir()).join("summary.json").is_file())
+    grid_present(out, WIDTH_GRID, width_cells().iter().map(WidthCell::dir))
 }
 
 /// The number of `task`'s modes that a live option of `policy` holds ([`HELD_DISTANCE`]).
