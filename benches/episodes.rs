@@ -17,39 +17,16 @@ use versatile::robot::{
     PlanarChain, RapierArm, SimConfig,
 };
 
+#[path = "support/min_jerk.rs"]
+mod min_jerk;
 #[path = "support/raw_rapier.rs"]
 mod raw_rapier;
+
+use min_jerk::{reference, DT};
 
 // Measure with the allocator of the binaries (see app/src/main.rs).
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
-
-const STEPS: usize = 100;
-const DT: f64 = 0.01;
-
-/// A minimum-jerk reference from (π, 0, 0) to (π − 1, 1, −1) over 1 s, precomputed.
-fn reference() -> Vec<[[f64; 3]; 3]> {
-    let (from, to) = (
-        [std::f64::consts::PI, 0.0, 0.0],
-        [std::f64::consts::PI - 1.0, 1.0, -1.0],
-    );
-    (0..STEPS)
-        .map(|k| {
-            let s = k as f64 * DT;
-            let p = 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
-            let v = 30.0 * s.powi(2) - 60.0 * s.powi(3) + 30.0 * s.powi(4);
-            let a = 60.0 * s - 180.0 * s.powi(2) + 120.0 * s.powi(3);
-            let mut r = [[0.0; 3]; 3];
-            for j in 0..3 {
-                let d = to[j] - from[j];
-                r[0][j] = from[j] + d * p;
-                r[1][j] = d * v;
-                r[2][j] = d * a;
-            }
-            r
-        })
-        .collect()
-}
 
 fn episode(sim: &mut dyn ArmSimulator, reference: &[[[f64; 3]; 3]]) -> f64 {
     sim.reset(&reference[0][0], &[0.0; 3]).expect("reset");

@@ -8,31 +8,10 @@ use versatile::robot::{
     make_batch, make_simulator, Backend, JointReference, PlanarChain, SimConfig,
 };
 
-const STEPS: usize = 100;
-const DT: f64 = 0.01;
+#[path = "../benches/support/min_jerk.rs"]
+mod min_jerk;
 
-fn reference() -> Vec<[[f64; 3]; 3]> {
-    let (from, to) = (
-        [std::f64::consts::PI, 0.0, 0.0],
-        [std::f64::consts::PI - 1.0, 1.0, -1.0],
-    );
-    (0..STEPS)
-        .map(|k| {
-            let s = k as f64 * DT;
-            let p = 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
-            let v = 30.0 * s.powi(2) - 60.0 * s.powi(3) + 30.0 * s.powi(4);
-            let a = 60.0 * s - 180.0 * s.powi(2) + 120.0 * s.powi(3);
-            let mut r = [[0.0; 3]; 3];
-            for j in 0..3 {
-                let d = to[j] - from[j];
-                r[0][j] = from[j] + d * p;
-                r[1][j] = d * v;
-                r[2][j] = d * a;
-            }
-            r
-        })
-        .collect()
-}
+use min_jerk::reference;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();

@@ -13,6 +13,11 @@ use versatile::robot::{
 use versatile::task::reach::Obstacle;
 use versatile::task::{ReachTask, ReachTaskConfig, Task};
 
+// Only the move's shape: the lanes' ends are their own.
+#[allow(dead_code)]
+#[path = "../benches/support/min_jerk.rs"]
+mod min_jerk;
+
 const STEPS: usize = 100;
 
 fn manifest(rel: &str) -> String {
@@ -38,17 +43,7 @@ fn reference(lane: usize, nan_at: Option<usize>, backend: Backend) -> Vec<[[f64;
     let from = [std::f64::consts::PI, 0.0, 0.0];
     (0..STEPS)
         .map(|k| {
-            let s = k as f64 / STEPS as f64;
-            let p = 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
-            let v = (30.0 * s.powi(2) - 60.0 * s.powi(3) + 30.0 * s.powi(4)) / 1.0;
-            let a = 60.0 * s - 180.0 * s.powi(2) + 120.0 * s.powi(3);
-            let mut r = [[0.0; 3]; 3];
-            for j in 0..3 {
-                let d = to[j] - from[j];
-                r[0][j] = from[j] + d * p;
-                r[1][j] = d * v;
-                r[2][j] = d * a;
-            }
+            let mut r = min_jerk::minimum_jerk(from, to, k as f64 / STEPS as f64);
             if nan_at.is_some_and(|n| k >= n) {
                 // Rapier keeps a NaN motor target finite, an unbounded 1e300 N·m is not; the
                 // analytic backend bounds the speed but not a NaN.
