@@ -1,23 +1,10 @@
 //! The `versatile` binary end to end: `robot` (describe, FK, simulate, bad input) and a tiny
 //! `gaussian` run.
 
-use std::process::{Command, Output};
+use std::process::Command;
 
-fn versatile(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_versatile"))
-        .args(args)
-        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-        .output()
-        .expect("run versatile")
-}
-
-fn stdout(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+mod support;
+use support::{stderr, stdout, versatile};
 
 #[test]
 fn robot_describes_the_3_link_arm() {

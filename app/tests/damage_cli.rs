@@ -2,15 +2,9 @@
 //! `versatile robot`, and every refusal (IN as OUT, an existing OUT, malformed or bad values).
 
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn versatile(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_versatile"))
-        .args(args)
-        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-        .output()
-        .expect("run versatile")
-}
+mod support;
+use support::versatile;
 
 fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()

@@ -3,28 +3,14 @@
 //! policy, bit for bit; adapt's files and its guard; bad input as clear errors.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use versatile::experiment::{evaluate_options, run_trial, EvalConfig, NoObserver, RunConfig};
 use versatile::learner::Algorithm;
 use versatile::robot::{Backend, SimConfig};
 use versatile::task::{ReachTask, ReachTaskConfig};
 
-fn versatile(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_versatile"))
-        .args(args)
-        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-        .output()
-        .expect("run versatile")
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn stdout(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
+mod support;
+use support::{stderr, stdout, versatile};
 
 const ITERATIONS: usize = 6;
 const SAMPLES: usize = 60;

@@ -2,19 +2,10 @@
 //! `--init-mean-high`) and the initial-width grid (`reproduce gaussian-width`).
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn versatile(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_versatile"))
-        .args(args)
-        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-        .output()
-        .expect("run versatile")
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+mod support;
+use support::{assert_resumes_but_refuses, report_with_section, stderr, versatile};
 
 fn run_json(dir: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(dir.join("run.json")).unwrap()).unwrap()
@@ -146,11 +137,7 @@ fn the_width_grid_runs_every_width_and_its_table_is_in_the_report() {
             .unwrap();
     assert_eq!(record["task"], "gaussian-width");
     assert_eq!(record["trials"], 2);
-    let report = std::fs::read_to_string(out.join("REPRODUCTION.md")).unwrap();
-    assert!(
-        report.contains("## The Gaussian Task's initial option width"),
-        "{report}"
-    );
+    let report = report_with_section(&out, "## The Gaussian Task's initial option width");
     // 12 rows: 4 widths × 3 learners.
     let rows = report
         .lines()
@@ -165,12 +152,5 @@ fn the_width_grid_runs_every_width_and_its_table_is_in_the_report() {
 
     // The same command again with --resume loads every trial; with another mean range it is
     // refused before anything runs.
-    let mut resumed = args.to_vec();
-    resumed.push("--resume");
-    let again = versatile(&resumed);
-    assert!(again.status.success(), "{}", stderr(&again));
-    let mut moved = resumed.clone();
-    moved.extend(["--init-mean-low", "-5"]);
-    let refused = versatile(&moved);
-    assert!(!refused.status.success(), "resumed with another mean range");
+    assert_resumes_but_refuses(&args, &["--init-mean-low", "-5"], "another mean range");
 }

@@ -3,19 +3,9 @@
 //! paired tests.
 
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn versatile(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_versatile"))
-        .args(args)
-        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-        .output()
-        .expect("run versatile")
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+mod support;
+use support::{assert_resumes_but_refuses, report_with_section, stderr, versatile};
 
 fn tiny_args(out: &Path) -> Vec<String> {
     [
@@ -62,11 +52,7 @@ fn the_plus_grid_runs_every_configuration_and_its_goals_are_in_the_report() {
     assert_eq!(record["trials"], 5);
     assert_eq!(record["backend"], "analytic");
 
-    let report = std::fs::read_to_string(out.join("REPRODUCTION.md")).unwrap();
-    assert!(
-        report.contains("## Beyond the thesis: LHiREPS-plus"),
-        "{report}"
-    );
+    let report = report_with_section(&out, "## Beyond the thesis: LHiREPS-plus");
     let goals = report
         .lines()
         .filter(|l| l.ends_with("| ✅ met |") || l.ends_with("| ❌ not met |"))
@@ -85,14 +71,7 @@ fn the_plus_grid_runs_every_configuration_and_its_goals_are_in_the_report() {
 
     // The same command with --resume loads every trial; with another seed it is refused
     // before anything runs (a configuration's directory never mixes settings).
-    let mut resumed = args.clone();
-    resumed.push("--resume");
-    let again = versatile(&resumed);
-    assert!(again.status.success(), "{}", stderr(&again));
-    let mut other_seed = resumed.clone();
-    other_seed.extend(["--seed", "2"]);
-    let refused = versatile(&other_seed);
-    assert!(!refused.status.success(), "resumed with another seed");
+    assert_resumes_but_refuses(&args, &["--seed", "2"], "another seed");
 }
 
 #[test]

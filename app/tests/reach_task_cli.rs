@@ -1,19 +1,8 @@
 //! `versatile reach --task FILE`: the shipped task files run, `--urdf` and `--backend` replace
 //! the file's values, and an infeasible task is refused before training with what is wrong.
 
-use std::process::{Command, Output};
-
-fn versatile(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_versatile"))
-        .args(args)
-        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-        .output()
-        .expect("run versatile")
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+mod support;
+use support::{stderr, versatile};
 
 const SMALL: [&str; 7] = [
     "--trials",

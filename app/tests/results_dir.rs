@@ -4,24 +4,15 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::{Command, Output as ProcessOutput};
+use std::process::Output as ProcessOutput;
 
 use versatile::experiment::{run_experiment, NoObserver, Output, RunConfig};
 use versatile::learner::Algorithm;
 use versatile::task::{GaussianTask, GaussianTaskConfig};
 use versatile::Error;
 
-fn versatile(args: &[&str]) -> ProcessOutput {
-    Command::new(env!("CARGO_BIN_EXE_versatile"))
-        .args(args)
-        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-        .output()
-        .expect("run versatile")
-}
-
-fn stderr(out: &ProcessOutput) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+mod support;
+use support::{stderr, versatile};
 
 /// The command failed and its error says `needle`.
 fn assert_refused(out: &ProcessOutput, needle: &str) {
