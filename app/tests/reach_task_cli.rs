@@ -149,43 +149,22 @@ fn an_arm_with_a_task_file_of_its_own_is_pointed_to_it() {
 #[test]
 fn lanes_change_no_result_and_zero_is_refused() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let metrics = |lanes: &str, name: &str| {
+    // A 3-iteration analytic run into DIR/name with `extra` arguments; its metrics.
+    let run = |name: &str, extra: &[&str]| {
         let out_dir = dir.path().join(name);
-        let mut args = vec![
-            "reach",
-            "--backend",
-            "analytic",
-            "--iterations",
-            "3",
-            "--lanes",
-            lanes,
-            "--out",
-            out_dir.to_str().unwrap(),
-        ];
+        let out_path = out_dir.to_str().unwrap().to_string();
+        let mut args = vec!["reach", "--backend", "analytic", "--iterations", "3"];
+        args.extend(extra);
+        args.extend(["--out", out_path.as_str()]);
         args.extend(SMALL);
         let out = versatile(&args);
         assert!(out.status.success(), "{}", stderr(&out));
         std::fs::read_to_string(out_dir.join("metrics.csv")).unwrap()
     };
-    let one = metrics("1", "one");
-    assert_eq!(one, metrics("7", "seven"));
+    let one = run("one", &["--lanes", "1"]);
+    assert_eq!(one, run("seven", &["--lanes", "7"]));
     // The same directory again with another batch size and --resume is the same experiment.
-    let out_dir = dir.path().join("one");
-    let mut args = vec![
-        "reach",
-        "--backend",
-        "analytic",
-        "--iterations",
-        "3",
-        "--lanes",
-        "32",
-        "--resume",
-        "--out",
-        out_dir.to_str().unwrap(),
-    ];
-    args.extend(SMALL);
-    let out = versatile(&args);
-    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(one, run("one", &["--lanes", "32", "--resume"]));
     let out = versatile(&["reach", "--backend", "analytic", "--lanes", "0", "--quiet"]);
     assert!(!out.status.success());
     let err = stderr(&out);

@@ -456,6 +456,26 @@ mod tests {
         tau * body + eta * 0.5 - alpha * beta
     }
 
+    /// The dual of a step on `p` with option rewards `theta`, ε = 0.5 and entropy bound `alpha`.
+    fn built(
+        p: &PreparedBatch,
+        theta: &DMatrix<f64>,
+        options: &[usize],
+        alpha: f64,
+        dual: GatingDual,
+    ) -> DualProblem {
+        let step = GatingProblem {
+            option_reward: theta,
+            features: &p.gating_features,
+            log_gating: &p.log_gating,
+            sampled_options: options,
+            epsilon: 0.5,
+            alpha,
+            dual,
+        };
+        build(&step, &option_rewards(theta, &p.gating_features)).unwrap()
+    }
+
     /// The option rewards and the distinct states are what the per-state formulas give, to the
     /// bit (zero products and −0.0 included).
     #[test]
@@ -497,19 +517,7 @@ mod tests {
             let p = prepared(k, n, seed);
             let theta = DMatrix::from_fn(k, 3, |o, c| ((o * 3 + c) as f64 * 0.77).sin());
             let options: Vec<usize> = (0..p.n).map(|i| i % p.k).collect();
-            let problem = build(
-                &GatingProblem {
-                    option_reward: &theta,
-                    features: &p.gating_features,
-                    log_gating: &p.log_gating,
-                    sampled_options: &options,
-                    epsilon: 0.5,
-                    alpha: 0.0,
-                    dual: GatingDual::Exact,
-                },
-                &option_rewards(&theta, &p.gating_features),
-            )
-            .unwrap();
+            let problem = built(&p, &theta, &options, 0.0, GatingDual::Exact);
             let new = solve(&problem, problem.initial_eta(&[0.0]), 0.0, false).unwrap();
             let old = solve(&problem, 1.0, 0.0, false).unwrap();
             assert!(new.converged() && old.converged());
@@ -533,19 +541,7 @@ mod tests {
         let theta = rewards();
         let options: Vec<usize> = (0..p.n).map(|i| i % p.k).collect();
         for dual in [GatingDual::Exact, GatingDual::Sampled] {
-            let problem = build(
-                &GatingProblem {
-                    option_reward: &theta,
-                    features: &p.gating_features,
-                    log_gating: &p.log_gating,
-                    sampled_options: &options,
-                    epsilon: 0.5,
-                    alpha: 0.6,
-                    dual,
-                },
-                &option_rewards(&theta, &p.gating_features),
-            )
-            .unwrap();
+            let problem = built(&p, &theta, &options, 0.6, dual);
             for (eta, beta) in [(0.7, 0.3), (2.0, 0.05)] {
                 let value = problem.evaluate(eta + beta, &[beta]).unwrap().value;
                 let expected = direct(&p, &theta, eta, beta, 0.6, dual);
