@@ -157,14 +157,19 @@ impl LHiReps {
         Self { config }
     }
 
+    /// The κ of every option step on `prepared`, once its ε is known to be feasible there.
+    fn option_kappa(&self, prepared: &PreparedBatch) -> Result<f64> {
+        check_epsilon_feasible(self.config.option_epsilon, prepared.n)?;
+        Ok(self.config.kappa.unwrap_or(prepared.observed_entropy))
+    }
+
     /// The option steps alone: per option the weights p(aᵢ, sᵢ|o) (N × K, columns summing to one
     /// or zero for a dead option) and the reports.
     pub fn option_weights(
         &self,
         prepared: &PreparedBatch,
     ) -> Result<(DMatrix<f64>, Vec<super::OptionReport>, f64)> {
-        check_epsilon_feasible(self.config.option_epsilon, prepared.n)?;
-        let kappa = self.config.kappa.unwrap_or(prepared.observed_entropy);
+        let kappa = self.option_kappa(prepared)?;
         let steps: Vec<_> = (0..prepared.k)
             .into_par_iter()
             .map(|j| option_step(prepared, j, &self.config, kappa))
@@ -210,8 +215,7 @@ impl LHiReps {
         let k = policy.len();
         let alpha = self.config.alpha_for(k);
         check_alpha(alpha, k)?;
-        check_epsilon_feasible(self.config.option_epsilon, prepared.n)?;
-        let kappa = self.config.kappa.unwrap_or(prepared.observed_entropy);
+        let kappa = self.option_kappa(prepared)?;
         // Each option's step, refit and reward fit depend on that option alone: one task each.
         let targets = DMatrix::from_column_slice(prepared.n, 1, &prepared.rewards);
         let steps: Vec<_> = (0..k)
