@@ -1,7 +1,7 @@
 //! Runs a fixed number of batched 100-step episodes of the 3-link arm (the `episodes` bench's
 //! reference), for instruction counts under `valgrind --tool=callgrind`:
 //! `cargo run --release --example batch_profile -- analytic 32 200` (32 lanes, 200 batches;
-//! 0 lanes: one arm at a time).
+//! 0 lanes: one arm at a time; `raw 0 200`: the bench's raw rapier2d loop of one arm).
 
 use std::hint::black_box;
 use versatile::robot::{
@@ -10,6 +10,8 @@ use versatile::robot::{
 
 #[path = "../benches/support/min_jerk.rs"]
 mod min_jerk;
+#[path = "../benches/support/raw_rapier.rs"]
+mod raw_rapier;
 
 use min_jerk::reference;
 
@@ -19,6 +21,10 @@ fn main() {
         Some("rapier") => Backend::Rapier,
         Some("reach") => {
             reach(&args);
+            return;
+        }
+        Some("raw") => {
+            raw(&args);
             return;
         }
         _ => Backend::Analytic,
@@ -76,6 +82,26 @@ fn main() {
         batches * lanes,
         el,
         (batches * lanes) as f64 / el
+    );
+}
+
+/// `raw 0 EPISODES`: the episodes bench's raw rapier2d loop of one arm, the reference the
+/// rapier batch is measured against.
+fn raw(args: &[String]) {
+    let episodes: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(100);
+    let chain = PlanarChain::from_urdf_file(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/robots/planar_3link.urdf"
+    ))
+    .expect("urdf");
+    let reference = reference();
+    let mut arm = raw_rapier::RawArm::new(&chain, &reference);
+    let start = std::time::Instant::now();
+    let sum: f64 = (0..episodes).map(|_| arm.episode(&reference)).sum();
+    let el = start.elapsed().as_secs_f64();
+    println!(
+        "{episodes} raw rapier episodes: {:.0} episodes/s (q = {sum})",
+        episodes as f64 / el
     );
 }
 

@@ -115,36 +115,46 @@ impl Dmp {
         let tau = self.canonical.tau();
         let inv_tau2 = 1.0 / (tau * tau);
         out.reshape(self.joints, steps, dt);
+        let Trajectory {
+            positions,
+            velocities,
+            accelerations,
+            final_positions,
+            final_velocities,
+            final_accelerations,
+            ..
+        } = out;
         // The final-state buffers double as the running state (y, ẏ) of the integration.
-        out.final_positions.copy_from_slice(y0);
-        out.final_velocities.fill(0.0);
-
-        for step in 0..=steps {
-            let table_row = &self.forcing_table[step * n..(step + 1) * n];
-            for joint in 0..self.joints {
-                let joint_weights = &weights[joint * n..(joint + 1) * n];
-                let forcing: f64 = table_row
-                    .iter()
-                    .zip(joint_weights)
-                    .map(|(a, w)| a * w)
-                    .sum();
-                let y = out.final_positions[joint];
-                let v = out.final_velocities[joint];
-                let acceleration =
-                    (alpha_z * (beta_z * (goal[joint] - y) - tau * v) + forcing) * inv_tau2;
-                if step == steps {
-                    out.final_accelerations[joint] = acceleration;
-                    continue;
-                }
-                let index = step * self.joints + joint;
-                out.positions[index] = y;
-                out.velocities[index] = v;
-                out.accelerations[index] = acceleration;
+        final_positions.copy_from_slice(y0);
+        final_velocities.fill(0.0);
+        let joint_weights = weights.chunks_exact(n);
+        // ÿ of one joint at one step: the transformation system with the tabulated forcing.
+        let acceleration = |row: &[f64], w: &[f64], goal: f64, y: f64, v: f64| {
+            let forcing: f64 = row.iter().zip(w).map(|(a, w)| a * w).sum();
+            (alpha_z * (beta_z * (goal - y) - tau * v) + forcing) * inv_tau2
+        };
+        let rows = self.forcing_table.chunks_exact(n);
+        let out_rows = positions
+            .chunks_exact_mut(self.joints)
+            .zip(velocities.chunks_exact_mut(self.joints))
+            .zip(accelerations.chunks_exact_mut(self.joints));
+        // Rows 0..steps (the zip stops at the trajectory's last row); each joint's chain is
+        // independent, so the joints' arithmetic is that of one joint at a time.
+        for (row, ((p, vel), acc)) in rows.clone().zip(out_rows) {
+            let state = final_positions.iter_mut().zip(final_velocities.iter_mut());
+            for (j, ((y, v), w)) in state.zip(joint_weights.clone()).enumerate() {
+                let a = acceleration(row, w, goal[j], *y, *v);
+                (p[j], vel[j], acc[j]) = (*y, *v, a);
                 // Semi-implicit (symplectic) Euler: the new velocity moves the position.
-                let v_next = v + dt * acceleration;
-                out.final_velocities[joint] = v_next;
-                out.final_positions[joint] = y + dt * v_next;
+                *v += dt * a;
+                *y += dt * *v;
             }
+        }
+        // The accelerations at t = T, from the final state.
+        let last = rows.last().unwrap_or(&[]);
+        for (j, w) in joint_weights.enumerate() {
+            final_accelerations[j] =
+                acceleration(last, w, goal[j], final_positions[j], final_velocities[j]);
         }
         Ok(())
     }
@@ -456,6 +466,93 @@ mod tests {
             message.contains("expected 15") && message.contains("found 2"),
             "{message}"
         );
+    }
+
+    /// The rollout written one step and joint at a time, the arithmetic the trajectory is
+    /// defined by: the fast loop must give its bits.
+    fn rollout_one_at_a_time(dmp: &Dmp, y0: &[f64], goal: &[f64], weights: &[f64]) -> Trajectory {
+        let c = dmp.config;
+        let n = dmp.basis.len();
+        let tau = dmp.canonical.tau();
+        let inv_tau2 = 1.0 / (tau * tau);
+        let mut out = Trajectory::new();
+        out.reshape(dmp.joints, c.steps, c.dt);
+        out.final_positions.copy_from_slice(y0);
+        out.final_velocities.fill(0.0);
+        for step in 0..=c.steps {
+            let row = &dmp.forcing_table[step * n..(step + 1) * n];
+            for joint in 0..dmp.joints {
+                let w = &weights[joint * n..(joint + 1) * n];
+                let forcing: f64 = row.iter().zip(w).map(|(a, w)| a * w).sum();
+                let y = out.final_positions[joint];
+                let v = out.final_velocities[joint];
+                let a = (c.alpha_z * (c.beta_z * (goal[joint] - y) - tau * v) + forcing) * inv_tau2;
+                if step == c.steps {
+                    out.final_accelerations[joint] = a;
+                    continue;
+                }
+                let index = step * dmp.joints + joint;
+                out.positions[index] = y;
+                out.velocities[index] = v;
+                out.accelerations[index] = a;
+                let v_next = v + c.dt * a;
+                out.final_velocities[joint] = v_next;
+                out.final_positions[joint] = y + c.dt * v_next;
+            }
+        }
+        out
+    }
+
+    fn same_bits(a: &[f64], b: &[f64]) -> bool {
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+    }
+
+    #[test]
+    fn rollout_has_the_bits_of_one_step_and_joint_at_a_time() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut out = Trajectory::new();
+        for (joints, steps, basis_functions) in [(3, 100, 5), (1, 40, 1), (4, 60, 9)] {
+            let config = DmpConfig {
+                steps,
+                basis_functions,
+                ..DmpConfig::default()
+            };
+            let dmp = dmp(joints, config);
+            for trial in 0..20 {
+                let scale = [0.0, 1.0, 100.0][trial % 3];
+                let y0: Vec<f64> = (0..joints).map(|_| rng.random_range(-2.0..2.0)).collect();
+                // Zero goals and weights put signed zeros through every sum.
+                let goal: Vec<f64> = if trial % 4 == 0 {
+                    vec![-0.0; joints]
+                } else {
+                    (0..joints).map(|_| rng.random_range(-2.0..2.0)).collect()
+                };
+                let weights: Vec<f64> = (0..joints * basis_functions)
+                    .map(|_| scale * rng.random_range(-1.0..1.0))
+                    .collect();
+                let want = rollout_one_at_a_time(&dmp, &y0, &goal, &weights);
+                // Into a fresh trajectory and into one that held another rollout.
+                let fresh = dmp.rollout(&y0, &goal, &weights).unwrap();
+                dmp.rollout_into(&y0, &goal, &weights, &mut out).unwrap();
+                for got in [&fresh, &out] {
+                    assert_eq!((got.joints, got.steps), (joints, steps));
+                    for (a, b) in [
+                        (&got.positions, &want.positions),
+                        (&got.velocities, &want.velocities),
+                        (&got.accelerations, &want.accelerations),
+                        (&got.final_positions, &want.final_positions),
+                        (&got.final_velocities, &want.final_velocities),
+                        (&got.final_accelerations, &want.final_accelerations),
+                    ] {
+                        assert!(
+                            same_bits(a, b),
+                            "joints {joints}, steps {steps}, trial {trial}"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

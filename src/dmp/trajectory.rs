@@ -36,16 +36,18 @@ impl Trajectory {
     }
 
     /// Resizes every buffer to `steps × joints` (keeping their capacity) and records the shape.
+    /// Entries that were already there keep their values: the rollout overwrites them all.
     pub(super) fn reshape(&mut self, joints: usize, steps: usize, dt: f64) {
         self.joints = joints;
         self.steps = steps;
         self.dt = dt;
+        // A rollout overwrites every entry: a buffer of the right length keeps its old values
+        // rather than being zeroed first.
         for buffer in [
             &mut self.positions,
             &mut self.velocities,
             &mut self.accelerations,
         ] {
-            buffer.clear();
             buffer.resize(steps * joints, 0.0);
         }
         for buffer in [

@@ -110,6 +110,10 @@ impl<'a> JointReference<'a> {
     /// # Errors
     /// [`Error::ShapeMismatch`] naming the part of the wrong length.
     pub fn check(&self, dof: usize) -> Result<()> {
+        // The common case without building the named list (this runs every step of every arm).
+        if self.q.len() == dof && self.qd.len() == dof && self.qdd.len() == dof {
+            return Ok(());
+        }
         for (what, x) in [
             ("reference q", self.q),
             ("reference qd", self.qd),
