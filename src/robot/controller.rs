@@ -109,6 +109,7 @@ impl<'a> JointReference<'a> {
     ///
     /// # Errors
     /// [`Error::ShapeMismatch`] naming the part of the wrong length.
+    #[inline]
     pub fn check(&self, dof: usize) -> Result<()> {
         // The common case without building the named list (this runs every step of every arm).
         if self.q.len() == dof && self.qd.len() == dof && self.qdd.len() == dof {
