@@ -147,8 +147,21 @@ impl DualProblem {
     #[inline(always)]
     #[must_use]
     pub fn offsets(&self, v: &[f64]) -> Vec<f64> {
-        let mut out = self.reward.clone();
-        for (a, va) in v.iter().enumerate().take(self.multipliers()) {
+        let m = self.multipliers().min(v.len());
+        if m == 0 {
+            return self.reward.clone();
+        }
+        // The first column's term in the same pass as the copy (`r + v₀ J₀`, the arithmetic of
+        // `axpy` on a copy of r): for the gating's 10,000 atoms the copy alone was 7 % of an
+        // LHiREPS-EM update.
+        let mut out = Vec::with_capacity(self.reward.len());
+        out.extend(
+            self.reward
+                .iter()
+                .zip(self.column(0))
+                .map(|(r, j)| r + v[0] * j),
+        );
+        for (a, va) in v.iter().enumerate().take(m).skip(1) {
             simd::axpy(*va, self.column(a), &mut out);
         }
         out
