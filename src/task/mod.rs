@@ -30,14 +30,32 @@ pub struct Evaluation {
     pub reward: f64,
     /// The reward's parts, with names.
     pub terms: Vec<RewardTerm>,
+    /// What the episode did, as numbers a learner may compare between samples (the reaching
+    /// task: the tip at each via-point step), or `None` (the default) when the task gives no
+    /// such descriptor. A task gives one for every episode or for none, always of one length.
+    /// The run loop carries it into [`crate::learner::Batch::behaviours`]; the task never learns
+    /// what a learner does with it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub behaviour: Option<Vec<f64>>,
 }
 
 impl Evaluation {
-    /// An evaluation whose reward is the sum of its terms.
+    /// An evaluation whose reward is the sum of its terms, without a behaviour descriptor.
     #[must_use]
     pub fn from_terms(terms: Vec<RewardTerm>) -> Self {
         let reward = terms.iter().map(|t| t.value).sum();
-        Self { reward, terms }
+        Self {
+            reward,
+            terms,
+            behaviour: None,
+        }
+    }
+
+    /// The same evaluation with the behaviour descriptor `behaviour`.
+    #[must_use]
+    pub fn with_behaviour(mut self, behaviour: Vec<f64>) -> Self {
+        self.behaviour = Some(behaviour);
+        self
     }
 }
 

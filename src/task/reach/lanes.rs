@@ -43,7 +43,8 @@ fn stopped() -> Error {
 
 impl ReachTask {
     /// The reward terms of an episode from its via-point tips, its obstacle penalty sum (with
-    /// obstacles and all terms) and its reference.
+    /// obstacles and all terms) and its reference; the tips (x, y per via-point set) are its
+    /// behaviour descriptor.
     pub(super) fn finish(
         &self,
         tips: &[[f64; 2]],
@@ -73,7 +74,9 @@ impl ReachTask {
                 value: -self.config.acceleration_weight * trajectory.acceleration_penalty(),
             });
         }
-        let evaluation = Evaluation::from_terms(terms);
+        // The behaviour descriptor: the tip at each via-point step, in the sets' order.
+        let behaviour = tips.iter().flat_map(|t| [t[0], t[1]]).collect();
+        let evaluation = Evaluation::from_terms(terms).with_behaviour(behaviour);
         if !evaluation.reward.is_finite() {
             return Err(Error::Simulation {
                 reason: format!("non-finite reward {} (tips {:?})", evaluation.reward, tips),
