@@ -43,6 +43,7 @@ fn batch(policy: &MixedOptions, n: usize, rng: &mut ChaCha8Rng) -> Batch {
         actions: DMatrix::zeros(n, 2),
         rewards: Vec::new(),
         options: Vec::new(),
+        behaviours: None,
     };
     for i in 0..n {
         let s: f64 = rng.random_range(-0.5..0.5);
@@ -493,4 +494,86 @@ fn reps_rejects_a_mixture() {
             ..
         }
     ));
+}
+
+/// The batch of `setup` with a behaviour descriptor of `width` values per sample.
+fn with_behaviours(b: &Batch, width: usize, seed: u64) -> Batch {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    Batch {
+        behaviours: Some(DMatrix::from_fn(b.len(), width, |_, _| {
+            rng.random_range(-3.0..3.0)
+        })),
+        ..b.clone()
+    }
+}
+
+#[test]
+fn a_batch_whose_behaviours_do_not_fit_is_a_typed_error() {
+    for k in [1, 3] {
+        let (p, b) = setup(k, 18);
+        let mut short = with_behaviours(&b, 2, 1);
+        short.behaviours = Some(DMatrix::zeros(b.len() - 1, 2));
+        every_learner_refuses(
+            &p,
+            &short,
+            "batch behaviours",
+            &format!("{} × 2", b.len() - 1),
+        );
+        let mut empty = b.clone();
+        empty.behaviours = Some(DMatrix::zeros(b.len(), 0));
+        every_learner_refuses(&p, &empty, "batch behaviours", &format!("{} × 0", b.len()));
+        for bad in [f64::NAN, f64::INFINITY] {
+            let mut odd = with_behaviours(&b, 2, 2);
+            if let Some(rows) = odd.behaviours.as_mut() {
+                rows[(7, 1)] = bad;
+            }
+            for algo in ["reps", "hireps", "lhireps-em", "lhireps", "lhireps-plus"] {
+                if algo == "reps" && k != 1 {
+                    continue;
+                }
+                let err = Algorithm::from_label(algo)
+                    .unwrap()
+                    .update(&p, &odd)
+                    .unwrap_err();
+                assert!(
+                    matches!(
+                        err,
+                        Error::NonFinite {
+                            what: "batch behaviours"
+                        }
+                    ),
+                    "{algo}: {err}"
+                );
+            }
+        }
+    }
+}
+
+/// Only LHiREPS-plus reads the behaviours: every other learner gives the same bits with them.
+#[test]
+fn behaviours_change_no_other_learner() {
+    for k in [1, 3] {
+        let (p, b) = setup(k, 19);
+        let described = with_behaviours(&b, 4, 3);
+        for algo in [
+            "reps",
+            "hireps",
+            "lhireps-em",
+            "lhireps",
+            "lhireps-exact",
+            "reps-independent",
+        ] {
+            if algo == "reps" && k != 1 {
+                continue;
+            }
+            let learner = Algorithm::from_label(algo).unwrap();
+            let plain = learner.update(&p, &b).unwrap();
+            let with = learner.update(&p, &described).unwrap();
+            assert_eq!(
+                serde_json::to_string(&plain.policy).unwrap(),
+                serde_json::to_string(&with.policy).unwrap(),
+                "{algo}, K = {k}"
+            );
+        }
+    }
 }

@@ -27,6 +27,7 @@ fn batch(task: &GaussianTask, policy: &MixedOptions, n: usize, rng: &mut ChaCha8
         actions: DMatrix::zeros(n, 1),
         rewards: Vec::new(),
         options: Vec::new(),
+        behaviours: None,
     };
     for i in 0..n {
         let (o, a) = policy.sample(&[], rng);

@@ -49,6 +49,7 @@ impl Case {
             actions: DMatrix::from_column_slice(n, 1, &self.actions),
             rewards: self.rewards.clone(),
             options: (0..n).map(|i| i % self.means.len()).collect(),
+            behaviours: None,
         }
     }
 

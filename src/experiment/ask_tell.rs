@@ -259,6 +259,7 @@ impl<L: Learner> AskTell<L> {
             actions: asked.actions,
             options: asked.options,
             rewards: rewards.to_vec(),
+            behaviours: None,
         };
         self.update_from(samples).map_err(|failed| {
             let (error, samples) = *failed;
@@ -290,6 +291,7 @@ impl<L: Learner> AskTell<L> {
             actions,
             options,
             rewards,
+            behaviours: None,
         })
         .map_err(|failed| failed.0)
     }

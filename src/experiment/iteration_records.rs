@@ -207,6 +207,7 @@ mod tests {
             actions: Vec::new(),
             options,
             rewards,
+            behaviours: None,
         }
     }
 

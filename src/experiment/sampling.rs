@@ -18,6 +18,8 @@ pub(super) struct Samples {
     pub(super) actions: Vec<DVector<f64>>,
     pub(super) options: Vec<usize>,
     pub(super) rewards: Vec<f64>,
+    /// Each episode's behaviour descriptor, when the task gives them ([`gather_behaviours`]).
+    pub(super) behaviours: Option<Vec<Vec<f64>>>,
 }
 
 /// Task workers kept for a whole trial (one per chunk of a batch), so that a simulator is built
@@ -105,13 +107,54 @@ pub(super) fn draw<T: Task>(
 ) -> Result<Samples> {
     let drawn = draw_actions(task, policy, n, rng)?;
     // The task evaluates the context it drew, not the policy's view of it.
-    let rewards = evaluate_on_pool(task, &drawn.raw, &drawn.actions, pool, |e| e.reward)?;
+    let outcomes = evaluate_on_pool(task, &drawn.raw, &drawn.actions, pool, |e| {
+        (e.reward, e.behaviour)
+    })?;
+    let (rewards, behaviours): (Vec<f64>, Vec<Option<Vec<f64>>>) = outcomes.into_iter().unzip();
     Ok(Samples {
         contexts: drawn.contexts,
         actions: drawn.actions,
         options: drawn.options,
         rewards,
+        behaviours: gather_behaviours(task, behaviours)?,
     })
+}
+
+/// The episodes' behaviour descriptors: `None` when the task gave none, all of them when it
+/// gave one for every episode, each of one length.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] naming the task when it gave a descriptor for some episodes and
+/// not for others, or descriptors of different lengths.
+pub(super) fn gather_behaviours<T: Task>(
+    task: &T,
+    behaviours: Vec<Option<Vec<f64>>>,
+) -> Result<Option<Vec<Vec<f64>>>> {
+    let given = behaviours.iter().filter(|b| b.is_some()).count();
+    if given == 0 {
+        return Ok(None);
+    }
+    let width = behaviours.iter().flatten().next().map_or(0, Vec::len);
+    let odd = behaviours
+        .iter()
+        .position(|b| b.as_ref().is_none_or(|b| b.len() != width || b.is_empty()));
+    if let Some(i) = odd {
+        return Err(Error::invalid(
+            "behaviour descriptor",
+            format!(
+                "episode {i}: {}",
+                behaviours[i]
+                    .as_ref()
+                    .map_or("none".to_string(), |b| format!("{} values", b.len()))
+            ),
+            format!(
+                "the {} task must give a behaviour descriptor for every episode or for none, \
+                 always of one non-zero length ({width} values for the first)",
+                task.name()
+            ),
+        ));
+    }
+    Ok(Some(behaviours.into_iter().flatten().collect()))
 }
 
 /// Evaluates episode i on (`contexts[i]`, `actions[i]`) on the pool's workers and keeps
@@ -169,11 +212,24 @@ fn to_batch(parts: &[&Samples], action_dim: usize) -> Batch {
         .iter()
         .find_map(|p| p.contexts.first())
         .map_or(0, DVector::len);
+    // Behaviours only when every part has them, of one width (one task gives all or none).
+    let width = parts
+        .iter()
+        .find_map(|p| p.behaviours.as_ref().and_then(|b| b.first()))
+        .map(Vec::len);
+    let behaviours = width.filter(|&w| {
+        parts.iter().all(|p| {
+            p.behaviours
+                .as_ref()
+                .is_some_and(|b| b.len() == p.rewards.len() && b.iter().all(|r| r.len() == w))
+        })
+    });
     let mut batch = Batch {
         contexts: DMatrix::zeros(n, context_dim),
         actions: DMatrix::zeros(n, action_dim),
         rewards: Vec::with_capacity(n),
         options: Vec::with_capacity(n),
+        behaviours: behaviours.map(|w| DMatrix::zeros(n, w)),
     };
     let mut i = 0;
     for p in parts {
@@ -186,10 +242,85 @@ fn to_batch(parts: &[&Samples], action_dim: usize) -> Batch {
                 .actions
                 .row_mut(i)
                 .copy_from(&p.actions[k].transpose());
+            if let (Some(rows), Some(b)) = (batch.behaviours.as_mut(), p.behaviours.as_ref()) {
+                rows.row_mut(i)
+                    .iter_mut()
+                    .zip(&b[k])
+                    .for_each(|(r, v)| *r = *v);
+            }
             i += 1;
         }
         batch.rewards.extend_from_slice(&p.rewards);
         batch.options.extend_from_slice(&p.options);
     }
     batch
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::task::{GaussianTask, GaussianTaskConfig};
+
+    fn gaussian() -> GaussianTask {
+        GaussianTask::new(GaussianTaskConfig::default()).unwrap()
+    }
+
+    fn samples(behaviours: Option<Vec<Vec<f64>>>, n: usize, offset: f64) -> Samples {
+        Samples {
+            contexts: vec![DVector::zeros(0); n],
+            actions: (0..n)
+                .map(|i| DVector::from_element(1, offset + i as f64))
+                .collect(),
+            options: vec![0; n],
+            rewards: vec![0.0; n],
+            behaviours,
+        }
+    }
+
+    #[test]
+    fn behaviours_are_gathered_for_all_episodes_or_none() {
+        let task = gaussian();
+        assert_eq!(gather_behaviours(&task, vec![None, None]).unwrap(), None);
+        assert_eq!(
+            gather_behaviours(&task, vec![Some(vec![1.0, 2.0]), Some(vec![3.0, 4.0])]).unwrap(),
+            Some(vec![vec![1.0, 2.0], vec![3.0, 4.0]])
+        );
+        for (bad, found) in [
+            (vec![Some(vec![1.0]), None], "episode 1: none"),
+            (vec![None, Some(vec![1.0])], "episode 0: none"),
+            (
+                vec![Some(vec![1.0]), Some(vec![1.0, 2.0])],
+                "episode 1: 2 values",
+            ),
+            (vec![Some(vec![]), Some(vec![])], "episode 0: 0 values"),
+        ] {
+            match gather_behaviours(&task, bad) {
+                Err(Error::InvalidParameter {
+                    name,
+                    value,
+                    reason,
+                }) => {
+                    assert_eq!(name, "behaviour descriptor");
+                    assert_eq!(value, found);
+                    assert!(reason.contains("gaussian task"), "{reason}");
+                }
+                other => panic!("{found}: {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn the_batch_stacks_the_behaviours_in_sample_order() {
+        let previous = samples(Some(vec![vec![1.0, 10.0], vec![2.0, 20.0]]), 2, 0.0);
+        let fresh = samples(Some(vec![vec![3.0, 30.0]]), 1, 5.0);
+        let b = iteration_batch(Some(&previous), &fresh, 1);
+        let rows = b.behaviours.expect("every part has behaviours");
+        assert_eq!(rows.shape(), (3, 2));
+        assert_eq!(rows.column(0).as_slice(), &[1.0, 2.0, 3.0]);
+        assert_eq!(rows.column(1).as_slice(), &[10.0, 20.0, 30.0]);
+        assert_eq!(b.actions[(2, 0)], 5.0);
+        // A part without behaviours (the ask–tell interface's): the batch has none.
+        let told = samples(None, 2, 0.0);
+        assert!(iteration_batch(Some(&told), &fresh, 1).behaviours.is_none());
+    }
 }

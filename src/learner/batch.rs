@@ -20,6 +20,10 @@ pub struct Batch {
     pub rewards: Vec<f64>,
     /// The option that generated each sample.
     pub options: Vec<usize>,
+    /// N × d_b: each sample's behaviour descriptor ([`crate::task::Evaluation::behaviour`]),
+    /// when the task gives one; `None` (the default) otherwise. Only LHiREPS-plus reads it
+    /// (docs/lhireps-plus.md); every other learner ignores it.
+    pub behaviours: Option<DMatrix<f64>>,
 }
 
 impl Batch {
@@ -124,6 +128,20 @@ impl Batch {
             return Err(Error::NonFinite {
                 what: "batch contexts or actions",
             });
+        }
+        if let Some(b) = &self.behaviours {
+            if b.nrows() != n || b.ncols() == 0 {
+                return Err(Error::ShapeMismatch {
+                    what: "batch behaviours",
+                    expected: format!("{n} rows (one per sample) of at least one value"),
+                    found: format!("{} × {}", b.nrows(), b.ncols()),
+                });
+            }
+            if !crate::math::simd::all_finite(b.as_slice()) {
+                return Err(Error::NonFinite {
+                    what: "batch behaviours",
+                });
+            }
         }
         Ok(())
     }

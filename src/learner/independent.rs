@@ -50,6 +50,7 @@ impl IndependentReps {
             actions: batch.actions.select_rows(&rows),
             rewards: rows.iter().map(|&i| batch.rewards[i]).collect(),
             options: vec![0; rows.len()],
+            behaviours: batch.behaviours.as_ref().map(|b| b.select_rows(&rows)),
         };
         Ok((single, sub))
     }
@@ -172,6 +173,7 @@ mod tests {
             actions: DMatrix::zeros(n, 1),
             rewards: Vec::new(),
             options: Vec::new(),
+            behaviours: None,
         };
         for i in 0..n {
             let (o, a) = policy.sample(&[0.0], &mut rng);
