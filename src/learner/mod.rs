@@ -13,6 +13,7 @@ mod lhireps;
 mod non_em;
 mod option_step;
 mod plus;
+mod plus_behaviour;
 mod plus_rule;
 mod reps;
 mod solve;

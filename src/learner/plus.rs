@@ -29,6 +29,17 @@
 //!    the batch's rewards and the update count ([`plus_rule::batch_seed`]): deterministic for a
 //!    run's seed.
 //!
+//! **Behaviour.** When the batch carries behaviour descriptors ([`Batch::behaviours`], b ∈ ℝ^d_b;
+//! the reaching task's tips at the via-point steps), steps 3–5 judge what options *do*
+//! ([`super::plus_behaviour`]): each option's fit is the Gaussian of the batch's behaviours
+//! weighted by its old responsibilities, its covariance floored at
+//! diag(`behaviour_floor`² · v), v each coordinate's variance over the trial's first batch.
+//! Redundant: symmetric KL of two fits below `behaviour_redundancy` · d_b. Explained: a sample's
+//! behaviour within Mahalanobis² `behaviour_radius`² · d_b of a kept option's fit (a
+//! re-initialised option counts as a fit at its sample's behaviour with the floor as
+//! covariance). With no unexplained sample a surplus option is left as the LHiREPS step made it:
+//! a uniform draw in weight space says nothing about where it lands in behaviour.
+//!
 //! KL bounds: every option step and the gating step are LHiREPS's, within their bounds. When an
 //! option step's realised KL exceeds ε_o by more than 0.1 % (η at its floor on an option whose
 //! samples' rewards are all but equal, the entropy term dominating), the LHiREPS step is redone
@@ -50,6 +61,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::plus_behaviour::{behaviour_floor, BehaviourFit, BehaviourJudge};
 use super::plus_rule::{batch_seed, floored, mahalanobis_sq, symmetric_kl, uniform_share_row};
 use super::{
     check_positive, policy_kl, Batch, LHiReps, LHiRepsConfig, LHiRepsVariant, Learner,
@@ -82,6 +94,19 @@ pub struct LHiRepsPlusConfig {
     /// How many unexplained samples the learner keeps between updates. Default 64 (our choice:
     /// more than enough for K ≤ 20 respawns per update, cheap to test against K options).
     pub archive_size: usize,
+    /// With behaviours in the batch: the floor of every behaviour fit's covariance, as a
+    /// fraction of each behaviour coordinate's standard deviation over the trial's first batch.
+    /// Default 0.1 (our choice, docs/lhireps-plus.md "Behaviour").
+    pub behaviour_floor: f64,
+    /// With behaviours: two options are redundant when the symmetric KL of their floored
+    /// behaviour fits is below this times the behaviour dimension. Default 1 (our choice: with
+    /// both fits at the floor, means less than one floor standard deviation apart per
+    /// coordinate).
+    pub behaviour_redundancy: f64,
+    /// With behaviours: an option explains a sample whose behaviour lies within this many floored
+    /// standard deviations per coordinate of the option's fit (Mahalanobis² ≤ r²·d_b).
+    /// Default 3 (our choice, docs/lhireps-plus.md "Behaviour").
+    pub behaviour_radius: f64,
 }
 
 impl Default for LHiRepsPlusConfig {
@@ -95,6 +120,9 @@ impl Default for LHiRepsPlusConfig {
             explained_radius: 4.0,
             respawn_std: None,
             archive_size: 64,
+            behaviour_floor: 0.1,
+            behaviour_redundancy: 1.0,
+            behaviour_radius: 3.0,
         }
     }
 }
@@ -108,6 +136,9 @@ impl LHiRepsPlusConfig {
         if let Some(s) = self.respawn_std {
             check_positive("respawn_std", s)?;
         }
+        check_positive("behaviour_floor", self.behaviour_floor)?;
+        check_positive("behaviour_redundancy", self.behaviour_redundancy)?;
+        check_positive("behaviour_radius", self.behaviour_radius)?;
         if self.archive_size == 0 {
             return Err(Error::invalid(
                 "archive_size",
@@ -125,12 +156,13 @@ pub struct LHiRepsPlus {
     config: LHiRepsPlusConfig,
 }
 
-/// An archived sample: context features, action, raw reward.
+/// An archived sample: context features, action, raw reward, behaviour (when the batch had one).
 #[derive(Debug, Clone)]
 struct Archived {
     features: Vec<f64>,
     action: DVector<f64>,
     reward: f64,
+    behaviour: Option<Vec<f64>>,
 }
 
 /// What LHiREPS-plus keeps between the updates of a trial.
@@ -140,6 +172,8 @@ struct PlusState {
     initial: Vec<(DMatrix<f64>, DMatrix<f64>)>,
     archive: Vec<Archived>,
     updates: u64,
+    /// The behaviour fits' floor, from the first batch with behaviours ([`behaviour_floor`]).
+    behaviour_floor: Option<DMatrix<f64>>,
 }
 
 impl PlusState {
@@ -161,6 +195,7 @@ impl PlusState {
             initial,
             archive: Vec::new(),
             updates: 0,
+            behaviour_floor: None,
         }
     }
 
@@ -201,6 +236,35 @@ impl LHiRepsPlus {
             }
         }
         out
+    }
+
+    /// The behaviour tests of this update when the batch has behaviours (the floor from the
+    /// trial's first such batch, kept in `state`).
+    fn behaviour_judge(
+        &self,
+        batch: &Batch,
+        prepared: &PreparedBatch,
+        state: &mut PlusState,
+    ) -> Option<BehaviourJudge> {
+        let behaviours = batch.behaviours.as_ref()?;
+        if state
+            .behaviour_floor
+            .as_ref()
+            .is_some_and(|f| f.nrows() != behaviours.ncols())
+        {
+            state.behaviour_floor = None;
+        }
+        let floor = state
+            .behaviour_floor
+            .get_or_insert_with(|| behaviour_floor(behaviours, self.config.behaviour_floor))
+            .clone();
+        Some(BehaviourJudge::new(
+            behaviours,
+            &prepared.responsibilities,
+            floor,
+            self.config.behaviour_redundancy,
+            self.config.behaviour_radius,
+        ))
     }
 
     /// The birth–death step on the LHiREPS step's policy `new` (module documentation).
@@ -260,6 +324,8 @@ impl LHiRepsPlus {
         let flat = |o: usize| score[o] - worst <= FLAT_SCORE * (best - worst);
         let mut order: Vec<usize> = (0..k).collect();
         order.sort_by(|&a, &b| score[b].total_cmp(&score[a]).then(a.cmp(&b)));
+        // With behaviours, redundancy and "explained" are judged by what the options did.
+        let judge = self.behaviour_judge(batch, prepared, state);
         // 3. Redundancy, greedily from the best option down.
         let mut kept: Vec<usize> = Vec::with_capacity(k);
         let mut surplus: Vec<(usize, String)> = Vec::new();
@@ -273,34 +339,69 @@ impl LHiRepsPlus {
                 surplus.push((o, "no better than the batch's worst sample".into()));
                 continue;
             }
-            let twin = kept
-                .iter()
-                .map(|&j| (j, symmetric_kl(&floors[o], &floors[j], features)))
-                .find(|(_, kl)| *kl < threshold);
+            let twin = match &judge {
+                Some(judge) => judge.twin(o, &kept).map(|(j, kl)| (j, kl, "behaviour")),
+                None => kept
+                    .iter()
+                    .map(|&j| (j, symmetric_kl(&floors[o], &floors[j], features)))
+                    .find(|(_, kl)| *kl < threshold)
+                    .map(|(j, kl)| (j, kl, "floored")),
+            };
             match twin {
-                Some((j, kl)) => surplus.push((
+                Some((j, kl, what)) => surplus.push((
                     o,
-                    format!("redundant with option {j} (floored symmetric KL {kl:.3})"),
+                    format!("redundant with option {j} ({what} symmetric KL {kl:.3})"),
                 )),
                 None => kept.push(o),
             }
         }
         // 4. The archive: the best samples seen that no kept option explains.
         let limit = self.config.explained_radius.powi(2) * d;
+        let new_dim = new.action_dim();
         let mut kept_floors: Vec<LinearGaussian> =
             kept.iter().map(|&o| floors[o].clone()).collect();
+        let mut kept_fits: Vec<BehaviourFit> =
+            judge.as_ref().map_or_else(Vec::new, |j| j.fits_of(&kept));
         let mut candidates = std::mem::take(&mut state.archive);
-        candidates.extend((0..batch.len()).map(|i| Archived {
-            features: features.row(i).iter().copied().collect(),
-            action: batch.actions.row(i).transpose(),
-            reward: batch.rewards[i],
+        candidates.extend((0..batch.len()).map(|i| {
+            Archived {
+                features: features.row(i).iter().copied().collect(),
+                action: batch.actions.row(i).transpose(),
+                reward: batch.rewards[i],
+                behaviour: batch
+                    .behaviours
+                    .as_ref()
+                    .map(|b| b.row(i).iter().copied().collect()),
+            }
         }));
+        if judge.is_some() {
+            // Judged by behaviour, a sample without one cannot be placed.
+            candidates.retain(|c| c.behaviour.is_some());
+        }
         candidates.sort_by(|a, b| b.reward.total_cmp(&a.reward));
         candidates.dedup_by(|a, b| {
             a.reward == b.reward && a.action == b.action && a.features == b.features
         });
-        let (cf, ca) = stack(&candidates, features.ncols(), new.action_dim());
-        let explained = Self::explained(&kept_floors, &cf, &ca, limit);
+        let explained_in = |archive: &[Archived],
+                            kept_floors: &[LinearGaussian],
+                            kept_fits: &[BehaviourFit]|
+         -> Vec<bool> {
+            match &judge {
+                Some(judge) => archive
+                    .iter()
+                    .map(|c| {
+                        c.behaviour
+                            .as_ref()
+                            .is_none_or(|b| judge.explains(kept_fits, b))
+                    })
+                    .collect(),
+                None => {
+                    let (cf, ca) = stack(archive, features.ncols(), new_dim);
+                    Self::explained(kept_floors, &cf, &ca, limit)
+                }
+            }
+        };
+        let explained = explained_in(&candidates, &kept_floors, &kept_fits);
         state.archive = candidates
             .into_iter()
             .zip(explained)
@@ -313,13 +414,24 @@ impl LHiRepsPlus {
         let mut rng: Option<ChaCha8Rng> = None;
         for (o, why) in surplus {
             let (gain, covariance) = &state.initial[o];
-            let (cf, ca) = stack(&state.archive, features.ncols(), new.action_dim());
-            let explained = Self::explained(&kept_floors, &cf, &ca, limit);
+            let explained = explained_in(&state.archive, &kept_floors, &kept_fits);
             let (mean_features, action, origin) = match explained.iter().position(|e| !e) {
                 Some(i) => {
                     let a = state.archive.remove(i);
                     let origin = format!("the best unexplained sample (reward {:.4})", a.reward);
+                    if let (Some(judge), Some(b)) = (&judge, &a.behaviour) {
+                        kept_fits.extend(judge.fit_at(b));
+                    }
                     (DVector::from_vec(a.features), a.action, origin)
+                }
+                // Judged by behaviour, an option goes only where the batches saw something no
+                // kept option does; with nowhere to go it stays (a uniform draw in weight space
+                // lands anywhere in behaviour, docs/lhireps-plus.md).
+                None if judge.is_some() => {
+                    report.warnings.push(format!(
+                        "option {o} left as it is: {why}, but no archived sample is unexplained"
+                    ));
+                    continue;
                 }
                 None => {
                     let rng = rng.get_or_insert_with(|| {

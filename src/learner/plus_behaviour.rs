@@ -1,0 +1,229 @@
+//! LHiREPS-plus's tests on what options *do* ([`super::LHiRepsPlus`], docs/lhireps-plus.md,
+//! "Behaviour"): a Gaussian fit of each option's responsibility-weighted behaviour descriptors
+//! ([`crate::learner::Batch::behaviours`]) with its covariance floored, the symmetric KL between
+//! two fits (redundancy) and the Mahalanobis distance of a sample's behaviour to a fit
+//! (explained).
+
+use nalgebra::{DMatrix, DVector};
+
+use super::plus_rule::floored_covariance;
+
+/// The floor of every behaviour fit: diag(`fraction`² · v_j), v_j the variance of behaviour
+/// coordinate j over `behaviours` (the trial's first batch). A coordinate that did not vary
+/// takes 10⁻¹² of the largest variance (or 1 when nothing varied), so that the floor is always
+/// positive definite.
+#[must_use]
+pub(crate) fn behaviour_floor(behaviours: &DMatrix<f64>, fraction: f64) -> DMatrix<f64> {
+    let n = behaviours.nrows().max(1) as f64;
+    let variances: Vec<f64> = behaviours
+        .column_iter()
+        .map(|c| {
+            let mean = c.sum() / n;
+            c.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n
+        })
+        .collect();
+    let largest = variances.iter().copied().fold(0.0, f64::max);
+    let smallest_allowed = if largest > 0.0 { largest * 1e-12 } else { 1.0 };
+    let diagonal = DVector::from_iterator(
+        variances.len(),
+        variances
+            .iter()
+            .map(|v| fraction * fraction * v.max(smallest_allowed)),
+    );
+    DMatrix::from_diagonal(&diagonal)
+}
+
+/// A Gaussian fit of behaviours: mean, covariance (floored) and its inverse.
+#[derive(Debug, Clone)]
+pub(crate) struct BehaviourFit {
+    mean: DVector<f64>,
+    covariance: DMatrix<f64>,
+    inverse: DMatrix<f64>,
+}
+
+impl BehaviourFit {
+    /// The fit of the rows of `behaviours` (N × d_b) weighted by `weights`, its covariance
+    /// floored at `floor` in the Loewner order. `None` when the weights sum to (almost) nothing
+    /// (an option no sample is attributed to does nothing the batch saw) or the floor is not
+    /// positive definite.
+    #[must_use]
+    pub(crate) fn weighted(
+        behaviours: &DMatrix<f64>,
+        weights: &[f64],
+        floor: &DMatrix<f64>,
+    ) -> Option<Self> {
+        let total: f64 = weights.iter().sum();
+        if total.is_nan() || total <= 1e-12 {
+            return None;
+        }
+        let d = behaviours.ncols();
+        let mut mean = DVector::zeros(d);
+        for (row, w) in behaviours.row_iter().zip(weights) {
+            mean += row.transpose() * (*w / total);
+        }
+        let mut covariance = DMatrix::zeros(d, d);
+        for (row, w) in behaviours.row_iter().zip(weights) {
+            let gap = row.transpose() - &mean;
+            covariance += &gap * gap.transpose() * (*w / total);
+        }
+        Self::with_covariance(mean, &covariance, floor)
+    }
+
+    /// A fit at one behaviour with the floor as its covariance (a re-initialised option, before
+    /// it has samples of its own).
+    #[must_use]
+    pub(crate) fn at(behaviour: &[f64], floor: &DMatrix<f64>) -> Option<Self> {
+        let d = behaviour.len();
+        Self::with_covariance(
+            DVector::from_column_slice(behaviour),
+            &DMatrix::zeros(d, d),
+            floor,
+        )
+    }
+
+    fn with_covariance(
+        mean: DVector<f64>,
+        covariance: &DMatrix<f64>,
+        floor: &DMatrix<f64>,
+    ) -> Option<Self> {
+        let covariance = floored_covariance(covariance, floor)?;
+        let inverse = nalgebra::Cholesky::new(covariance.clone())?.inverse();
+        mean.iter()
+            .chain(inverse.iter())
+            .all(|v| v.is_finite())
+            .then_some(Self {
+                mean,
+                covariance,
+                inverse,
+            })
+    }
+
+    /// (b − m)ᵀ Σ⁻¹ (b − m).
+    #[must_use]
+    pub(crate) fn mahalanobis_sq(&self, behaviour: &[f64]) -> f64 {
+        let gap = DVector::from_column_slice(behaviour) - &self.mean;
+        (gap.transpose() * &self.inverse * &gap)[0]
+    }
+
+    /// The behaviour's dimension d_b.
+    #[must_use]
+    pub(crate) fn dim(&self) -> usize {
+        self.mean.len()
+    }
+}
+
+/// KL(a‖b) + KL(b‖a) = ½[tr(Σ_b⁻¹Σ_a) + tr(Σ_a⁻¹Σ_b) − 2d] + ½ Δᵀ(Σ_a⁻¹ + Σ_b⁻¹)Δ, Δ = m_a − m_b.
+#[must_use]
+pub(crate) fn symmetric_kl(a: &BehaviourFit, b: &BehaviourFit) -> f64 {
+    let d = a.dim() as f64;
+    let trace = ((&b.inverse * &a.covariance).trace() + (&a.inverse * &b.covariance).trace()
+        - 2.0 * d)
+        / 2.0;
+    let gap = &a.mean - &b.mean;
+    let spread = &a.inverse + &b.inverse;
+    (trace + 0.5 * (gap.transpose() * spread * &gap)[0]).max(0.0)
+}
+
+/// The behaviour tests of one update: every option's fit, and the thresholds.
+#[derive(Debug, Clone)]
+pub(crate) struct BehaviourJudge {
+    /// Per option: the fit of its responsibility-weighted behaviours (`None`: no sample is
+    /// attributed to it).
+    fits: Vec<Option<BehaviourFit>>,
+    floor: DMatrix<f64>,
+    /// Symmetric KL below which two fits are redundant: `behaviour_redundancy` · d_b.
+    redundancy: f64,
+    /// Mahalanobis² within which a fit explains a behaviour: `behaviour_radius`² · d_b.
+    limit: f64,
+}
+
+impl BehaviourJudge {
+    /// The fits of every option o to `behaviours` (N × d_b) weighted by column o of
+    /// `responsibilities` (N × K, the old q(o|s,a)), floored at `floor`.
+    #[must_use]
+    pub(crate) fn new(
+        behaviours: &DMatrix<f64>,
+        responsibilities: &DMatrix<f64>,
+        floor: DMatrix<f64>,
+        redundancy: f64,
+        radius: f64,
+    ) -> Self {
+        let d = behaviours.ncols() as f64;
+        let fits = responsibilities
+            .column_iter()
+            .map(|q| BehaviourFit::weighted(behaviours, q.as_slice(), &floor))
+            .collect();
+        Self {
+            fits,
+            floor,
+            redundancy: redundancy * d,
+            limit: radius * radius * d,
+        }
+    }
+
+    /// The first of `kept` whose fit is redundant with option o's, and their symmetric KL.
+    #[must_use]
+    pub(crate) fn twin(&self, o: usize, kept: &[usize]) -> Option<(usize, f64)> {
+        let mine = self.fits.get(o)?.as_ref()?;
+        kept.iter()
+            .filter_map(|&j| Some((j, symmetric_kl(mine, self.fits.get(j)?.as_ref()?))))
+            .find(|(_, kl)| *kl < self.redundancy)
+    }
+
+    /// The fits of the options `kept`.
+    #[must_use]
+    pub(crate) fn fits_of(&self, kept: &[usize]) -> Vec<BehaviourFit> {
+        kept.iter()
+            .filter_map(|&o| self.fits.get(o).cloned().flatten())
+            .collect()
+    }
+
+    /// The fit of a re-initialised option at `behaviour` (the floor around it).
+    #[must_use]
+    pub(crate) fn fit_at(&self, behaviour: &[f64]) -> Option<BehaviourFit> {
+        BehaviourFit::at(behaviour, &self.floor)
+    }
+
+    /// Whether one of `fits` explains `behaviour`.
+    #[must_use]
+    pub(crate) fn explains(&self, fits: &[BehaviourFit], behaviour: &[f64]) -> bool {
+        fits.iter()
+            .any(|f| f.dim() == behaviour.len() && f.mahalanobis_sq(behaviour) <= self.limit)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_floor_is_a_fraction_of_each_coordinates_spread() {
+        let b = DMatrix::from_row_slice(4, 2, &[0.0, 5.0, 2.0, 5.0, 0.0, 5.0, 2.0, 5.0]);
+        let f = behaviour_floor(&b, 0.5);
+        assert!((f[(0, 0)] - 0.25).abs() < 1e-12, "{f}");
+        assert!(f[(1, 1)] > 0.0 && f[(1, 1)] < 1e-12, "{f}");
+        let constant = behaviour_floor(&DMatrix::from_element(3, 1, 7.0), 0.5);
+        assert!((constant[(0, 0)] - 0.25).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_weighted_fit_follows_the_weights_and_keeps_the_floor() {
+        let b = DMatrix::from_row_slice(3, 1, &[0.0, 10.0, 20.0]);
+        let floor = DMatrix::from_element(1, 1, 1.0);
+        let fit = BehaviourFit::weighted(&b, &[0.0, 1.0, 0.0], &floor).unwrap();
+        assert!((fit.mahalanobis_sq(&[10.0])).abs() < 1e-12);
+        assert!((fit.mahalanobis_sq(&[12.0]) - 4.0).abs() < 1e-12);
+        let wide = BehaviourFit::weighted(&b, &[1.0, 0.0, 1.0], &floor).unwrap();
+        assert!((wide.mahalanobis_sq(&[20.0]) - 1.0).abs() < 1e-12);
+        assert!(BehaviourFit::weighted(&b, &[0.0; 3], &floor).is_none());
+    }
+
+    #[test]
+    fn symmetric_kl_of_floored_points_is_the_squared_gap() {
+        let floor = DMatrix::from_diagonal_element(2, 2, 0.25);
+        let a = BehaviourFit::at(&[0.0, 0.0], &floor).unwrap();
+        let b = BehaviourFit::at(&[1.0, 0.0], &floor).unwrap();
+        assert!((symmetric_kl(&a, &b) - 4.0).abs() < 1e-12);
+        assert!(symmetric_kl(&a, &a).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,296 @@
+//! LHiREPS-plus with behaviour descriptors in the batch (docs/lhireps-plus.md, "Behaviour"):
+//! redundancy and "explained" judged by what options do rather than by their weights; on the
+//! reaching task the step's invariants (bounds met, K options in, K out, same seed same bits)
+//! and its reduction to REPS at K = 1.
+
+use nalgebra::{DMatrix, DVector};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use versatile::learner::{
+    Algorithm, Batch, LHiRepsPlus, LHiRepsPlusConfig, Learner, LearnerMemory, RepsConfig,
+};
+use versatile::policy::{Features, LinearGaussian, MixedOptions};
+use versatile::robot::{Backend, SimConfig};
+use versatile::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig, Task};
+
+fn gaussian() -> GaussianTask {
+    GaussianTask::new(GaussianTaskConfig {
+        initial_std: 0.5,
+        ..GaussianTaskConfig::default()
+    })
+    .unwrap()
+}
+
+/// Behaviour (a + 1.5)²: the options at 1.5 and −4.5 do the same, far apart in weights.
+fn folded(a: f64) -> f64 {
+    (a + 1.5).powi(2)
+}
+
+/// Behaviour: which side of 3.5 the action lies (the options at 1.5 and −4.5 do the same, the
+/// one at 4.5 all but always the other, and no sample does anything else).
+fn side(a: f64) -> f64 {
+    if a < 3.5 {
+        1.0
+    } else {
+        2.0
+    }
+}
+
+/// Two options 6 apart in weight space (12 floored standard deviations) that do the same, and
+/// a third elsewhere, with the behaviours `behaviour`; `extra` adds a sample at 7.5.
+fn two_alike(behaviour: fn(f64) -> f64, extra: bool) -> (MixedOptions, Batch) {
+    let task = gaussian();
+    let option = |m: f64| LinearGaussian::isotropic(DVector::from_element(1, m), 0.25, 0).unwrap();
+    let policy = MixedOptions::new(
+        Features::None,
+        Features::Bias,
+        vec![option(1.5), option(-4.5), option(4.5)],
+        0,
+    )
+    .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let n = 300;
+    let mut b = Batch {
+        contexts: DMatrix::zeros(n, 0),
+        actions: DMatrix::zeros(n, 1),
+        rewards: Vec::new(),
+        options: Vec::new(),
+        behaviours: None,
+    };
+    for i in 0..n {
+        let (o, a) = policy.sample(&[], &mut rng);
+        b.actions[(i, 0)] = a[0];
+        b.rewards.push(task.reward(a[0]));
+        b.options.push(o);
+    }
+    if extra {
+        b.actions[(0, 0)] = 7.5;
+        b.rewards[0] = task.reward(7.5);
+    }
+    b.behaviours = Some(DMatrix::from_fn(n, 1, |i, _| behaviour(b.actions[(i, 0)])));
+    (policy, b)
+}
+
+fn reinitialised(warnings: &[String]) -> Vec<&String> {
+    warnings
+        .iter()
+        .filter(|w| w.contains("re-initialised"))
+        .collect()
+}
+
+#[test]
+fn options_that_do_the_same_are_redundant_however_far_apart_their_weights() {
+    let (policy, b) = two_alike(folded, true);
+    let learner = LHiRepsPlus::new(LHiRepsPlusConfig::default());
+    // By weights, nothing is redundant.
+    let by_weights = learner
+        .update(
+            &policy,
+            &Batch {
+                behaviours: None,
+                ..b.clone()
+            },
+        )
+        .unwrap();
+    assert!(
+        reinitialised(&by_weights.report.warnings).is_empty(),
+        "{:?}",
+        by_weights.report.warnings
+    );
+    // By behaviour, the worse of the two is, and goes to the sample at 7.5, whose behaviour
+    // (81) no kept option shows.
+    let update = learner.update(&policy, &b).unwrap();
+    let reborn = reinitialised(&update.report.warnings);
+    assert_eq!(reborn.len(), 1, "{:?}", update.report.warnings);
+    assert!(
+        reborn[0].contains("behaviour symmetric KL"),
+        "{}",
+        reborn[0]
+    );
+    assert!(
+        reborn[0].contains("best unexplained sample"),
+        "{}",
+        reborn[0]
+    );
+    let o = if reborn[0].starts_with("option 0") {
+        0
+    } else {
+        1
+    };
+    assert!(
+        reborn[0].starts_with(&format!("option {o} ")),
+        "{}",
+        reborn[0]
+    );
+    let born = &update.policy.options()[o];
+    assert!((born.bias()[0] - 7.5).abs() < 1e-12, "{}", born.bias()[0]);
+    assert!((born.covariance()[(0, 0)] - 0.25).abs() < 1e-12);
+}
+
+/// Judged by behaviour, a surplus option with nowhere unexplained to go is left as the LHiREPS
+/// step made it (no uniform draw): the update is LHiREPS-EM's.
+#[test]
+fn with_nothing_unexplained_a_redundant_option_stays() {
+    let (policy, b) = two_alike(side, true);
+    let plus = LHiRepsPlus::new(LHiRepsPlusConfig::default())
+        .update(&policy, &b)
+        .unwrap();
+    assert!(
+        reinitialised(&plus.report.warnings).is_empty(),
+        "{:?}",
+        plus.report.warnings
+    );
+    let left: Vec<&String> = plus
+        .report
+        .warnings
+        .iter()
+        .filter(|w| w.contains("left as it is"))
+        .collect();
+    assert_eq!(left.len(), 1, "{:?}", plus.report.warnings);
+    assert!(left[0].contains("behaviour symmetric KL"), "{}", left[0]);
+    let em = Algorithm::from_label("lhireps-em")
+        .unwrap()
+        .update(&policy, &b)
+        .unwrap();
+    assert_eq!(
+        serde_json::to_string(&plus.policy).unwrap(),
+        serde_json::to_string(&em.policy).unwrap()
+    );
+}
+
+fn reach() -> ReachTask {
+    ReachTask::new(ReachTaskConfig {
+        sim: SimConfig::default().with_backend(Backend::Analytic),
+        ..ReachTaskConfig::default()
+    })
+    .unwrap()
+}
+
+/// `n` episodes of `policy` on the reaching task, with their behaviours.
+fn reach_batch(
+    task: &ReachTask,
+    worker: &mut <ReachTask as Task>::Worker,
+    policy: &MixedOptions,
+    n: usize,
+    rng: &mut ChaCha8Rng,
+) -> Batch {
+    let mut contexts = Vec::with_capacity(n);
+    let mut actions = Vec::with_capacity(n);
+    let mut options = Vec::with_capacity(n);
+    for _ in 0..n {
+        let s = task.sample_context(rng);
+        let (o, a) = policy.sample(s.as_slice(), rng);
+        contexts.push(s);
+        actions.push(a);
+        options.push(o);
+    }
+    let evaluations: Vec<_> = task
+        .evaluate_batch(worker, &contexts, &actions)
+        .into_iter()
+        .map(Result::unwrap)
+        .collect();
+    let width = evaluations[0].behaviour.as_ref().unwrap().len();
+    Batch {
+        contexts: DMatrix::from_fn(n, 1, |i, _| contexts[i][0]),
+        actions: DMatrix::from_fn(n, task.action_dim(), |i, j| actions[i][j]),
+        rewards: evaluations.iter().map(|e| e.reward).collect(),
+        options,
+        behaviours: Some(DMatrix::from_fn(n, width, |i, j| {
+            evaluations[i].behaviour.as_ref().unwrap()[j]
+        })),
+    }
+}
+
+/// Iterations of LHiREPS-plus on the reaching task with every step's invariants checked;
+/// returns the final policy and the re-initialisations judged by behaviour.
+fn train_reach(options: usize, seed: u64, iterations: usize) -> (MixedOptions, usize) {
+    let task = reach();
+    let mut worker = task.worker().unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut policy = task.initial_policy(options, &mut rng).unwrap();
+    let config = LHiRepsPlusConfig::default();
+    let learner = LHiRepsPlus::new(config);
+    let mut memory = LearnerMemory::default();
+    let epsilon = config.lhireps.option_epsilon;
+    let mut by_behaviour = 0;
+    for iteration in 0..iterations {
+        let b = reach_batch(&task, &mut worker, &policy, 200, &mut rng);
+        let update = learner
+            .update_with_memory(&policy, &b, &mut memory)
+            .unwrap();
+        let new = &update.policy;
+        assert_eq!(
+            new.len(),
+            options,
+            "iteration {iteration}: K options in, K out"
+        );
+        for (o, r) in update.report.options.iter().enumerate() {
+            assert!(
+                r.dead || r.kl_weights <= epsilon * (1.0 + 1e-3),
+                "iteration {iteration} option {o}: realised KL {} above ε",
+                r.kl_weights
+            );
+        }
+        let gating = update.report.gating.as_ref().unwrap();
+        assert!(gating.kl <= config.lhireps.gating_epsilon * (1.0 + 1e-3) + 1e-9);
+        let probabilities = new
+            .gating()
+            .log_probabilities(&new.gating_features().of(&[0.0]));
+        assert!(
+            probabilities
+                .iter()
+                .all(|l| l.exp().is_finite() && l.exp() > 0.0),
+            "iteration {iteration}: {probabilities:?}"
+        );
+        by_behaviour += update
+            .report
+            .warnings
+            .iter()
+            .filter(|w| w.contains("behaviour symmetric KL"))
+            .count();
+        policy = update.policy;
+    }
+    (policy, by_behaviour)
+}
+
+#[test]
+fn on_reaching_every_step_meets_its_bounds_and_keeps_k_options() {
+    let (policy, by_behaviour) = train_reach(5, 7, 12);
+    // The invariants were checked on options re-initialised by behaviour too.
+    assert!(
+        by_behaviour > 0,
+        "no option was judged redundant by behaviour"
+    );
+    assert!(policy.options().iter().all(|o| o
+        .bias()
+        .iter()
+        .chain(o.covariance().iter())
+        .all(|v| v.is_finite())));
+}
+
+#[test]
+fn on_reaching_the_same_seed_gives_the_same_bits() {
+    let a = serde_json::to_string(&train_reach(5, 9, 6).0).unwrap();
+    assert_eq!(a, serde_json::to_string(&train_reach(5, 9, 6).0).unwrap());
+    assert_ne!(a, serde_json::to_string(&train_reach(5, 10, 6).0).unwrap());
+}
+
+#[test]
+fn one_option_with_behaviours_is_reps() {
+    let task = reach();
+    let mut worker = task.worker().unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let policy = task.initial_policy(1, &mut rng).unwrap();
+    let b = reach_batch(&task, &mut worker, &policy, 300, &mut rng);
+    let reps = Algorithm::Reps(RepsConfig::default())
+        .update(&policy, &b)
+        .unwrap();
+    let plus = Algorithm::from_label("lhireps-plus")
+        .unwrap()
+        .update_with_memory(&policy, &b, &mut LearnerMemory::default())
+        .unwrap();
+    let (a, c) = (&reps.policy.options()[0], &plus.policy.options()[0]);
+    let scale = a.bias().amax().max(1.0);
+    assert!((a.bias() - c.bias()).amax() < 1e-7 * scale);
+    assert!((a.covariance() - c.covariance()).amax() < 1e-7 * a.covariance().amax());
+}
