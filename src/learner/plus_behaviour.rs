@@ -218,6 +218,54 @@ mod tests {
         assert!(BehaviourFit::weighted(&b, &[0.0; 3], &floor).is_none());
     }
 
+    /// Three options on 1-D behaviours: 0 and 1 do the same (around 0), 2 does something
+    /// else (around 10); no sample is attributed to a fourth.
+    fn judge() -> BehaviourJudge {
+        let behaviours = DMatrix::from_row_slice(6, 1, &[0.0, 0.1, -0.1, 0.05, 10.0, 10.1]);
+        let responsibilities = DMatrix::from_row_slice(
+            6,
+            4,
+            &[
+                1.0, 0.0, 0.0, 0.0, //
+                1.0, 0.0, 0.0, 0.0, //
+                0.0, 1.0, 0.0, 0.0, //
+                0.0, 1.0, 0.0, 0.0, //
+                0.0, 0.0, 1.0, 0.0, //
+                0.0, 0.0, 1.0, 0.0,
+            ],
+        );
+        let floor = DMatrix::from_element(1, 1, 0.25);
+        BehaviourJudge::new(&behaviours, &responsibilities, floor, 1.0, 3.0)
+    }
+
+    #[test]
+    fn the_judge_finds_the_twin_among_the_kept_and_nothing_for_an_empty_option() {
+        let j = judge();
+        let (twin, kl) = j.twin(1, &[2, 0]).unwrap();
+        assert_eq!(twin, 0);
+        assert!(kl < 1.0, "{kl}");
+        assert!(j.twin(2, &[0, 1]).is_none());
+        assert!(j.twin(3, &[0, 1, 2]).is_none());
+        assert_eq!(j.fits_of(&[0, 3, 2]).len(), 2);
+    }
+
+    #[test]
+    fn a_behaviour_is_explained_within_the_radius_of_a_kept_fit() {
+        let j = judge();
+        let kept = j.fits_of(&[0]);
+        // At the floor (σ = 0.5) the radius 3 reaches 1.5 from the fit's mean 0.05.
+        assert!(j.explains(&kept, &[1.5]));
+        assert!(!j.explains(&kept, &[1.6]));
+        assert!(!j.explains(&kept, &[10.0]));
+        assert!(
+            !j.explains(&kept, &[0.0, 0.0]),
+            "another dimension explains nothing"
+        );
+        let mut with_born = kept.clone();
+        with_born.extend(j.fit_at(&[10.0]));
+        assert!(j.explains(&with_born, &[10.0]));
+    }
+
     #[test]
     fn symmetric_kl_of_floored_points_is_the_squared_gap() {
         let floor = DMatrix::from_diagonal_element(2, 2, 0.25);
