@@ -58,6 +58,9 @@ struct Args {
     /// With `--algo lhireps-plus`: the learner's `behaviour_radius`.
     #[arg(long, default_value_t = 3.0)]
     behaviour_radius: f64,
+    /// Also write the run loop's files (metrics, options, per-trial final metrics) here.
+    #[arg(long)]
+    out: Option<std::path::PathBuf>,
 }
 
 /// The behaviours of `n` episodes of `option` (contexts from the task), one row each.
@@ -183,7 +186,11 @@ fn main() -> Result<()> {
         seed: args.seed,
         ..RunConfig::default()
     };
-    let result = run_experiment(&task, &json, &run, &Output::default(), &NoObserver)?;
+    let output = Output {
+        dir: args.out.clone(),
+        ..Output::default()
+    };
+    let result = run_experiment(&task, &json, &run, &output, &NoObserver)?;
     let variance = task_config.initial_std.powi(2);
     let p50 = &task_config.via_points[0].points;
     let p100 = &task_config.via_points[1].points;
