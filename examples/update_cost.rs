@@ -7,7 +7,9 @@
 //! ```
 //!
 //! The per-update count is the difference of two runs (`UPDATES` = 3 and 1) over 2, which
-//! removes the batch's construction. Arguments: `LABEL [UPDATES]` (default 1).
+//! removes the batch's construction. Arguments: `LABEL [UPDATES] [--behaviours]` (default 1
+//! update; `--behaviours` gives every sample a 4-value behaviour descriptor, its first four
+//! action coordinates, so that LHiREPS-plus's behaviour tests run as on the reaching task).
 
 use std::hint::black_box;
 
@@ -29,7 +31,13 @@ fn main() -> versatile::Result<()> {
     let learner = Algorithm::from_label(&label)?;
     // REPS learns one option; the others are measured on the benchmark's ten.
     let options = if label == "reps" { 1 } else { 10 };
-    let (policy, batch) = update_batch::setup(options);
+    let (policy, mut batch) = update_batch::setup(options);
+    if args.next().as_deref() == Some("--behaviours") {
+        let actions = &batch.actions;
+        batch.behaviours = Some(nalgebra::DMatrix::from_fn(actions.nrows(), 4, |i, j| {
+            actions[(i, j)]
+        }));
+    }
     for _ in 0..updates {
         black_box(learner.update(black_box(&policy), black_box(&batch))?);
     }
