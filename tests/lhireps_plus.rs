@@ -12,6 +12,9 @@ use versatile::policy::{Features, LinearGaussian, MixedOptions};
 use versatile::task::{GaussianTask, GaussianTaskConfig, Task};
 use versatile::Error;
 
+#[path = "support/plus_invariants.rs"]
+mod plus_invariants;
+
 fn task() -> GaussianTask {
     GaussianTask::new(GaussianTaskConfig {
         initial_std: 0.5,
@@ -48,44 +51,18 @@ fn train(seed: u64, iterations: usize) -> (MixedOptions, usize) {
     let learner = LHiRepsPlus::new(config);
     let mut memory = LearnerMemory::default();
     let mut respawns = 0;
-    let epsilon = config.lhireps.option_epsilon;
     for iteration in 0..iterations {
         let b = batch(&task, &policy, 300, &mut rng);
         let update = learner
             .update_with_memory(&policy, &b, &mut memory)
             .unwrap();
+        respawns +=
+            plus_invariants::check_step(&update, &config, 10, &[1.0], iteration, "re-initialised");
         let new = &update.policy;
-        assert_eq!(new.len(), 10, "iteration {iteration}: K options in, K out");
-        assert_eq!(update.report.options.len(), 10);
-        for (o, r) in update.report.options.iter().enumerate() {
-            assert!(
-                r.dead || r.kl_weights <= epsilon * (1.0 + 1e-3),
-                "iteration {iteration} option {o}: realised KL {} above ε",
-                r.kl_weights
-            );
-        }
-        let gating = update.report.gating.as_ref().unwrap();
-        assert!(gating.kl <= config.lhireps.gating_epsilon * (1.0 + 1e-3) + 1e-9);
-        let probabilities: Vec<f64> = new
-            .gating()
-            .log_probabilities(&[1.0])
-            .iter()
-            .map(|l| l.exp())
-            .collect();
-        assert!(
-            probabilities.iter().all(|p| p.is_finite() && *p > 0.0),
-            "iteration {iteration}: {probabilities:?}"
-        );
         assert!(new
             .options()
             .iter()
             .all(|o| o.bias()[0].is_finite() && o.covariance()[(0, 0)] > 0.0));
-        respawns += update
-            .report
-            .warnings
-            .iter()
-            .filter(|w| w.contains("re-initialised"))
-            .count();
         policy = update.policy;
     }
     (policy, respawns)

@@ -13,6 +13,9 @@ use versatile::policy::{Features, LinearGaussian, MixedOptions};
 use versatile::robot::{Backend, SimConfig};
 use versatile::task::{GaussianTask, GaussianTaskConfig, ReachTask, ReachTaskConfig, Task};
 
+#[path = "support/plus_invariants.rs"]
+mod plus_invariants;
+
 fn gaussian() -> GaussianTask {
     GaussianTask::new(GaussianTaskConfig {
         initial_std: 0.5,
@@ -211,43 +214,21 @@ fn train_reach(options: usize, seed: u64, iterations: usize) -> (MixedOptions, u
     let config = LHiRepsPlusConfig::default();
     let learner = LHiRepsPlus::new(config);
     let mut memory = LearnerMemory::default();
-    let epsilon = config.lhireps.option_epsilon;
     let mut by_behaviour = 0;
     for iteration in 0..iterations {
         let b = reach_batch(&task, &mut worker, &policy, 200, &mut rng);
         let update = learner
             .update_with_memory(&policy, &b, &mut memory)
             .unwrap();
-        let new = &update.policy;
-        assert_eq!(
-            new.len(),
+        let features = update.policy.gating_features().of(&[0.0]);
+        by_behaviour += plus_invariants::check_step(
+            &update,
+            &config,
             options,
-            "iteration {iteration}: K options in, K out"
+            &features,
+            iteration,
+            "behaviour symmetric KL",
         );
-        for (o, r) in update.report.options.iter().enumerate() {
-            assert!(
-                r.dead || r.kl_weights <= epsilon * (1.0 + 1e-3),
-                "iteration {iteration} option {o}: realised KL {} above ε",
-                r.kl_weights
-            );
-        }
-        let gating = update.report.gating.as_ref().unwrap();
-        assert!(gating.kl <= config.lhireps.gating_epsilon * (1.0 + 1e-3) + 1e-9);
-        let probabilities = new
-            .gating()
-            .log_probabilities(&new.gating_features().of(&[0.0]));
-        assert!(
-            probabilities
-                .iter()
-                .all(|l| l.exp().is_finite() && l.exp() > 0.0),
-            "iteration {iteration}: {probabilities:?}"
-        );
-        by_behaviour += update
-            .report
-            .warnings
-            .iter()
-            .filter(|w| w.contains("behaviour symmetric KL"))
-            .count();
         policy = update.policy;
     }
     (policy, by_behaviour)
