@@ -27,16 +27,35 @@ fn json(policy: &MixedOptions) -> String {
 
 /// Runs trial `trial` of `config` through ask/tell, evaluating every episode on the task.
 fn ask_tell_trial<T: Task>(task: &T, config: &RunConfig, trial: usize) -> MixedOptions {
+    ask_tell_trial_telling(task, config, trial, false)
+}
+
+/// [`ask_tell_trial`], telling the episodes' behaviour descriptors too when `behaviours`.
+fn ask_tell_trial_telling<T: Task>(
+    task: &T,
+    config: &RunConfig,
+    trial: usize,
+    behaviours: bool,
+) -> MixedOptions {
     let mut driver = AskTell::for_trial(task, config, trial).unwrap();
     let mut worker = task.worker().unwrap();
     for _ in 0..config.iterations {
         let (raw, asked) = driver.ask_task(task, config.samples).unwrap();
-        let rewards: Vec<f64> = raw
+        let evaluations: Vec<_> = raw
             .iter()
             .zip(&asked.actions)
-            .map(|(s, a)| task.evaluate(&mut worker, s, a).unwrap().reward)
+            .map(|(s, a)| task.evaluate(&mut worker, s, a).unwrap())
             .collect();
-        driver.tell(&rewards).unwrap();
+        let rewards: Vec<f64> = evaluations.iter().map(|e| e.reward).collect();
+        if behaviours {
+            let described = evaluations
+                .into_iter()
+                .map(|e| e.behaviour.unwrap())
+                .collect();
+            driver.tell_with_behaviours(&rewards, described).unwrap();
+        } else {
+            driver.tell(&rewards).unwrap();
+        }
     }
     assert_eq!(driver.updates(), config.iterations);
     driver.policy().clone()
@@ -82,6 +101,63 @@ fn without_reuse_the_second_update_sees_only_its_own_batch() {
         json(&ask_tell_trial(&task, &with, 0)),
         json(&looped_without)
     );
+}
+
+/// Told the behaviours, ask/tell gives the run loop's LHiREPS-plus policy on the arm (whose
+/// behaviour tests need them: told only the rewards, it gives another policy).
+#[test]
+fn ask_tell_with_behaviours_gives_the_run_loops_plus_policy_on_the_arm() {
+    let mut task_config = ReachTaskConfig::default();
+    task_config.sim.backend = Backend::Analytic;
+    let task = ReachTask::new(task_config).unwrap();
+    let config = config("lhireps-plus", 5, 5, 100);
+    let looped = json(&run_trial(&task, &config, 0, &NoObserver).unwrap().policy);
+    assert_eq!(
+        json(&ask_tell_trial_telling(&task, &config, 0, true)),
+        looped
+    );
+    assert_ne!(json(&ask_tell_trial(&task, &config, 0)), looped);
+}
+
+#[test]
+fn bad_behaviours_are_refused_and_the_tell_can_be_repeated() {
+    let (task, mut driver) = gaussian_driver();
+    let before = json(driver.policy());
+    let (_, asked) = driver.ask_task(&task, 20).unwrap();
+    let n = asked.actions.len();
+    let rewards: Vec<f64> = asked.actions.iter().map(|a| task.reward(a[0])).collect();
+    let good: Vec<Vec<f64>> = asked.actions.iter().map(|a| vec![a[0], 1.0]).collect();
+
+    let err = driver
+        .tell_with_behaviours(&rewards, good[..n - 1].to_vec())
+        .unwrap_err();
+    assert!(
+        matches!(
+            err,
+            Error::ShapeMismatch {
+                what: "behaviours",
+                ..
+            }
+        ),
+        "{err}"
+    );
+    let mut ragged = good.clone();
+    ragged[4].push(2.0);
+    let err = driver.tell_with_behaviours(&rewards, ragged).unwrap_err();
+    assert!(err.to_string().contains("descriptor 4"), "{err}");
+    let mut empty = good.clone();
+    empty.iter_mut().for_each(Vec::clear);
+    let err = driver.tell_with_behaviours(&rewards, empty).unwrap_err();
+    assert!(err.to_string().contains("non-zero"), "{err}");
+    let mut nan = good.clone();
+    nan[2][1] = f64::NAN;
+    let err = driver.tell_with_behaviours(&rewards, nan).unwrap_err();
+    assert!(err.to_string().contains("descriptor 2"), "{err}");
+    assert_eq!(json(driver.policy()), before, "an error changes nothing");
+
+    driver.tell_with_behaviours(&rewards, good).unwrap();
+    assert_ne!(json(driver.policy()), before);
+    assert_eq!(driver.updates(), 1);
 }
 
 fn gaussian_driver() -> (GaussianTask, AskTell) {

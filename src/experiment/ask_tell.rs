@@ -236,6 +236,32 @@ impl<L: Learner> AskTell<L> {
     /// strict) an update that fails. On an error nothing changes: the same `tell` may be
     /// repeated with corrected rewards.
     pub fn tell(&mut self, rewards: &[f64]) -> Result<UpdateReport> {
+        self.tell_with(rewards, None)
+    }
+
+    /// [`AskTell::tell`] with each episode's behaviour descriptor
+    /// ([`crate::task::Evaluation::behaviour`]), one per asked action in order, all of one
+    /// non-zero length: what the run loop passes to the learner when the task describes its
+    /// episodes. Only LHiREPS-plus reads them (docs/lhireps-plus.md); the other learners give
+    /// [`AskTell::tell`]'s result.
+    ///
+    /// # Errors
+    /// As [`AskTell::tell`], and [`Error::ShapeMismatch`] for another number of descriptors or
+    /// descriptors of different or zero lengths, [`Error::InvalidParameter`] for a non-finite
+    /// value. On an error nothing changes.
+    pub fn tell_with_behaviours(
+        &mut self,
+        rewards: &[f64],
+        behaviours: Vec<Vec<f64>>,
+    ) -> Result<UpdateReport> {
+        self.tell_with(rewards, Some(behaviours))
+    }
+
+    fn tell_with(
+        &mut self,
+        rewards: &[f64],
+        behaviours: Option<Vec<Vec<f64>>>,
+    ) -> Result<UpdateReport> {
         let Some(asked) = self.asked.take() else {
             return Err(Error::invalid(
                 "tell",
@@ -259,7 +285,7 @@ impl<L: Learner> AskTell<L> {
             actions: asked.actions,
             options: asked.options,
             rewards: rewards.to_vec(),
-            behaviours: None,
+            behaviours,
         };
         self.update_from(samples).map_err(|failed| {
             let (error, samples) = *failed;
@@ -376,6 +402,9 @@ impl<L: Learner> AskTell<L> {
                 found: format!("option {o} for sample {i}"),
             });
         }
+        if let Some(behaviours) = &samples.behaviours {
+            check_behaviours(behaviours, n)?;
+        }
         if let Some((i, r)) = samples
             .rewards
             .iter()
@@ -425,4 +454,39 @@ impl<L: Learner> AskTell<L> {
         self.updates += 1;
         Ok(update.report)
     }
+}
+
+/// One descriptor per reward, all of the first one's non-zero length, every value finite.
+fn check_behaviours(behaviours: &[Vec<f64>], n: usize) -> Result<()> {
+    if behaviours.len() != n {
+        return Err(Error::ShapeMismatch {
+            what: "behaviours",
+            expected: format!("{n} behaviour descriptors, one per reward"),
+            found: format!("{}", behaviours.len()),
+        });
+    }
+    let width = behaviours.first().map_or(0, Vec::len);
+    if let Some((i, b)) = behaviours
+        .iter()
+        .enumerate()
+        .find(|(_, b)| b.len() != width || b.is_empty())
+    {
+        return Err(Error::ShapeMismatch {
+            what: "behaviour",
+            expected: format!("descriptors of one non-zero length ({width} values for the first)"),
+            found: format!("descriptor {i} with {} values", b.len()),
+        });
+    }
+    if let Some((i, b)) = behaviours
+        .iter()
+        .enumerate()
+        .find(|(_, b)| b.iter().any(|v| !v.is_finite()))
+    {
+        return Err(Error::invalid(
+            "behaviour",
+            format!("{b:?}"),
+            format!("behaviour descriptor {i} is not finite"),
+        ));
+    }
+    Ok(())
 }
