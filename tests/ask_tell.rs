@@ -158,6 +158,15 @@ fn bad_behaviours_are_refused_and_the_tell_can_be_repeated() {
     driver.tell_with_behaviours(&rewards, good).unwrap();
     assert_ne!(json(driver.policy()), before);
     assert_eq!(driver.updates(), 1);
+
+    // The next batch reuses these samples: descriptors of another length are refused.
+    let after = json(driver.policy());
+    let (_, asked) = driver.ask_task(&task, 20).unwrap();
+    let rewards: Vec<f64> = asked.actions.iter().map(|a| task.reward(a[0])).collect();
+    let longer: Vec<Vec<f64>> = asked.actions.iter().map(|a| vec![a[0], 1.0, 2.0]).collect();
+    let err = driver.tell_with_behaviours(&rewards, longer).unwrap_err();
+    assert!(err.to_string().contains("previous tell"), "{err}");
+    assert_eq!(json(driver.policy()), after, "an error changes nothing");
 }
 
 fn gaussian_driver() -> (GaussianTask, AskTell) {

@@ -243,12 +243,14 @@ impl<L: Learner> AskTell<L> {
     /// ([`crate::task::Evaluation::behaviour`]), one per asked action in order, all of one
     /// non-zero length: what the run loop passes to the learner when the task describes its
     /// episodes. Only LHiREPS-plus reads them (docs/lhireps-plus.md); the other learners give
-    /// [`AskTell::tell`]'s result.
+    /// [`AskTell::tell`]'s result. With [`AskTell::reuse_previous`], the batch carries
+    /// descriptors only when the previous tell gave them too (as the run loop's batches always
+    /// do).
     ///
     /// # Errors
     /// As [`AskTell::tell`], and [`Error::ShapeMismatch`] for another number of descriptors or
-    /// descriptors of different or zero lengths, [`Error::InvalidParameter`] for a non-finite
-    /// value. On an error nothing changes.
+    /// descriptors of different or zero lengths (or of another length than the reused previous
+    /// tell's), [`Error::InvalidParameter`] for a non-finite value. On an error nothing changes.
     pub fn tell_with_behaviours(
         &mut self,
         rewards: &[f64],
@@ -404,6 +406,25 @@ impl<L: Learner> AskTell<L> {
         }
         if let Some(behaviours) = &samples.behaviours {
             check_behaviours(behaviours, n)?;
+            // The reused samples' descriptors join the batch too: they must be alike.
+            let reused = self.previous.as_ref().filter(|_| self.reuse_previous);
+            let reused_width = reused
+                .and_then(|p| p.behaviours.as_ref())
+                .and_then(|b| b.first())
+                .map(Vec::len);
+            let width = behaviours.first().map(Vec::len);
+            if let (Some(old), Some(new)) = (reused_width, width) {
+                if old != new {
+                    return Err(Error::ShapeMismatch {
+                        what: "behaviours",
+                        expected: format!(
+                            "descriptors of {old} values, as the previous tell's (its samples \
+                             join this batch)"
+                        ),
+                        found: format!("{new} values"),
+                    });
+                }
+            }
         }
         if let Some((i, r)) = samples
             .rewards
