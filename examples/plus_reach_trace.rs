@@ -58,6 +58,12 @@ struct Args {
     /// With `--algo lhireps-plus`: the learner's `behaviour_radius`.
     #[arg(long, default_value_t = 3.0)]
     behaviour_radius: f64,
+    /// With `--algo lhireps-plus`: the learner's `dominated_ratio` (0 turns the test off).
+    #[arg(long, default_value_t = 5.0)]
+    dominated_ratio: f64,
+    /// With `--algo lhireps-plus`: the learner's `dominated_updates`.
+    #[arg(long, default_value_t = 10)]
+    dominated_updates: u32,
     /// Also write the run loop's files (metrics, options, per-trial final metrics) here.
     #[arg(long)]
     out: Option<std::path::PathBuf>,
@@ -176,6 +182,8 @@ fn main() -> Result<()> {
         plus.behaviour_floor = args.behaviour_floor;
         plus.behaviour_redundancy = args.behaviour_redundancy;
         plus.behaviour_radius = args.behaviour_radius;
+        plus.dominated_ratio = (args.dominated_ratio > 0.0).then_some(args.dominated_ratio);
+        plus.dominated_updates = args.dominated_updates;
     }
     let run = RunConfig {
         algorithm,
@@ -251,13 +259,14 @@ fn main() -> Result<()> {
             .map(|w| w.iteration)
             .max();
         println!(
-            "trial {} loo {loo:.1}: {} re-initialisations (redundant {} (by behaviour {}), not live {}, flat {}; from archive {}, uniform {}), last at iteration {:?}",
+            "trial {} loo {loo:.1}: {} re-initialisations (redundant {} (by behaviour {}), not live {}, flat {}, dominated {}; from archive {}, uniform {}), last at iteration {:?}",
             t.trial,
             births.len(),
             count("redundant"),
             count("behaviour symmetric"),
             count("not live"),
             count("worst"),
+            count("dominated"),
             count("best unexplained"),
             count("uniform draw"),
             last_birth,

@@ -58,6 +58,16 @@ fn train(seed: u64, iterations: usize) -> (MixedOptions, usize) {
             .unwrap();
         respawns +=
             plus_invariants::check_step(&update, &config, 10, &[1.0], iteration, "re-initialised");
+        // The Gaussian Task's rewards are positive: no ratio of costs, no dominated option.
+        assert!(
+            update
+                .report
+                .warnings
+                .iter()
+                .all(|w| !w.contains("dominated")),
+            "{:?}",
+            update.report.warnings
+        );
         let new = &update.policy;
         assert!(new
             .options()
@@ -176,10 +186,122 @@ fn settings_are_validated_and_defaulted() {
                 ..LHiRepsPlusConfig::default()
             },
         ),
+        (
+            "dominated_ratio",
+            LHiRepsPlusConfig {
+                dominated_ratio: Some(1.0),
+                ..LHiRepsPlusConfig::default()
+            },
+        ),
+        (
+            "dominated_ratio",
+            LHiRepsPlusConfig {
+                dominated_ratio: Some(f64::INFINITY),
+                ..LHiRepsPlusConfig::default()
+            },
+        ),
+        (
+            "dominated_updates",
+            LHiRepsPlusConfig {
+                dominated_updates: 0,
+                ..LHiRepsPlusConfig::default()
+            },
+        ),
+        (
+            "dominated_respawn_scale",
+            LHiRepsPlusConfig {
+                dominated_respawn_scale: 0.0,
+                ..LHiRepsPlusConfig::default()
+            },
+        ),
     ] {
         match Algorithm::LhirepsPlus(config).validate() {
             Err(Error::InvalidParameter { name: n, .. }) => assert_eq!(n, name),
             other => panic!("{name}: {other:?}"),
+        }
+    }
+}
+
+/// `n` samples of a one-bowl cost, reward −(a² + 1) + `shift`, from `policy`, the first one
+/// replaced by a = 4, which no option explains.
+fn cost_batch(policy: &MixedOptions, n: usize, shift: f64, rng: &mut ChaCha8Rng) -> Batch {
+    let mut b = Batch {
+        contexts: DMatrix::zeros(n, 0),
+        actions: DMatrix::zeros(n, 1),
+        rewards: Vec::new(),
+        options: Vec::new(),
+        behaviours: None,
+    };
+    for i in 0..n {
+        let (o, a) = policy.sample(&[], rng);
+        let a = if i == 0 { 4.0 } else { a[0] };
+        b.actions[(i, 0)] = a;
+        b.rewards.push(shift - (a * a + 1.0));
+        b.options.push(o);
+    }
+    b
+}
+
+/// An option whose mean cost stays more than `dominated_ratio` times the best option's is
+/// re-initialised after `dominated_updates` updates, at the best unexplained sample, with the
+/// respawn covariance scaled by `dominated_respawn_scale`²; with rewards above 0 there are no
+/// costs and the test never fires.
+#[test]
+fn a_dominated_option_is_reinitialised_after_its_updates_and_only_on_costs() {
+    let option = |m: f64| LinearGaussian::isotropic(DVector::from_element(1, m), 0.25, 0).unwrap();
+    let start = MixedOptions::new(
+        Features::None,
+        Features::Bias,
+        vec![option(0.0), option(10.0)],
+        0,
+    )
+    .unwrap();
+    let config = LHiRepsPlusConfig {
+        dominated_updates: 3,
+        ..LHiRepsPlusConfig::default()
+    };
+    let learner = LHiRepsPlus::new(config);
+    for shift in [0.0, 200.0] {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut memory = LearnerMemory::default();
+        let mut policy = start.clone();
+        for iteration in 0..3 {
+            let b = cost_batch(&policy, 400, shift, &mut rng);
+            let update = learner
+                .update_with_memory(&policy, &b, &mut memory)
+                .unwrap();
+            plus_invariants::check_step(&update, &config, 2, &[1.0], iteration, "re-initialised");
+            let reborn: Vec<&String> = update
+                .report
+                .warnings
+                .iter()
+                .filter(|w| w.contains("re-initialised"))
+                .collect();
+            if shift > 0.0 || iteration < 2 {
+                assert!(
+                    reborn.is_empty(),
+                    "shift {shift}, update {iteration}: {reborn:?}"
+                );
+            } else {
+                assert_eq!(reborn.len(), 1, "{:?}", update.report.warnings);
+                assert!(
+                    reborn[0].starts_with("option 1 re-initialised: dominated: mean cost")
+                        && reborn[0].contains("for 3 updates"),
+                    "{}",
+                    reborn[0]
+                );
+                // At the best sample option 0 does not explain (beyond 4 floored standard
+                // deviations): a tail sample of option 0's or the one at 4, not where it was.
+                let born = &update.policy.options()[1];
+                let kept = &update.policy.options()[0];
+                let gap = born.bias()[0] - kept.bias()[0];
+                let floored = kept.covariance()[(0, 0)].max(0.25);
+                assert!(gap * gap > 16.0 * floored, "{gap}");
+                assert!(born.bias()[0] <= 4.0, "{}", born.bias()[0]);
+                // 0.25 · 0.1²
+                assert!((born.covariance()[(0, 0)] - 0.0025).abs() < 1e-15);
+            }
+            policy = update.policy;
         }
     }
 }

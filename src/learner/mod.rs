@@ -14,6 +14,7 @@ mod non_em;
 mod option_step;
 mod plus;
 mod plus_behaviour;
+mod plus_config;
 mod plus_rule;
 mod reps;
 mod solve;
@@ -24,7 +25,8 @@ pub use hireps::{HiReps, HiRepsConfig, HiRepsWeights};
 pub use independent::IndependentReps;
 pub use lhireps::{LHiReps, LHiRepsConfig, LHiRepsVariant, ZetaStep};
 pub use option_step::OptionReport;
-pub use plus::{LHiRepsPlus, LHiRepsPlusConfig};
+pub use plus::LHiRepsPlus;
+pub use plus_config::LHiRepsPlusConfig;
 pub use reps::{Reps, RepsConfig};
 
 use serde::{Deserialize, Serialize};

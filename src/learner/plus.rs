@@ -17,6 +17,11 @@
 //!    E_s [KL(õ‖k̃) + KL(k̃‖õ)] to an already kept option k is below
 //!    `redundancy_threshold` · d (d the action dimension; with equal floored covariances this is
 //!    the squared Mahalanobis gap of the means): then it is surplus — the worse of the two.
+//!    **Dominated**: on a batch of costs (every reward ≤ 0), a kept option whose score is below
+//!    `dominated_ratio` times the best option's (mean cost more than that many times the best's)
+//!    for `dominated_updates` updates in a row is surplus too ([`plus_rule::dominated_cost`]);
+//!    it is re-initialised with its respawn covariance scaled by `dominated_respawn_scale`², so
+//!    that it starts near its sample instead of over the whole initial spread.
 //! 4. **Archive**: the learner keeps the `archive_size` best samples (s, a, R) of the batches of
 //!    the trial that no kept option explains, where option k explains (s, a) when
 //!    (a − μ_k(s))ᵀ Σ̃_k⁻¹ (a − μ_k(s)) ≤ `explained_radius`² · d.
@@ -59,96 +64,17 @@ use nalgebra::{DMatrix, DVector};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
 
 use super::plus_behaviour::{behaviour_floor, BehaviourFit, BehaviourJudge};
-use super::plus_rule::{batch_seed, floored, mahalanobis_sq, symmetric_kl, uniform_share_row};
+use super::plus_rule::{
+    batch_seed, dominated_cost, floored, mahalanobis_sq, symmetric_kl, uniform_share_row,
+};
 use super::{
-    check_positive, policy_kl, Batch, LHiReps, LHiRepsConfig, LHiRepsVariant, Learner,
-    LearnerMemory, PreparedBatch, Update, UpdateReport,
+    policy_kl, Batch, LHiReps, LHiRepsConfig, LHiRepsPlusConfig, Learner, LearnerMemory,
+    PreparedBatch, Update, UpdateReport,
 };
 use crate::policy::{LinearGaussian, MixedOptions, SoftmaxGating};
-use crate::{Error, Result};
-
-/// LHiREPS-plus hyperparameters: LHiREPS's, and the birth–death step's.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct LHiRepsPlusConfig {
-    /// The LHiREPS step. Default: [`LHiRepsConfig::default`] with the EM option step (our choice:
-    /// EM is the faster step and, on the Gaussian Task, the better of the two before any
-    /// birth–death).
-    pub lhireps: LHiRepsConfig,
-    /// Two options are redundant when their symmetric KL under floored covariances is below this
-    /// times the action dimension. Default 1 (our choice: with equal floored covariances, means
-    /// less than one initial standard deviation apart per dimension).
-    pub redundancy_threshold: f64,
-    /// An option explains a sample within this many floored standard deviations per dimension
-    /// (Mahalanobis² ≤ r²·d). Default 4 (our choice, measured on the Gaussian Task with initial
-    /// std 0.5, K = 10, 20 trials: r = 2, 3, 4, 5 held all six modes in 80, 75, 95, 85 % of the
-    /// trials; with r = 4 a sample half-way between two held modes 3 apart is explained, so
-    /// re-initialised options are not spent on the flanks of strong modes).
-    pub explained_radius: f64,
-    /// Standard deviation of a re-initialised option (isotropic); `None` (default) = the
-    /// covariance the option had in the first policy of the trial.
-    pub respawn_std: Option<f64>,
-    /// How many unexplained samples the learner keeps between updates. Default 64 (our choice:
-    /// more than enough for K ≤ 20 respawns per update, cheap to test against K options).
-    pub archive_size: usize,
-    /// With behaviours in the batch: the floor of every behaviour fit's covariance, as a
-    /// fraction of each behaviour coordinate's standard deviation over the trial's first batch.
-    /// Default 0.1 (our choice, docs/lhireps-plus.md "Behaviour").
-    pub behaviour_floor: f64,
-    /// With behaviours: two options are redundant when the symmetric KL of their floored
-    /// behaviour fits is below this times the behaviour dimension. Default 1 (our choice: with
-    /// both fits at the floor, means less than one floor standard deviation apart per
-    /// coordinate).
-    pub behaviour_redundancy: f64,
-    /// With behaviours: an option explains a sample whose behaviour lies within this many floored
-    /// standard deviations per coordinate of the option's fit (Mahalanobis² ≤ r²·d_b).
-    /// Default 3 (our choice, docs/lhireps-plus.md "Behaviour").
-    pub behaviour_radius: f64,
-}
-
-impl Default for LHiRepsPlusConfig {
-    fn default() -> Self {
-        Self {
-            lhireps: LHiRepsConfig {
-                variant: LHiRepsVariant::Em,
-                ..LHiRepsConfig::default()
-            },
-            redundancy_threshold: 1.0,
-            explained_radius: 4.0,
-            respawn_std: None,
-            archive_size: 64,
-            behaviour_floor: 0.1,
-            behaviour_redundancy: 1.0,
-            behaviour_radius: 3.0,
-        }
-    }
-}
-
-impl LHiRepsPlusConfig {
-    /// Checks every hyperparameter (α against K is checked at update, as for LHiREPS).
-    pub fn validate(&self) -> Result<()> {
-        self.lhireps.validate()?;
-        check_positive("redundancy_threshold", self.redundancy_threshold)?;
-        check_positive("explained_radius", self.explained_radius)?;
-        if let Some(s) = self.respawn_std {
-            check_positive("respawn_std", s)?;
-        }
-        check_positive("behaviour_floor", self.behaviour_floor)?;
-        check_positive("behaviour_redundancy", self.behaviour_redundancy)?;
-        check_positive("behaviour_radius", self.behaviour_radius)?;
-        if self.archive_size == 0 {
-            return Err(Error::invalid(
-                "archive_size",
-                0,
-                "at least 1 archived sample",
-            ));
-        }
-        Ok(())
-    }
-}
+use crate::Result;
 
 /// The LHiREPS-plus learner (label `lhireps-plus`; module documentation).
 #[derive(Debug, Clone, Copy)]
@@ -174,11 +100,13 @@ struct PlusState {
     updates: u64,
     /// The behaviour fits' floor, from the first batch with behaviours ([`behaviour_floor`]).
     behaviour_floor: Option<DMatrix<f64>>,
+    /// Per option: for how many updates in a row it has been dominated.
+    dominated_for: Vec<u32>,
 }
 
 impl PlusState {
     fn new(policy: &MixedOptions, config: &LHiRepsPlusConfig) -> Self {
-        let initial = policy
+        let initial: Vec<(DMatrix<f64>, DMatrix<f64>)> = policy
             .options()
             .iter()
             .map(|o| {
@@ -192,6 +120,7 @@ impl PlusState {
             })
             .collect();
         Self {
+            dominated_for: vec![0; initial.len()],
             initial,
             archive: Vec::new(),
             updates: 0,
@@ -328,15 +257,17 @@ impl LHiRepsPlus {
         let judge = self.behaviour_judge(batch, prepared, state);
         // 3. Redundancy, greedily from the best option down.
         let mut kept: Vec<usize> = Vec::with_capacity(k);
-        let mut surplus: Vec<(usize, String)> = Vec::new();
+        // (option, why, whether it is dominated)
+        let mut surplus: Vec<(usize, String, bool)> = Vec::new();
         let threshold = self.config.redundancy_threshold * d;
+        let all_costs = batch.rewards.iter().all(|r| *r <= 0.0);
         for &o in &order {
             if !live[o] {
-                surplus.push((o, "not live".into()));
+                surplus.push((o, "not live".into(), false));
                 continue;
             }
             if flat(o) {
-                surplus.push((o, "no better than the batch's worst sample".into()));
+                surplus.push((o, "no better than the batch's worst sample".into(), false));
                 continue;
             }
             let twin = match &judge {
@@ -347,13 +278,34 @@ impl LHiRepsPlus {
                     .find(|(_, kl)| *kl < threshold)
                     .map(|(j, kl)| (j, kl, "floored")),
             };
-            match twin {
-                Some((j, kl, what)) => surplus.push((
+            if let Some((j, kl, what)) = twin {
+                surplus.push((
                     o,
                     format!("redundant with option {j} ({what} symmetric KL {kl:.3})"),
-                )),
-                None => kept.push(o),
+                    false,
+                ));
+                continue;
             }
+            // The best option is the first kept; the others are judged against it.
+            let streak = &mut state.dominated_for[o];
+            match (self.config.dominated_ratio, kept.first()) {
+                (Some(ratio), Some(&b)) if dominated_cost(score[o], score[b], ratio, all_costs) => {
+                    *streak += 1;
+                    if *streak >= self.config.dominated_updates {
+                        surplus.push((
+                            o,
+                            format!(
+                                "dominated: mean cost {:.4}, more than {ratio} times option {b}'s {:.4}, for {streak} updates",
+                                -score[o], -score[b]
+                            ),
+                            true,
+                        ));
+                        continue;
+                    }
+                }
+                _ => *streak = 0,
+            }
+            kept.push(o);
         }
         // 4. The archive: the best samples seen that no kept option explains.
         let limit = self.config.explained_radius.powi(2) * d;
@@ -410,9 +362,9 @@ impl LHiRepsPlus {
             .take(self.config.archive_size)
             .collect();
         // 5. Births, in index order.
-        surplus.sort_by_key(|(o, _)| *o);
+        surplus.sort_by_key(|(o, _, _)| *o);
         let mut rng: Option<ChaCha8Rng> = None;
-        for (o, why) in surplus {
+        for (o, why, dominated) in surplus {
             let (gain, covariance) = &state.initial[o];
             let explained = explained_in(&state.archive, &kept_floors, &kept_fits);
             let (mean_features, action, origin) = match explained.iter().position(|e| !e) {
@@ -460,7 +412,13 @@ impl LHiRepsPlus {
                 }
             };
             let bias = &action - gain * &mean_features;
-            let born = LinearGaussian::new(bias, gain.clone(), covariance.clone())?;
+            // A dominated option restarts near its sample, not over the whole initial spread.
+            let born = if dominated {
+                let scale = self.config.dominated_respawn_scale;
+                LinearGaussian::new(bias, gain.clone(), covariance * (scale * scale))?
+            } else {
+                LinearGaussian::new(bias, gain.clone(), covariance.clone())?
+            };
             let jump = born
                 .kl_terms(&new.options()[o])
                 .at_batch(features)
@@ -484,6 +442,7 @@ impl LHiRepsPlus {
                 if action.len() > 4 { ", …" } else { "" }
             ));
             new.set_option(o, born.clone())?;
+            state.dominated_for[o] = 0;
             kept_floors.push(born);
         }
         state.updates += 1;

@@ -111,6 +111,15 @@ pub(crate) fn batch_seed(rewards: &[f64], counter: u64) -> u64 {
     hash
 }
 
+/// Whether an option's score is dominated by the best option's on a batch of costs: every reward
+/// ≤ 0 (0 the ideal), the best option's score `best` < 0, and `score` < `ratio` · `best`, i.e. the
+/// option's mean cost more than `ratio` times the best option's. On rewards of either sign a
+/// ratio of scores has no meaning (a shift changes it), so the test never fires there.
+#[must_use]
+pub(crate) fn dominated_cost(score: f64, best: f64, ratio: f64, all_costs: bool) -> bool {
+    all_costs && best < 0.0 && score < ratio * best
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -179,5 +188,17 @@ mod tests {
         assert_eq!(a, batch_seed(&[1.0, 2.0], 0));
         assert_ne!(a, batch_seed(&[1.0, 2.000_000_000_000_001], 0));
         assert_ne!(a, batch_seed(&[1.0, 2.0], 1));
+    }
+
+    #[test]
+    fn dominated_compares_costs_only_on_batches_of_costs() {
+        // Mean cost 600 against the best option's 100: six times, dominated at ratio 5.
+        assert!(dominated_cost(-600.0, -100.0, 5.0, true));
+        assert!(!dominated_cost(-400.0, -100.0, 5.0, true));
+        // Exactly the ratio is not more than it.
+        assert!(!dominated_cost(-500.0, -100.0, 5.0, true));
+        // A perfect best option (cost 0) gives no ratio, and rewards above 0 no costs.
+        assert!(!dominated_cost(-600.0, 0.0, 5.0, true));
+        assert!(!dominated_cost(-600.0, -100.0, 5.0, false));
     }
 }
