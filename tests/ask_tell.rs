@@ -27,15 +27,26 @@ fn json(policy: &MixedOptions) -> String {
 
 /// Runs trial `trial` of `config` through ask/tell, evaluating every episode on the task.
 fn ask_tell_trial<T: Task>(task: &T, config: &RunConfig, trial: usize) -> MixedOptions {
-    ask_tell_trial_telling(task, config, trial, false)
+    ask_tell_trial_telling(task, config, trial, Telling::Rewards)
 }
 
-/// [`ask_tell_trial`], telling the episodes' behaviour descriptors too when `behaviours`.
+/// What an ask/tell trial tells.
+#[derive(Clone, Copy, PartialEq)]
+enum Telling {
+    /// The rewards alone.
+    Rewards,
+    /// The rewards and the behaviour descriptors (`tell_with_behaviours`).
+    Behaviours,
+    /// The asked samples back, with rewards and descriptors (`tell_samples_with_behaviours`).
+    SamplesWithBehaviours,
+}
+
+/// [`ask_tell_trial`], telling what `telling` says.
 fn ask_tell_trial_telling<T: Task>(
     task: &T,
     config: &RunConfig,
     trial: usize,
-    behaviours: bool,
+    telling: Telling,
 ) -> MixedOptions {
     let mut driver = AskTell::for_trial(task, config, trial).unwrap();
     let mut worker = task.worker().unwrap();
@@ -47,14 +58,29 @@ fn ask_tell_trial_telling<T: Task>(
             .map(|(s, a)| task.evaluate(&mut worker, s, a).unwrap())
             .collect();
         let rewards: Vec<f64> = evaluations.iter().map(|e| e.reward).collect();
-        if behaviours {
-            let described = evaluations
-                .into_iter()
-                .map(|e| e.behaviour.unwrap())
-                .collect();
-            driver.tell_with_behaviours(&rewards, described).unwrap();
-        } else {
-            driver.tell(&rewards).unwrap();
+        let described: Vec<Vec<f64>> = evaluations
+            .into_iter()
+            .filter_map(|e| e.behaviour)
+            .collect();
+        match telling {
+            Telling::Rewards => driver.tell(&rewards).map(drop).unwrap(),
+            Telling::Behaviours => driver
+                .tell_with_behaviours(&rewards, described)
+                .map(drop)
+                .unwrap(),
+            Telling::SamplesWithBehaviours => {
+                let asked = asked.clone();
+                driver
+                    .tell_samples_with_behaviours(
+                        asked.contexts,
+                        asked.actions,
+                        asked.options,
+                        rewards,
+                        described,
+                    )
+                    .map(drop)
+                    .unwrap();
+            }
         }
     }
     assert_eq!(driver.updates(), config.iterations);
@@ -112,10 +138,12 @@ fn ask_tell_with_behaviours_gives_the_run_loops_plus_policy_on_the_arm() {
     let task = ReachTask::new(task_config).unwrap();
     let config = config("lhireps-plus", 5, 5, 100);
     let looped = json(&run_trial(&task, &config, 0, &NoObserver).unwrap().policy);
-    assert_eq!(
-        json(&ask_tell_trial_telling(&task, &config, 0, true)),
-        looped
-    );
+    for telling in [Telling::Behaviours, Telling::SamplesWithBehaviours] {
+        assert_eq!(
+            json(&ask_tell_trial_telling(&task, &config, 0, telling)),
+            looped
+        );
+    }
     assert_ne!(json(&ask_tell_trial(&task, &config, 0)), looped);
 }
 

@@ -324,6 +324,29 @@ impl<L: Learner> AskTell<L> {
         .map_err(|failed| failed.0)
     }
 
+    /// [`AskTell::tell_samples`] with each sample's behaviour descriptor, as
+    /// [`AskTell::tell_with_behaviours`] takes them.
+    ///
+    /// # Errors
+    /// As [`AskTell::tell_samples`] and [`AskTell::tell_with_behaviours`].
+    pub fn tell_samples_with_behaviours(
+        &mut self,
+        contexts: Vec<DVector<f64>>,
+        actions: Vec<DVector<f64>>,
+        options: Vec<usize>,
+        rewards: Vec<f64>,
+        behaviours: Vec<Vec<f64>>,
+    ) -> Result<UpdateReport> {
+        self.update_from(Samples {
+            contexts,
+            actions,
+            options,
+            rewards,
+            behaviours: Some(behaviours),
+        })
+        .map_err(|failed| failed.0)
+    }
+
     fn check_context(&self, i: usize, x: &DVector<f64>) -> Result<()> {
         let first = self.context_dim.or_else(|| {
             self.asked
