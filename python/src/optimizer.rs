@@ -16,7 +16,8 @@ use crate::policy::Policy;
 use crate::{to_py, value_error};
 
 /// The learner `label` with `settings` (a JSON object of its configuration's fields) laid over
-/// its defaults; unknown fields and invalid values are errors naming them.
+/// its defaults, nested objects field by field (`{"lhireps": {"kappa": 0.2}}` keeps the other
+/// LHiREPS settings of LHiREPS-plus); unknown fields and invalid values are errors naming them.
 fn algorithm(label: &str, settings: &str) -> Result<Algorithm> {
     let base = Algorithm::from_label(label)?;
     let mut value = serde_json::to_value(&base)
@@ -34,12 +35,30 @@ fn algorithm(label: &str, settings: &str) -> Result<Algorithm> {
                 "the learner is chosen by its class",
             ));
         }
-        fields.insert(k.clone(), v.clone());
+        merge(
+            fields.entry(k.clone()).or_insert(serde_json::Value::Null),
+            v,
+        );
     }
     let algorithm: Algorithm = serde_json::from_value(value)
         .map_err(|e| Error::invalid("settings", settings, format!("{label}: {e}")))?;
     algorithm.validate()?;
     Ok(algorithm)
+}
+
+/// Lays `extra` over `base`: objects field by field, anything else replaced.
+fn merge(base: &mut serde_json::Value, extra: &serde_json::Value) {
+    match (base.as_object_mut(), extra.as_object()) {
+        (Some(fields), Some(extra)) => {
+            for (k, v) in extra {
+                merge(
+                    fields.entry(k.clone()).or_insert(serde_json::Value::Null),
+                    v,
+                );
+            }
+        }
+        _ => *base = extra.clone(),
+    }
 }
 
 /// The features a policy of `context_dim` context values uses by default: none (options) and a
@@ -281,8 +300,9 @@ impl Optimizer {
     }
 
     /// Updates the policy from `rewards` (higher is better) of `actions`. Without `contexts`
-    /// and `options`, they are the last ask's. Returns the update's report as JSON.
-    #[pyo3(signature = (actions, rewards, contexts = None, options = None))]
+    /// and `options`, they are the last ask's; `behaviours` (N × d_b) describe the episodes
+    /// (only LHiREPS-plus reads them). Returns the update's report as JSON.
+    #[pyo3(signature = (actions, rewards, contexts = None, options = None, behaviours = None))]
     fn tell(
         &mut self,
         py: Python<'_>,
@@ -290,8 +310,16 @@ impl Optimizer {
         rewards: PyReadonlyArray1<'_, f64>,
         contexts: Option<PyReadonlyArray2<'_, f64>>,
         options: Option<PyReadonlyArray1<'_, i64>>,
+        behaviours: Option<PyReadonlyArray2<'_, f64>>,
     ) -> PyResult<String> {
         let rewards: Vec<f64> = rewards.as_array().iter().copied().collect();
+        let behaviours: Option<Vec<Vec<f64>>> = behaviours.map(|b| {
+            b.as_array()
+                .rows()
+                .into_iter()
+                .map(|r| r.iter().copied().collect())
+                .collect()
+        });
         let asked = self.driver.asked();
         // The usual loop tells the asked actions back: compare in place, convert only when they
         // differ.
@@ -306,7 +334,11 @@ impl Optimizer {
         let started = std::time::Instant::now();
         let report = if same_as_asked {
             let driver = &mut self.driver;
-            py.detach(|| driver.tell(&rewards)).map_err(to_py)?
+            py.detach(|| match behaviours {
+                Some(b) => driver.tell_with_behaviours(&rewards, b),
+                None => driver.tell(&rewards),
+            })
+            .map_err(to_py)?
         } else {
             // Without contexts or options, the last ask's are taken when it drew as many rows.
             let asked = asked.filter(|a| a.actions.len() == actions.len());
@@ -337,8 +369,13 @@ impl Optimizer {
                     },
                 };
             let driver = &mut self.driver;
-            py.detach(|| driver.tell_samples(contexts, actions, options, rewards))
-                .map_err(to_py)?
+            py.detach(|| match behaviours {
+                Some(b) => {
+                    driver.tell_samples_with_behaviours(contexts, actions, options, rewards, b)
+                }
+                None => driver.tell_samples(contexts, actions, options, rewards),
+            })
+            .map_err(to_py)?
         };
         self.last_update_seconds = started.elapsed().as_secs_f64();
         let told = self.driver.last_contexts();

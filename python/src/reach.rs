@@ -204,8 +204,10 @@ impl ReachEnv {
     }
 
     /// The reward of each episode (context row i, action row i), run in parallel. With
-    /// `terms=True`, a dict: `reward`, one array per named reward term, and `tips` (N × via-point
-    /// steps × 2: the tip at each via-point step, e.g. a behaviour descriptor).
+    /// `terms=True`, a dict: `reward`, one array per named reward term, `tips` (N × via-point
+    /// steps × 2: the tip at each via-point step) and `behaviours` (N × 2·steps: the task's
+    /// behaviour descriptor of each episode, the same tips in rows, what the crate's run loop
+    /// passes to LHiREPS-plus).
     #[pyo3(signature = (contexts, actions, terms = false))]
     fn evaluate<'py>(
         &self,
@@ -250,6 +252,14 @@ impl ReachEnv {
             results[i].1[k][x]
         });
         out.set_item("tips", tips.into_pyarray(py))?;
+        let width = results
+            .first()
+            .and_then(|(e, _)| e.behaviour.as_ref())
+            .map_or(0, Vec::len);
+        let behaviours = Array2::from_shape_fn((results.len(), width), |(i, j)| {
+            results[i].0.behaviour.as_ref().map_or(f64::NAN, |b| b[j])
+        });
+        out.set_item("behaviours", behaviours.into_pyarray(py))?;
         Ok(out.into_any())
     }
 

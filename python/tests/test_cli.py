@@ -27,6 +27,7 @@ def run_cli(cli, *args):
     ("lhireps-em", lambda c, s, lo, hi: versatile.LHiREPS(action_dim=1, options=5, variant="em", seed=s, init_mean_low=lo, init_mean_high=hi, init_std=c)),
     ("lhireps", lambda c, s, lo, hi: versatile.LHiREPS(action_dim=1, options=5, variant="non-em", seed=s, init_mean_low=lo, init_mean_high=hi, init_std=c)),
     ("hireps", lambda c, s, lo, hi: versatile.HiREPS(action_dim=1, options=5, seed=s, init_mean_low=lo, init_mean_high=hi, init_std=c)),
+    ("lhireps-plus", lambda c, s, lo, hi: versatile.LHiREPSPlus(action_dim=1, options=5, seed=s, init_mean_low=lo, init_mean_high=hi, init_std=c)),
 ])
 def test_python_and_the_cli_give_the_same_run(cli, tmp_path, algo, make):
     out = tmp_path / "run"

@@ -26,6 +26,7 @@ def test_version_is_the_crates():
         lambda: versatile.HiREPS(action_dim=3, options=4, seed=2),
         lambda: versatile.LHiREPS(action_dim=3, options=4, variant="em", seed=2),
         lambda: versatile.LHiREPS(action_dim=3, options=4, variant="non-em", seed=2),
+        lambda: versatile.LHiREPSPlus(action_dim=3, options=4, seed=2),
     ],
 )
 def test_ask_and_tell_shapes_and_dtypes(make):
@@ -110,6 +111,10 @@ def test_telling_other_actions_needs_their_options():
         (lambda: versatile.REPS(action_dim=1, init_mean_low=1, init_mean_high=0), "low < high"),
         (lambda: versatile.REPS(action_dim=1, init_std=0), "init_std"),
         (lambda: versatile.REPS(action_dim=0), "action_dim"),
+        (lambda: versatile.LHiREPSPlus(action_dim=1, variant="fast"), "variant"),
+        (lambda: versatile.LHiREPSPlus(action_dim=1, dominated_ratio=0.5), "dominated_ratio"),
+        (lambda: versatile.LHiREPSPlus(action_dim=1, lhireps={"kappa_typo": 1}), "kappa_typo"),
+        (lambda: versatile.LHiREPSPlus(action_dim=1, epsilon=0), "epsilon"),
     ],
 )
 def test_bad_settings_raise_value_error_naming_them(make, message):
@@ -163,3 +168,19 @@ def test_without_reuse_each_update_sees_only_its_batch():
         return gaussian_run(opt, task, 2, 40).policy.to_json()
 
     assert run(True) != run(False)
+
+
+def test_plus_settings_lay_over_the_defaults_field_by_field():
+    opt = versatile.LHiREPSPlus(action_dim=1, options=3, epsilon=0.4, lhireps={"kappa": 0.3},
+                                dominated_ratio=None, behaviour_radius=2.5)
+    s = opt.settings
+    assert opt.label == "lhireps-plus"
+    assert s["lhireps"]["kappa"] == 0.3 and s["lhireps"]["variant"] == "em"
+    assert s["lhireps"]["option_epsilon"] == 0.4 and s["lhireps"]["gating_epsilon"] == 0.4
+    # The LHiREPS settings not given keep the crate's defaults.
+    default = versatile.LHiREPSPlus(action_dim=1, options=3).settings
+    for field in ("kappa_retries", "non_em_iterations", "fit"):
+        assert s["lhireps"][field] == default["lhireps"][field]
+    assert s["lhireps"]["kappa_retries"] == 20
+    assert s["dominated_ratio"] is None and s["behaviour_radius"] == 2.5
+    assert default["dominated_ratio"] == 5.0 and default["dominated_updates"] == 10

@@ -35,8 +35,8 @@ def test_evaluate_is_a_batch_of_rollouts(env):
     np.testing.assert_array_equal(rewards, env.evaluate(contexts, actions))
     out = env.evaluate(contexts, actions, terms=True)
     np.testing.assert_array_equal(out["reward"], rewards)
-    assert out["tips"].shape == (8, 2, 2)
-    names = [k for k in out if k not in ("reward", "tips")]
+    assert out["tips"].shape == (8, 2, 2) and out["behaviours"].shape == (8, 4)
+    names = [k for k in out if k not in ("reward", "tips", "behaviours")]
     assert names, "the named reward terms"
     np.testing.assert_allclose(sum(out[k] for k in names), rewards, rtol=1e-12, atol=1e-9)
     one = env.rollout(contexts[3], actions[3])
@@ -107,3 +107,50 @@ def test_batched_rewards_equal_one_episode_at_a_time_on_rapier():
     rewards = env.evaluate(contexts, actions)
     singles = [env.rollout(contexts[i], actions[i])["reward"] for i in range(6)]
     np.testing.assert_array_equal(rewards, singles)
+
+
+def plus_on_the_arm(env, learner, behaviours):
+    """Five updates of `learner` on the arm, telling the episodes' behaviour descriptors when
+    `behaviours`."""
+    opt = learner(action_dim=env.action_dim, context_dim=1, options=5, seed=3,
+                  init_mean_low=-250, init_mean_high=250, init_std=250)
+    for it in range(5):
+        contexts = env.sample_contexts(100, seed=it)
+        actions, _ = opt.ask(contexts)
+        done = env.evaluate(contexts, actions, terms=True)
+        # The task's descriptor is the tips at the via-point steps, in rows.
+        np.testing.assert_array_equal(done["behaviours"], done["tips"].reshape(len(actions), -1))
+        opt.tell(actions, done["reward"], behaviours=done["behaviours"] if behaviours else None)
+    return opt
+
+
+def test_plus_reads_the_behaviours_and_the_other_learners_ignore_them(env):
+    told = plus_on_the_arm(env, versatile.LHiREPSPlus, True)
+    untold = plus_on_the_arm(env, versatile.LHiREPSPlus, False)
+    assert told.policy.to_json() != untold.policy.to_json()
+    assert told.settings["lhireps"]["variant"] == "em"
+    em = [plus_on_the_arm(env, versatile.LHiREPS, b).policy.to_json() for b in (True, False)]
+    assert em[0] == em[1]
+
+
+def test_bad_behaviours_raise_and_leave_the_learner_unchanged(env):
+    opt = versatile.LHiREPSPlus(action_dim=env.action_dim, context_dim=1, options=3, seed=0,
+                                init_mean_low=-250, init_mean_high=250, init_std=250)
+    before = opt.policy.to_json()
+    contexts = env.sample_contexts(30, seed=0)
+    actions, _ = opt.ask(contexts)
+    done = env.evaluate(contexts, actions, terms=True)
+    tips = done["behaviours"]
+    assert tips.shape == (30, 2 * len(env.via_point_steps))
+    bad = tips.copy()
+    bad[4, 1] = np.nan
+    with pytest.raises(ValueError, match="descriptor 4"):
+        opt.tell(actions, done["reward"], behaviours=bad)
+    with pytest.raises(ValueError, match="behaviours"):
+        opt.tell(actions, done["reward"], behaviours=tips[:-1])
+    with pytest.raises(ValueError, match="behaviours"):
+        opt.tell(actions, done["reward"], behaviours=tips[:, 0])
+    assert opt.policy.to_json() == before and opt.updates == 0
+    opt.tell(actions, done["reward"], behaviours=tips)
+    assert opt.updates == 1
+

@@ -1,6 +1,6 @@
 """Learning versatile solutions with policy search, from Python.
 
-The learners (REPS, HiREPS, LHiREPS) follow the ask/tell convention of pycma, nevergrad and
+The learners (REPS, HiREPS, LHiREPS, LHiREPSPlus) follow the ask/tell convention of pycma, nevergrad and
 pyribs — but **higher reward is better** here (pycma and nevergrad minimise)::
 
     import numpy as np, versatile
@@ -40,6 +40,7 @@ __all__ = [
     "REPS",
     "HiREPS",
     "LHiREPS",
+    "LHiREPSPlus",
     "Policy",
     "ReachEnv",
     "GaussianTask",
@@ -159,9 +160,12 @@ class _AskTell:
         rewards: ArrayLike,
         contexts: Optional[ArrayLike] = None,
         options: Optional[ArrayLike] = None,
+        behaviours: Optional[ArrayLike] = None,
     ) -> Dict[str, Any]:
         """Updates the policy from the rewards (higher is better) of ``actions``. Without
-        ``contexts`` and ``options`` they are the last ``ask``'s. Returns the update's report:
+        ``contexts`` and ``options`` they are the last ``ask``'s. ``behaviours`` (N, d_b), one
+        descriptor per episode (e.g. ``ReachEnv.evaluate(..., terms=True)["behaviours"]``), are
+        read by LHiREPSPlus only. Returns the update's report:
         ``kl`` (realised by the sample weights), ``kl_policy``, ``eta`` / ``xi`` (per option),
         ``beta`` (the gating's entropy multiplier, LHiREPS), ``live_options``, ``warnings`` and
         the full ``report`` of the crate."""
@@ -169,7 +173,13 @@ class _AskTell:
         r = np.ascontiguousarray(np.asarray(rewards, dtype=np.float64).reshape(-1))
         c = None if contexts is None else _matrix(contexts, self.context_dim, "contexts")
         o = None if options is None else np.ascontiguousarray(np.asarray(options, dtype=np.int64).reshape(-1))
-        report = json.loads(self._opt.tell(a, r, c, o))
+        b = None
+        if behaviours is not None:
+            b = np.asarray(behaviours, dtype=np.float64)
+            if b.ndim != 2:
+                raise ValueError(f"behaviours: expected a 2-D array (N, d_b), got shape {b.shape}")
+            b = np.ascontiguousarray(b)
+        report = json.loads(self._opt.tell(a, r, c, o, b))
         gating = report.get("gating") or {}
         return {
             "kl": report["kl_weights"],
@@ -331,6 +341,66 @@ class LHiREPS(_AskTell):
             "gating_epsilon": float(settings.pop("gating_epsilon", epsilon)),
             **settings,
         }
+        super().__init__(
+            settings,
+            action_dim=action_dim,
+            context_dim=context_dim,
+            options=options,
+            seed=seed,
+            init_mean_low=init_mean_low,
+            init_mean_high=init_mean_high,
+            init_std=init_std,
+            reuse_previous=reuse_previous,
+            strict=strict,
+            policy=policy,
+            option_features=option_features,
+            gating_features=gating_features,
+        )
+
+
+class LHiREPSPlus(_AskTell):
+    """LHiREPS-plus (beyond the thesis; the repository's docs/lhireps-plus.md): the LHiREPS
+    update (``variant`` ``"em"`` by default, or ``"non-em"``) followed by a birth–death step that
+    re-initialises options sitting on a mode another option holds, and, on rewards that are
+    costs (every reward ≤ 0), options whose mean cost stays far above the best option's.
+    ``epsilon`` (or ``option_epsilon`` / ``gating_epsilon``) bounds its LHiREPS step, ``lhireps``
+    (a dict) sets further LHiREPS settings (``kappa``, ``alpha`` …); other settings
+    (``redundancy_threshold``, ``behaviour_radius``, ``dominated_ratio`` …) are the fields of the
+    crate's ``LHiRepsPlusConfig``. Pass each episode's behaviour descriptor to
+    ``tell(..., behaviours=...)`` to judge redundancy by what the options do (as the crate's run
+    loop does on the reaching task with the tips at the via-point steps)."""
+
+    _label = "lhireps-plus"
+
+    def __init__(
+        self,
+        action_dim: int,
+        context_dim: int = 0,
+        options: int = 10,
+        variant: str = "em",
+        epsilon: float = 0.5,
+        seed: int = 1,
+        init_mean_low: Union[float, ArrayLike] = -1.0,
+        init_mean_high: Union[float, ArrayLike] = 1.0,
+        init_std: float = 1.0,
+        reuse_previous: bool = True,
+        strict: bool = False,
+        policy: Optional[Policy] = None,
+        option_features: Optional[str] = None,
+        gating_features: Optional[str] = None,
+        lhireps: Optional[Dict[str, Any]] = None,
+        **settings: Any,
+    ) -> None:
+        variants = {"em": "em", "non-em": "non-em"}
+        if variant not in variants:
+            raise ValueError(f"variant: {variant!r} is invalid: expected 'em' or 'non-em'")
+        inner = {
+            "variant": variants[variant],
+            "option_epsilon": float(settings.pop("option_epsilon", epsilon)),
+            "gating_epsilon": float(settings.pop("gating_epsilon", epsilon)),
+            **(lhireps or {}),
+        }
+        settings = {"lhireps": inner, **settings}
         super().__init__(
             settings,
             action_dim=action_dim,
