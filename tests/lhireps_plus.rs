@@ -157,62 +157,28 @@ fn settings_are_validated_and_defaulted() {
     let algo: Algorithm = serde_json::from_str(r#"{"algo": "lhireps-plus"}"#).unwrap();
     assert_eq!(algo, Algorithm::LhirepsPlus(LHiRepsPlusConfig::default()));
     assert_eq!(algo.label(), "lhireps-plus");
+    let with = |set: fn(&mut LHiRepsPlusConfig)| {
+        let mut c = LHiRepsPlusConfig::default();
+        set(&mut c);
+        c
+    };
     for (name, config) in [
         (
             "redundancy_threshold",
-            LHiRepsPlusConfig {
-                redundancy_threshold: f64::NAN,
-                ..LHiRepsPlusConfig::default()
-            },
+            with(|c| c.redundancy_threshold = f64::NAN),
         ),
-        (
-            "explained_radius",
-            LHiRepsPlusConfig {
-                explained_radius: 0.0,
-                ..LHiRepsPlusConfig::default()
-            },
-        ),
-        (
-            "respawn_std",
-            LHiRepsPlusConfig {
-                respawn_std: Some(-1.0),
-                ..LHiRepsPlusConfig::default()
-            },
-        ),
-        (
-            "archive_size",
-            LHiRepsPlusConfig {
-                archive_size: 0,
-                ..LHiRepsPlusConfig::default()
-            },
-        ),
+        ("explained_radius", with(|c| c.explained_radius = 0.0)),
+        ("respawn_std", with(|c| c.respawn_std = Some(-1.0))),
+        ("archive_size", with(|c| c.archive_size = 0)),
+        ("dominated_ratio", with(|c| c.dominated_ratio = Some(1.0))),
         (
             "dominated_ratio",
-            LHiRepsPlusConfig {
-                dominated_ratio: Some(1.0),
-                ..LHiRepsPlusConfig::default()
-            },
+            with(|c| c.dominated_ratio = Some(f64::INFINITY)),
         ),
-        (
-            "dominated_ratio",
-            LHiRepsPlusConfig {
-                dominated_ratio: Some(f64::INFINITY),
-                ..LHiRepsPlusConfig::default()
-            },
-        ),
-        (
-            "dominated_updates",
-            LHiRepsPlusConfig {
-                dominated_updates: 0,
-                ..LHiRepsPlusConfig::default()
-            },
-        ),
+        ("dominated_updates", with(|c| c.dominated_updates = 0)),
         (
             "dominated_respawn_scale",
-            LHiRepsPlusConfig {
-                dominated_respawn_scale: 0.0,
-                ..LHiRepsPlusConfig::default()
-            },
+            with(|c| c.dominated_respawn_scale = 0.0),
         ),
     ] {
         match Algorithm::LhirepsPlus(config).validate() {

@@ -314,14 +314,8 @@ impl<L: Learner> AskTell<L> {
         options: Vec<usize>,
         rewards: Vec<f64>,
     ) -> Result<UpdateReport> {
-        self.update_from(Samples {
-            contexts,
-            actions,
-            options,
-            rewards,
-            behaviours: None,
-        })
-        .map_err(|failed| failed.0)
+        let samples = (contexts, actions, options);
+        self.tell_samples_with(samples, rewards, None)
     }
 
     /// [`AskTell::tell_samples`] with each sample's behaviour descriptor, as
@@ -337,12 +331,22 @@ impl<L: Learner> AskTell<L> {
         rewards: Vec<f64>,
         behaviours: Vec<Vec<f64>>,
     ) -> Result<UpdateReport> {
+        let samples = (contexts, actions, options);
+        self.tell_samples_with(samples, rewards, Some(behaviours))
+    }
+
+    fn tell_samples_with(
+        &mut self,
+        (contexts, actions, options): (Vec<DVector<f64>>, Vec<DVector<f64>>, Vec<usize>),
+        rewards: Vec<f64>,
+        behaviours: Option<Vec<Vec<f64>>>,
+    ) -> Result<UpdateReport> {
         self.update_from(Samples {
             contexts,
             actions,
             options,
             rewards,
-            behaviours: Some(behaviours),
+            behaviours,
         })
         .map_err(|failed| failed.0)
     }
