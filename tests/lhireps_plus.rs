@@ -25,6 +25,16 @@ fn task() -> GaussianTask {
 
 /// `n` samples of the Gaussian Task from `policy`.
 fn batch(task: &GaussianTask, policy: &MixedOptions, n: usize, rng: &mut ChaCha8Rng) -> Batch {
+    batch_of(policy, n, rng, |a| task.reward(a))
+}
+
+/// `n` samples of a one-dimensional `reward` from `policy`.
+fn batch_of(
+    policy: &MixedOptions,
+    n: usize,
+    rng: &mut ChaCha8Rng,
+    reward: impl Fn(f64) -> f64,
+) -> Batch {
     let mut b = Batch {
         contexts: DMatrix::zeros(n, 0),
         actions: DMatrix::zeros(n, 1),
@@ -35,7 +45,7 @@ fn batch(task: &GaussianTask, policy: &MixedOptions, n: usize, rng: &mut ChaCha8
     for i in 0..n {
         let (o, a) = policy.sample(&[], rng);
         b.actions[(i, 0)] = a[0];
-        b.rewards.push(task.reward(a[0]));
+        b.rewards.push(reward(a[0]));
         b.options.push(o);
     }
     b
@@ -191,20 +201,10 @@ fn settings_are_validated_and_defaulted() {
 /// `n` samples of a one-bowl cost, reward −(a² + 1) + `shift`, from `policy`, the first one
 /// replaced by a = 4, which no option explains.
 fn cost_batch(policy: &MixedOptions, n: usize, shift: f64, rng: &mut ChaCha8Rng) -> Batch {
-    let mut b = Batch {
-        contexts: DMatrix::zeros(n, 0),
-        actions: DMatrix::zeros(n, 1),
-        rewards: Vec::new(),
-        options: Vec::new(),
-        behaviours: None,
-    };
-    for i in 0..n {
-        let (o, a) = policy.sample(&[], rng);
-        let a = if i == 0 { 4.0 } else { a[0] };
-        b.actions[(i, 0)] = a;
-        b.rewards.push(shift - (a * a + 1.0));
-        b.options.push(o);
-    }
+    let cost = move |a: f64| shift - (a * a + 1.0);
+    let mut b = batch_of(policy, n, rng, cost);
+    b.actions[(0, 0)] = 4.0;
+    b.rewards[0] = cost(4.0);
     b
 }
 
