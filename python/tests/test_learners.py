@@ -114,6 +114,7 @@ def test_telling_other_actions_needs_their_options():
         (lambda: versatile.LHiREPSPlus(action_dim=1, variant="fast"), "variant"),
         (lambda: versatile.LHiREPSPlus(action_dim=1, dominated_ratio=0.5), "dominated_ratio"),
         (lambda: versatile.LHiREPSPlus(action_dim=1, lhireps={"kappa_typo": 1}), "kappa_typo"),
+        (lambda: versatile.LHiREPSPlus(action_dim=1, lhireps="em"), "lhireps"),
         (lambda: versatile.LHiREPSPlus(action_dim=1, epsilon=0), "epsilon"),
     ],
 )

@@ -394,6 +394,8 @@ class LHiREPSPlus(_AskTell):
         variants = {"em": "em", "non-em": "non-em"}
         if variant not in variants:
             raise ValueError(f"variant: {variant!r} is invalid: expected 'em' or 'non-em'")
+        if lhireps is not None and not isinstance(lhireps, dict):
+            raise ValueError(f"lhireps: {lhireps!r} is invalid: expected a dict of LHiREPS settings")
         inner = {
             "variant": variants[variant],
             "option_epsilon": float(settings.pop("option_epsilon", epsilon)),
