@@ -124,12 +124,7 @@ fn a_redundant_option_is_reinitialised_where_no_option_is() {
     let update = LHiRepsPlus::new(LHiRepsPlusConfig::default())
         .update(&policy, &b)
         .unwrap();
-    let reborn: Vec<&String> = update
-        .report
-        .warnings
-        .iter()
-        .filter(|w| w.contains("re-initialised"))
-        .collect();
+    let reborn = plus_invariants::warnings_with(&update.report.warnings, "re-initialised");
     assert_eq!(reborn.len(), 1, "{:?}", update.report.warnings);
     assert!(reborn[0].contains("redundant with option"), "{}", reborn[0]);
     let o = if reborn[0].starts_with("option 0") {
@@ -237,12 +232,7 @@ fn a_dominated_option_is_reinitialised_after_its_updates_and_only_on_costs() {
                 .update_with_memory(&policy, &b, &mut memory)
                 .unwrap();
             plus_invariants::check_step(&update, &config, 2, &[1.0], iteration, "re-initialised");
-            let reborn: Vec<&String> = update
-                .report
-                .warnings
-                .iter()
-                .filter(|w| w.contains("re-initialised"))
-                .collect();
+            let reborn = plus_invariants::warnings_with(&update.report.warnings, "re-initialised");
             if shift > 0.0 || iteration < 2 {
                 assert!(
                     reborn.is_empty(),

@@ -74,13 +74,6 @@ fn two_alike(behaviour: fn(f64) -> f64, extra: bool) -> (MixedOptions, Batch) {
     (policy, b)
 }
 
-fn reinitialised(warnings: &[String]) -> Vec<&String> {
-    warnings
-        .iter()
-        .filter(|w| w.contains("re-initialised"))
-        .collect()
-}
-
 #[test]
 fn options_that_do_the_same_are_redundant_however_far_apart_their_weights() {
     let (policy, b) = two_alike(folded, true);
@@ -96,14 +89,14 @@ fn options_that_do_the_same_are_redundant_however_far_apart_their_weights() {
         )
         .unwrap();
     assert!(
-        reinitialised(&by_weights.report.warnings).is_empty(),
+        plus_invariants::warnings_with(&by_weights.report.warnings, "re-initialised").is_empty(),
         "{:?}",
         by_weights.report.warnings
     );
     // By behaviour, the worse of the two is, and goes to the sample at 7.5, whose behaviour
     // (81) no kept option shows.
     let update = learner.update(&policy, &b).unwrap();
-    let reborn = reinitialised(&update.report.warnings);
+    let reborn = plus_invariants::warnings_with(&update.report.warnings, "re-initialised");
     assert_eq!(reborn.len(), 1, "{:?}", update.report.warnings);
     assert!(
         reborn[0].contains("behaviour symmetric KL"),
@@ -139,16 +132,11 @@ fn with_nothing_unexplained_a_redundant_option_stays() {
         .update(&policy, &b)
         .unwrap();
     assert!(
-        reinitialised(&plus.report.warnings).is_empty(),
+        plus_invariants::warnings_with(&plus.report.warnings, "re-initialised").is_empty(),
         "{:?}",
         plus.report.warnings
     );
-    let left: Vec<&String> = plus
-        .report
-        .warnings
-        .iter()
-        .filter(|w| w.contains("left as it is"))
-        .collect();
+    let left = plus_invariants::warnings_with(&plus.report.warnings, "left as it is");
     assert_eq!(left.len(), 1, "{:?}", plus.report.warnings);
     assert!(left[0].contains("behaviour symmetric KL"), "{}", left[0]);
     let em = Algorithm::from_label("lhireps-em")

@@ -48,3 +48,8 @@ pub fn check_step(
         .filter(|w| w.contains(counted))
         .count()
 }
+
+/// The warnings that contain `what` (e.g. "re-initialised", "left as it is").
+pub fn warnings_with<'a>(warnings: &'a [String], what: &str) -> Vec<&'a String> {
+    warnings.iter().filter(|w| w.contains(what)).collect()
+}
