@@ -207,7 +207,7 @@ impl ReachEnv {
     /// `terms=True`, a dict: `reward`, one array per named reward term, `tips` (N × via-point
     /// steps × 2: the tip at each via-point step) and `behaviours` (N × 2·steps: the task's
     /// behaviour descriptor of each episode, the same tips in rows, what the crate's run loop
-    /// passes to LHiREPS-plus).
+    /// passes to LHiREPS-plus; present when every episode has one).
     #[pyo3(signature = (contexts, actions, terms = false))]
     fn evaluate<'py>(
         &self,
@@ -252,14 +252,17 @@ impl ReachEnv {
             results[i].1[k][x]
         });
         out.set_item("tips", tips.into_pyarray(py))?;
-        let width = results
-            .first()
-            .and_then(|(e, _)| e.behaviour.as_ref())
-            .map_or(0, Vec::len);
-        let behaviours = Array2::from_shape_fn((results.len(), width), |(i, j)| {
-            results[i].0.behaviour.as_ref().map_or(f64::NAN, |b| b[j])
-        });
-        out.set_item("behaviours", behaviours.into_pyarray(py))?;
+        // Only when every episode has a descriptor of one length (the reaching task's always do).
+        let described: Option<Vec<&Vec<f64>>> =
+            results.iter().map(|(e, _)| e.behaviour.as_ref()).collect();
+        if let Some(described) = described {
+            let width = described.first().map_or(0, |b| b.len());
+            if described.iter().all(|b| b.len() == width) {
+                let behaviours =
+                    Array2::from_shape_fn((described.len(), width), |(i, j)| described[i][j]);
+                out.set_item("behaviours", behaviours.into_pyarray(py))?;
+            }
+        }
         Ok(out.into_any())
     }
 

@@ -391,13 +391,12 @@ class LHiREPSPlus(_AskTell):
         lhireps: Optional[Dict[str, Any]] = None,
         **settings: Any,
     ) -> None:
-        variants = {"em": "em", "non-em": "non-em"}
-        if variant not in variants:
+        if variant not in ("em", "non-em"):
             raise ValueError(f"variant: {variant!r} is invalid: expected 'em' or 'non-em'")
         if lhireps is not None and not isinstance(lhireps, dict):
             raise ValueError(f"lhireps: {lhireps!r} is invalid: expected a dict of LHiREPS settings")
         inner = {
-            "variant": variants[variant],
+            "variant": variant,
             "option_epsilon": float(settings.pop("option_epsilon", epsilon)),
             "gating_epsilon": float(settings.pop("gating_epsilon", epsilon)),
             **(lhireps or {}),
