@@ -261,3 +261,38 @@ fn a_dominated_option_is_reinitialised_after_its_updates_and_only_on_costs() {
         }
     }
 }
+
+/// Two options dominated in the same update: the second is placed where the first one's
+/// restart, floored like every kept option, does not explain, so the two do not restart on the
+/// same spot.
+#[test]
+fn two_dominated_options_restart_apart() {
+    let option = |m: f64| LinearGaussian::isotropic(DVector::from_element(1, m), 0.25, 0).unwrap();
+    let policy = MixedOptions::new(
+        Features::None,
+        Features::Bias,
+        vec![option(0.0), option(10.0), option(-10.0)],
+        0,
+    )
+    .unwrap();
+    let config = LHiRepsPlusConfig {
+        dominated_updates: 1,
+        ..LHiRepsPlusConfig::default()
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut b = cost_batch(&policy, 400, 0.0, &mut rng);
+    // Unexplained samples close together (and one far away), better than the dominated means.
+    for (i, a) in [4.0, 4.3, -4.5].into_iter().enumerate() {
+        b.actions[(i, 0)] = a;
+        b.rewards[i] = -(a * a + 1.0);
+    }
+    let update = LHiRepsPlus::new(config).update(&policy, &b).unwrap();
+    let reborn = plus_invariants::warnings_with(&update.report.warnings, "dominated");
+    assert_eq!(reborn.len(), 2, "{:?}", update.report.warnings);
+    let (first, second) = (
+        update.policy.options()[1].bias()[0],
+        update.policy.options()[2].bias()[0],
+    );
+    // Beyond 4 standard deviations of the floor (0.5): not within the first restart's reach.
+    assert!((first - second).abs() > 2.0, "{first} and {second}");
+}

@@ -413,12 +413,12 @@ impl LHiRepsPlus {
             };
             let bias = &action - gain * &mean_features;
             // A dominated option restarts near its sample, not over the whole initial spread.
-            let born = if dominated {
-                let scale = self.config.dominated_respawn_scale;
-                LinearGaussian::new(bias, gain.clone(), covariance * (scale * scale))?
+            let scale = if dominated {
+                self.config.dominated_respawn_scale
             } else {
-                LinearGaussian::new(bias, gain.clone(), covariance.clone())?
+                1.0
             };
+            let born = LinearGaussian::new(bias, gain.clone(), covariance * (scale * scale))?;
             let jump = born
                 .kl_terms(&new.options()[o])
                 .at_batch(features)
@@ -441,9 +441,15 @@ impl LHiRepsPlus {
                 at.join(", "),
                 if action.len() > 4 { ", …" } else { "" }
             ));
-            new.set_option(o, born.clone())?;
+            // Later births test "explained" against it floored, as against every kept option:
+            // a restart at Σ₀ is its own floor, a dominated one is narrower.
+            kept_floors.push(if dominated {
+                floored(&born, covariance)?
+            } else {
+                born.clone()
+            });
+            new.set_option(o, born)?;
             state.dominated_for[o] = 0;
-            kept_floors.push(born);
         }
         state.updates += 1;
         Ok(())
