@@ -24,22 +24,17 @@ fn algorithm(label: &str, settings: &str) -> Result<Algorithm> {
         .map_err(|e| Error::invalid("algorithm", label, e.to_string()))?;
     let extra: serde_json::Value = serde_json::from_str(settings)
         .map_err(|e| Error::invalid("settings", settings, format!("not a JSON object: {e}")))?;
-    let (Some(fields), Some(extra)) = (value.as_object_mut(), extra.as_object()) else {
+    let (true, Some(fields)) = (value.is_object(), extra.as_object()) else {
         return Err(Error::invalid("settings", settings, "not a JSON object"));
     };
-    for (k, v) in extra {
-        if k == "algo" {
-            return Err(Error::invalid(
-                "settings",
-                k,
-                "the learner is chosen by its class",
-            ));
-        }
-        merge(
-            fields.entry(k.clone()).or_insert(serde_json::Value::Null),
-            v,
-        );
+    if fields.contains_key("algo") {
+        return Err(Error::invalid(
+            "settings",
+            "algo",
+            "the learner is chosen by its class",
+        ));
     }
+    merge(&mut value, &extra);
     let algorithm: Algorithm = serde_json::from_value(value)
         .map_err(|e| Error::invalid("settings", settings, format!("{label}: {e}")))?;
     algorithm.validate()?;

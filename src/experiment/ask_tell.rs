@@ -314,8 +314,7 @@ impl<L: Learner> AskTell<L> {
         options: Vec<usize>,
         rewards: Vec<f64>,
     ) -> Result<UpdateReport> {
-        let samples = (contexts, actions, options);
-        self.tell_samples_with(samples, rewards, None)
+        self.tell_samples_with(contexts, actions, options, rewards, None)
     }
 
     /// [`AskTell::tell_samples`] with each sample's behaviour descriptor, as
@@ -331,13 +330,14 @@ impl<L: Learner> AskTell<L> {
         rewards: Vec<f64>,
         behaviours: Vec<Vec<f64>>,
     ) -> Result<UpdateReport> {
-        let samples = (contexts, actions, options);
-        self.tell_samples_with(samples, rewards, Some(behaviours))
+        self.tell_samples_with(contexts, actions, options, rewards, Some(behaviours))
     }
 
     fn tell_samples_with(
         &mut self,
-        (contexts, actions, options): (Vec<DVector<f64>>, Vec<DVector<f64>>, Vec<usize>),
+        contexts: Vec<DVector<f64>>,
+        actions: Vec<DVector<f64>>,
+        options: Vec<usize>,
         rewards: Vec<f64>,
         behaviours: Option<Vec<Vec<f64>>>,
     ) -> Result<UpdateReport> {
