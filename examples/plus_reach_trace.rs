@@ -64,6 +64,10 @@ struct Args {
     /// With `--algo lhireps-plus`: the learner's `dominated_updates`.
     #[arg(long, default_value_t = 10)]
     dominated_updates: u32,
+    /// With `--algo lhireps-plus`: keep one archived sample per behaviour neighbourhood
+    /// (`diverse_archive`).
+    #[arg(long)]
+    diverse_archive: bool,
     /// Also write the run loop's files (metrics, options, per-trial final metrics) here.
     #[arg(long)]
     out: Option<std::path::PathBuf>,
@@ -184,6 +188,7 @@ fn main() -> Result<()> {
         plus.behaviour_radius = args.behaviour_radius;
         plus.dominated_ratio = (args.dominated_ratio > 0.0).then_some(args.dominated_ratio);
         plus.dominated_updates = args.dominated_updates;
+        plus.diverse_archive = args.diverse_archive;
     }
     let run = RunConfig {
         algorithm,

@@ -263,3 +263,81 @@ fn one_option_with_behaviours_is_reps() {
     assert!((a.bias() - c.bias()).amax() < 1e-7 * scale);
     assert!((a.covariance() - c.covariance()).amax() < 1e-7 * a.covariance().amax());
 }
+
+/// Two surplus options and an archive of two: near copies of the best unexplained episode
+/// (behaviours 81, 81.3, 81.7) and a worse one that does something else (behaviour 120). The
+/// diverse archive keeps the best copy and the other episode, so the second surplus option goes
+/// there; the plain archive keeps two copies, and once the first option is reborn at them it
+/// explains both, so the second stays.
+#[test]
+fn a_diverse_archive_keeps_a_place_that_near_copies_would_crowd_out() {
+    let task = gaussian();
+    let option = |m: f64| LinearGaussian::isotropic(DVector::from_element(1, m), 0.25, 0).unwrap();
+    let policy = MixedOptions::new(
+        Features::None,
+        Features::Bias,
+        vec![option(1.5), option(-4.5), option(4.5), option(1.5)],
+        0,
+    )
+    .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let n = 3000;
+    let mut b = Batch {
+        contexts: DMatrix::zeros(n, 0),
+        actions: DMatrix::zeros(n, 1),
+        rewards: Vec::new(),
+        options: Vec::new(),
+        behaviours: None,
+    };
+    for i in 0..n {
+        let (o, a) = policy.sample(&[], &mut rng);
+        b.actions[(i, 0)] = a[0];
+        b.rewards.push(task.reward(a[0]));
+        b.options.push(o);
+    }
+    let mut behaviours = DMatrix::from_fn(n, 1, |i, _| folded(b.actions[(i, 0)]));
+    let top = b.rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    // (action, behaviour, reward above the batch's best)
+    let special = [
+        (7.5, 81.0, 1.0),
+        (7.51, 81.3, 0.99),
+        (7.52, 81.7, 0.98),
+        (7.6, 120.0, 0.5),
+    ];
+    for (i, (a, beh, above)) in special.into_iter().enumerate() {
+        b.actions[(i, 0)] = a;
+        behaviours[(i, 0)] = beh;
+        b.rewards[i] = top + above;
+    }
+    b.behaviours = Some(behaviours);
+    let births = |diverse_archive: bool| {
+        let update = LHiRepsPlus::new(LHiRepsPlusConfig {
+            archive_size: 2,
+            diverse_archive,
+            ..LHiRepsPlusConfig::default()
+        })
+        .update(&policy, &b)
+        .unwrap();
+        let reborn: Vec<f64> =
+            plus_invariants::warnings_with(&update.report.warnings, "re-initialised")
+                .iter()
+                .map(|w| {
+                    let o: usize = w["option ".len()..]
+                        .split(' ')
+                        .next()
+                        .unwrap()
+                        .parse()
+                        .unwrap();
+                    update.policy.options()[o].bias()[0]
+                })
+                .collect();
+        let left = plus_invariants::warnings_with(&update.report.warnings, "left as it is").len();
+        (reborn, left, update.report.warnings)
+    };
+    let (reborn, left, warnings) = births(true);
+    assert_eq!(reborn, vec![7.5, 7.6], "{warnings:?}");
+    assert_eq!(left, 0, "{warnings:?}");
+    let (reborn, left, warnings) = births(false);
+    assert_eq!(reborn, vec![7.5], "{warnings:?}");
+    assert_eq!(left, 1, "{warnings:?}");
+}

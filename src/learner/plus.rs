@@ -42,8 +42,11 @@
 //! Redundant: symmetric KL of two fits below `behaviour_redundancy` · d_b. Explained: a sample's
 //! behaviour within Mahalanobis² `behaviour_radius`² · d_b of a kept option's fit (a
 //! re-initialised option counts as a fit at its sample's behaviour with the floor as
-//! covariance). With no unexplained sample a surplus option is left as the LHiREPS step made it:
-//! a uniform draw in weight space says nothing about where it lands in behaviour.
+//! covariance). With `diverse_archive` (off by default), a sample is archived, from the best
+//! down, only when no better archived one, as a fit at the floor around it, explains it, so
+//! that near copies of one good episode cannot crowd out the other places the batches have
+//! seen. With no unexplained sample a surplus option is left as the LHiREPS step
+//! made it: a uniform draw in weight space says nothing about where it lands in behaviour.
 //!
 //! KL bounds: every option step and the gating step are LHiREPS's, within their bounds. When an
 //! option step's realised KL exceeds ε_o by more than 0.1 % (η at its floor on an option whose
@@ -354,13 +357,33 @@ impl LHiRepsPlus {
             }
         };
         let explained = explained_in(&candidates, &kept_floors, &kept_fits);
-        state.archive = candidates
+        let unexplained: Vec<Archived> = candidates
             .into_iter()
             .zip(explained)
             .filter(|(_, e)| !e)
             .map(|(c, _)| c)
-            .take(self.config.archive_size)
             .collect();
+        state.archive = match &judge {
+            Some(judge) if self.config.diverse_archive => {
+                let spaced = judge.spaced(
+                    // Every candidate has a behaviour here (retained above).
+                    unexplained
+                        .iter()
+                        .map(|c| c.behaviour.as_deref().unwrap_or(&[])),
+                    self.config.archive_size,
+                );
+                let mut unexplained: Vec<Option<Archived>> =
+                    unexplained.into_iter().map(Some).collect();
+                spaced
+                    .into_iter()
+                    .filter_map(|i| unexplained[i].take())
+                    .collect()
+            }
+            _ => unexplained
+                .into_iter()
+                .take(self.config.archive_size)
+                .collect(),
+        };
         // 5. Births, in index order.
         surplus.sort_by_key(|(o, _, _)| *o);
         let mut rng: Option<ChaCha8Rng> = None;

@@ -192,6 +192,31 @@ impl BehaviourJudge {
     }
 }
 
+impl BehaviourJudge {
+    /// The indices of `behaviours` (in the caller's order, best first) that a diverse archive
+    /// of at most `size` keeps: each one unless an earlier kept one, as a fit at the floor
+    /// around it, explains it (the floor and radius of [`Self::explains`]).
+    #[must_use]
+    pub(crate) fn spaced<'a>(
+        &self,
+        behaviours: impl IntoIterator<Item = &'a [f64]>,
+        size: usize,
+    ) -> Vec<usize> {
+        let mut kept = Vec::new();
+        let mut fits: Vec<BehaviourFit> = Vec::new();
+        for (i, b) in behaviours.into_iter().enumerate() {
+            if kept.len() >= size {
+                break;
+            }
+            if !self.explains(&fits, b) {
+                fits.extend(self.fit_at(b));
+                kept.push(i);
+            }
+        }
+        kept
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -264,6 +289,16 @@ mod tests {
         let mut with_born = kept.clone();
         with_born.extend(j.fit_at(&[10.0]));
         assert!(j.explains(&with_born, &[10.0]));
+    }
+
+    #[test]
+    fn a_diverse_archive_keeps_one_sample_per_neighbourhood_best_first() {
+        let j = judge();
+        // At the floor (σ = 0.5) a kept sample explains everything within 1.5 of it.
+        let behaviours: [&[f64]; 6] = [&[0.0], &[1.4], &[5.0], &[1.6], &[-0.2], &[10.0]];
+        assert_eq!(j.spaced(behaviours, 64), vec![0, 2, 3, 5]);
+        assert_eq!(j.spaced(behaviours, 2), vec![0, 2]);
+        assert!(j.spaced(behaviours, 0).is_empty());
     }
 
     #[test]

@@ -56,6 +56,14 @@ pub struct LHiRepsPlusConfig {
     /// by this squared: standard deviations this fraction of the respawn's. Default 0.1 (our
     /// choice, docs/lhireps-plus.md "Dominated options").
     pub dominated_respawn_scale: f64,
+    /// With behaviours: when true, the archive keeps, from the best sample down, only the
+    /// samples that no better archived sample explains (behaviour within `behaviour_radius`
+    /// floor standard deviations per coordinate of it), so that near copies of one good episode
+    /// cannot crowd out the other places the batches have seen; when false, the best
+    /// unexplained samples, near copies included. Default false (our choice: measured on three
+    /// seeds, 60 paired trials per K, it left fewer surplus options without a place but did not
+    /// end more diverse; docs/lhireps-plus.md "A diverse archive").
+    pub diverse_archive: bool,
 }
 
 impl Default for LHiRepsPlusConfig {
@@ -75,6 +83,7 @@ impl Default for LHiRepsPlusConfig {
             dominated_ratio: Some(5.0),
             dominated_updates: 10,
             dominated_respawn_scale: 0.1,
+            diverse_archive: false,
         }
     }
 }
