@@ -287,8 +287,15 @@ impl DualProblem {
                 &mut hessian,
             )?;
         } else {
-            let offsets = self.offsets(v);
-            self.accumulate_groups(eta, &offsets, &mut value, &mut gradient, &mut hessian)?;
+            // Without multipliers the offsets are the rewards: read them, do not copy them.
+            let owned;
+            let offsets: &[f64] = if m == 0 {
+                &self.reward
+            } else {
+                owned = self.offsets(v);
+                &owned
+            };
+            self.accumulate_groups(eta, offsets, &mut value, &mut gradient, &mut hessian)?;
         }
         for a in 0..dim {
             for b in 0..a {

@@ -76,10 +76,19 @@ impl DualProblem {
         let m = self.multipliers();
         let k = transposed.k;
         let row = |o: usize| o * groups..(o + 1) * groups;
-        // The offsets c = r + J v, entry by entry as `offsets` computes them, in the
-        // transposed order.
-        let mut c = transposed.reward.clone();
-        for (va, column) in v.iter().zip(&transposed.columns) {
+        // The offsets c = r + J v, entry by entry as `offsets` computes them (the first term
+        // written with the reward, not added to a copy of it), in the transposed order.
+        let mut terms = v.iter().zip(&transposed.columns);
+        let mut c: Vec<f64> = match terms.next() {
+            Some((va, column)) => transposed
+                .reward
+                .iter()
+                .zip(column)
+                .map(|(r, x)| r + va * x)
+                .collect(),
+            None => transposed.reward.clone(),
+        };
+        for (va, column) in terms {
             simd::axpy(*va, column, &mut c);
         }
         let b = &transposed.base;
