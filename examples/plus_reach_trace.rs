@@ -68,6 +68,10 @@ struct Args {
     /// (`diverse_archive`).
     #[arg(long)]
     diverse_archive: bool,
+    /// The simulator (`analytic` or `rapier`; with `--seed 1` and `--out`, rapier gives
+    /// `versatile reach … --backend rapier`'s files for the same learner settings).
+    #[arg(long, default_value = "analytic")]
+    backend: versatile::robot::Backend,
     /// Also write the run loop's files (metrics, options, per-trial final metrics) here.
     #[arg(long)]
     out: Option<std::path::PathBuf>,
@@ -174,7 +178,7 @@ fn main() -> Result<()> {
     let args = Args::parse();
     let task_config = ReachTaskConfig {
         sim: versatile::robot::SimConfig {
-            backend: versatile::robot::Backend::Analytic,
+            backend: args.backend,
             ..ReachTaskConfig::default().sim
         },
         ..ReachTaskConfig::default()
