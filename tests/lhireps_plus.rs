@@ -2,7 +2,7 @@
 //! options included; K options in, K out; finite positive probabilities; same seed, same bits),
 //! its reduction to REPS at K = 1, and its settings.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DVector;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use versatile::learner::{
@@ -25,30 +25,7 @@ fn task() -> GaussianTask {
 
 /// `n` samples of the Gaussian Task from `policy`.
 fn batch(task: &GaussianTask, policy: &MixedOptions, n: usize, rng: &mut ChaCha8Rng) -> Batch {
-    batch_of(policy, n, rng, |a| task.reward(a))
-}
-
-/// `n` samples of a one-dimensional `reward` from `policy`.
-fn batch_of(
-    policy: &MixedOptions,
-    n: usize,
-    rng: &mut ChaCha8Rng,
-    reward: impl Fn(f64) -> f64,
-) -> Batch {
-    let mut b = Batch {
-        contexts: DMatrix::zeros(n, 0),
-        actions: DMatrix::zeros(n, 1),
-        rewards: Vec::new(),
-        options: Vec::new(),
-        behaviours: None,
-    };
-    for i in 0..n {
-        let (o, a) = policy.sample(&[], rng);
-        b.actions[(i, 0)] = a[0];
-        b.rewards.push(reward(a[0]));
-        b.options.push(o);
-    }
-    b
+    plus_invariants::batch_of(policy, n, rng, |a| task.reward(a))
 }
 
 /// Iterations of LHiREPS-plus on the Gaussian Task (K = 10) with every step's invariants
@@ -197,7 +174,7 @@ fn settings_are_validated_and_defaulted() {
 /// replaced by a = 4, which no option explains.
 fn cost_batch(policy: &MixedOptions, n: usize, shift: f64, rng: &mut ChaCha8Rng) -> Batch {
     let cost = move |a: f64| shift - (a * a + 1.0);
-    let mut b = batch_of(policy, n, rng, cost);
+    let mut b = plus_invariants::batch_of(policy, n, rng, cost);
     b.actions[(0, 0)] = 4.0;
     b.rewards[0] = cost(4.0);
     b

@@ -53,19 +53,7 @@ fn two_alike(behaviour: fn(f64) -> f64, extra: bool) -> (MixedOptions, Batch) {
     .unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let n = 300;
-    let mut b = Batch {
-        contexts: DMatrix::zeros(n, 0),
-        actions: DMatrix::zeros(n, 1),
-        rewards: Vec::new(),
-        options: Vec::new(),
-        behaviours: None,
-    };
-    for i in 0..n {
-        let (o, a) = policy.sample(&[], &mut rng);
-        b.actions[(i, 0)] = a[0];
-        b.rewards.push(task.reward(a[0]));
-        b.options.push(o);
-    }
+    let mut b = plus_invariants::batch_of(&policy, n, &mut rng, |a| task.reward(a));
     if extra {
         b.actions[(0, 0)] = 7.5;
         b.rewards[0] = task.reward(7.5);
@@ -282,19 +270,7 @@ fn a_diverse_archive_keeps_a_place_that_near_copies_would_crowd_out() {
     .unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let n = 3000;
-    let mut b = Batch {
-        contexts: DMatrix::zeros(n, 0),
-        actions: DMatrix::zeros(n, 1),
-        rewards: Vec::new(),
-        options: Vec::new(),
-        behaviours: None,
-    };
-    for i in 0..n {
-        let (o, a) = policy.sample(&[], &mut rng);
-        b.actions[(i, 0)] = a[0];
-        b.rewards.push(task.reward(a[0]));
-        b.options.push(o);
-    }
+    let mut b = plus_invariants::batch_of(&policy, n, &mut rng, |a| task.reward(a));
     let mut behaviours = DMatrix::from_fn(n, 1, |i, _| folded(b.actions[(i, 0)]));
     let top = b.rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     // (action, behaviour, reward above the batch's best)

@@ -1,8 +1,35 @@
 //! The invariants every LHiREPS-plus step must keep, shared by the Gaussian and the reaching
 //! tests: K options in and out, each live option's realised KL within ε_o, the gating's KL within
-//! its bound, and a gating that gives every option a positive, finite probability.
+//! its bound, and a gating that gives every option a positive, finite probability; and the
+//! one-dimensional batches both sets of tests draw.
 
-use versatile::learner::{LHiRepsPlusConfig, Update};
+use nalgebra::DMatrix;
+use rand_chacha::ChaCha8Rng;
+use versatile::learner::{Batch, LHiRepsPlusConfig, Update};
+use versatile::policy::MixedOptions;
+
+/// `n` samples of a one-dimensional `reward` from `policy` (no contexts, no behaviours).
+pub fn batch_of(
+    policy: &MixedOptions,
+    n: usize,
+    rng: &mut ChaCha8Rng,
+    reward: impl Fn(f64) -> f64,
+) -> Batch {
+    let mut b = Batch {
+        contexts: DMatrix::zeros(n, 0),
+        actions: DMatrix::zeros(n, 1),
+        rewards: Vec::new(),
+        options: Vec::new(),
+        behaviours: None,
+    };
+    for i in 0..n {
+        let (o, a) = policy.sample(&[], rng);
+        b.actions[(i, 0)] = a[0];
+        b.rewards.push(reward(a[0]));
+        b.options.push(o);
+    }
+    b
+}
 
 /// Checks `update` (a step on a policy of `options` options; the gating evaluated at the context
 /// features `gating_features`) and returns how many of its warnings contain `counted`.
