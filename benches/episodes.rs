@@ -1,8 +1,9 @@
 //! 100-step PD + feedforward episodes of the 3-link arm per second, for both backends, one arm
 //! at a time and batched ([`ArmBatch`], the batch size in the name: `rapier-batch-32` steps 32
 //! arms in one rapier world), beside a raw rapier2d loop of one arm with the crate's settings
-//! (`raw-rapier-single-arm`, the ceiling of the one-arm backend), and the share of a rapier
-//! episode spent inside `PhysicsPipeline::step`.
+//! (`raw-rapier-single-arm`, the ceiling of the one-arm backend) and the same raw loop with 16
+//! and 64 arms in one world (`raw-rapier-16-arms`: what batching gains without the crate), and
+//! the share of a rapier episode spent inside `PhysicsPipeline::step`.
 //!
 //! Targets (one core, our choice from reference implementations measured on a machine like this
 //! one): rapier ≥ 2,500 episodes/s, analytic ≥ 50,000 episodes/s; the analytic dynamics alone
@@ -202,6 +203,12 @@ fn batched_episodes_per_cpu_second(_c: &mut Criterion) {
     let reference = reference();
     let mut raw = raw_rapier::RawArm::new(&chain, &reference);
     let measure = |name: String, lanes: usize, run: &mut dyn FnMut() -> f64| {
+        // One untimed second first: the first loop measured otherwise ran while the core was
+        // still slow (the raw loop at half its later speed, measured).
+        let warm = Instant::now();
+        while warm.elapsed() < Duration::from_secs(1) {
+            black_box(run());
+        }
         let Some(cpu0) = thread_cpu_time() else {
             return;
         };
@@ -220,6 +227,13 @@ fn batched_episodes_per_cpu_second(_c: &mut Criterion) {
     measure("raw-rapier-single-arm".into(), 1, &mut || {
         raw.episode(&reference)
     });
+    // The same raw loop with N arms in one world: what batching gains without the crate.
+    for lanes in [16, 64] {
+        let mut arms = raw_rapier::RawArm::with_arms(&chain, &reference, lanes);
+        measure(format!("raw-rapier-{lanes}-arms"), lanes, &mut || {
+            arms.episode(&reference)
+        });
+    }
     for backend in [Backend::Rapier, Backend::Analytic] {
         for lanes in BATCH_SIZES {
             let config = SimConfig::default().with_backend(backend).with_lanes(lanes);

@@ -1,7 +1,8 @@
 //! Runs a fixed number of batched 100-step episodes of the 3-link arm (the `episodes` bench's
 //! reference), for instruction counts under `valgrind --tool=callgrind`:
 //! `cargo run --release --example batch_profile -- analytic 32 200` (32 lanes, 200 batches;
-//! 0 lanes: one arm at a time; `raw 0 200`: the bench's raw rapier2d loop of one arm).
+//! 0 lanes: one arm at a time; `raw 0 200`: the bench's raw rapier2d loop of one arm, `raw 16
+//! 200` of 16 arms in one world).
 
 use std::hint::black_box;
 use versatile::robot::{
@@ -88,6 +89,7 @@ fn main() {
 /// `raw 0 EPISODES`: the episodes bench's raw rapier2d loop of one arm, the reference the
 /// rapier batch is measured against.
 fn raw(args: &[String]) {
+    let arms: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1).max(1);
     let episodes: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(100);
     let chain = PlanarChain::from_urdf_file(concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -95,13 +97,17 @@ fn raw(args: &[String]) {
     ))
     .expect("urdf");
     let reference = reference();
-    let mut arm = raw_rapier::RawArm::new(&chain, &reference);
+    let mut world = if arms == 1 {
+        raw_rapier::RawArm::new(&chain, &reference)
+    } else {
+        raw_rapier::RawArm::with_arms(&chain, &reference, arms)
+    };
     let start = std::time::Instant::now();
-    let sum: f64 = (0..episodes).map(|_| arm.episode(&reference)).sum();
+    let sum: f64 = (0..episodes).map(|_| world.episode(&reference)).sum();
     let el = start.elapsed().as_secs_f64();
     println!(
-        "{episodes} raw rapier episodes: {:.0} episodes/s (q = {sum})",
-        episodes as f64 / el
+        "{episodes} raw rapier worlds of {arms} arms: {:.0} arm-episodes/s (q = {sum})",
+        (episodes * arms) as f64 / el
     );
 }
 
