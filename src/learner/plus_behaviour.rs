@@ -190,9 +190,7 @@ impl BehaviourJudge {
         fits.iter()
             .any(|f| f.dim() == behaviour.len() && f.mahalanobis_sq(behaviour) <= self.limit)
     }
-}
 
-impl BehaviourJudge {
     /// The indices of `behaviours` (in the caller's order, best first) that a diverse archive
     /// of at most `size` keeps: each one unless an earlier kept one, as a fit at the floor
     /// around it, explains it (the floor and radius of [`Self::explains`]).
