@@ -82,7 +82,7 @@ fn episodes(c: &mut Criterion) {
             b.iter(|| black_box(episode(sim.as_mut(), black_box(&reference))));
         });
     }
-    let mut raw = raw_rapier::RawArm::new(&chain, &reference);
+    let mut raw = raw_rapier::RawArm::with_arms(&chain, &reference, 1);
     group.bench_function("raw-rapier-single-arm", |b| {
         b.iter(|| black_box(raw.episode(black_box(&reference))));
     });
@@ -201,7 +201,7 @@ fn episodes_per_cpu_second(_c: &mut Criterion) {
 fn batched_episodes_per_cpu_second(_c: &mut Criterion) {
     let chain = chain();
     let reference = reference();
-    let mut raw = raw_rapier::RawArm::new(&chain, &reference);
+    let mut raw = raw_rapier::RawArm::with_arms(&chain, &reference, 1);
     let measure = |name: String, lanes: usize, run: &mut dyn FnMut() -> f64| {
         // One untimed second first: the first loop measured otherwise ran while the core was
         // still slow (the raw loop at half its later speed, measured).

@@ -97,11 +97,7 @@ fn raw(args: &[String]) {
     ))
     .expect("urdf");
     let reference = reference();
-    let mut world = if arms == 1 {
-        raw_rapier::RawArm::new(&chain, &reference)
-    } else {
-        raw_rapier::RawArm::with_arms(&chain, &reference, arms)
-    };
+    let mut world = raw_rapier::RawArm::with_arms(&chain, &reference, arms);
     let start = std::time::Instant::now();
     let sum: f64 = (0..episodes).map(|_| world.episode(&reference)).sum();
     let el = start.elapsed().as_secs_f64();

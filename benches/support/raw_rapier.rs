@@ -34,12 +34,8 @@ pub struct RawArm {
 }
 
 impl RawArm {
-    /// The arm of `chain`, to be driven along `reference`.
-    pub fn new(chain: &PlanarChain, reference: &[[[f64; 3]; 3]]) -> Self {
-        Self::with_arms(chain, reference, 1)
-    }
-
-    /// `count` arms of `chain` in one world, each driven along `reference`.
+    /// `count` arms of `chain` in one world (1: the one-arm loop), each driven along
+    /// `reference`.
     pub fn with_arms(chain: &PlanarChain, reference: &[[[f64; 3]; 3]], count: usize) -> Self {
         let mut dynamics = ChainDynamics::new(chain);
         let ff = reference
@@ -81,7 +77,7 @@ impl RawArm {
         }
     }
 
-    /// One episode of every arm on `reference` (the one given to [`Self::new`]), from its first
+    /// One episode of every arm on `reference` (the one given to [`Self::with_arms`]), from its first
     /// position; the sum over arms of the last joint's final angle.
     pub fn episode(&mut self, reference: &[[[f64; 3]; 3]]) -> f64 {
         self.sets.clone_from(&self.snapshot);

@@ -357,32 +357,19 @@ impl LHiRepsPlus {
             }
         };
         let explained = explained_in(&candidates, &kept_floors, &kept_fits);
-        let unexplained: Vec<Archived> = candidates
+        let unexplained = candidates
             .into_iter()
             .zip(explained)
             .filter(|(_, e)| !e)
-            .map(|(c, _)| c)
-            .collect();
+            .map(|(c, _)| c);
         state.archive = match &judge {
-            Some(judge) if self.config.diverse_archive => {
-                let spaced = judge.spaced(
-                    // Every candidate has a behaviour here (retained above).
-                    unexplained
-                        .iter()
-                        .map(|c| c.behaviour.as_deref().unwrap_or(&[])),
-                    self.config.archive_size,
-                );
-                let mut unexplained: Vec<Option<Archived>> =
-                    unexplained.into_iter().map(Some).collect();
-                spaced
-                    .into_iter()
-                    .filter_map(|i| unexplained[i].take())
-                    .collect()
-            }
-            _ => unexplained
-                .into_iter()
-                .take(self.config.archive_size)
-                .collect(),
+            // Every candidate has a behaviour here (retained above).
+            Some(judge) if self.config.diverse_archive => judge.spaced(
+                unexplained,
+                |c| c.behaviour.as_deref().unwrap_or(&[]),
+                self.config.archive_size,
+            ),
+            _ => unexplained.take(self.config.archive_size).collect(),
         };
         // 5. Births, in index order.
         surplus.sort_by_key(|(o, _, _)| *o);

@@ -191,24 +191,26 @@ impl BehaviourJudge {
             .any(|f| f.dim() == behaviour.len() && f.mahalanobis_sq(behaviour) <= self.limit)
     }
 
-    /// The indices of `behaviours` (in the caller's order, best first) that a diverse archive
-    /// of at most `size` keeps: each one unless an earlier kept one, as a fit at the floor
-    /// around it, explains it (the floor and radius of [`Self::explains`]).
+    /// The items, in the caller's order (best first), that a diverse archive of at most `size`
+    /// keeps: each one unless an earlier kept one, as a fit at the floor around its behaviour,
+    /// explains it (the floor and radius of [`Self::explains`]).
     #[must_use]
-    pub(crate) fn spaced<'a>(
+    pub(crate) fn spaced<T>(
         &self,
-        behaviours: impl IntoIterator<Item = &'a [f64]>,
+        items: impl IntoIterator<Item = T>,
+        behaviour: impl Fn(&T) -> &[f64],
         size: usize,
-    ) -> Vec<usize> {
+    ) -> Vec<T> {
         let mut kept = Vec::new();
         let mut fits: Vec<BehaviourFit> = Vec::new();
-        for (i, b) in behaviours.into_iter().enumerate() {
+        for item in items {
             if kept.len() >= size {
                 break;
             }
+            let b = behaviour(&item);
             if !self.explains(&fits, b) {
                 fits.extend(self.fit_at(b));
-                kept.push(i);
+                kept.push(item);
             }
         }
         kept
@@ -294,9 +296,11 @@ mod tests {
         let j = judge();
         // At the floor (σ = 0.5) a kept sample explains everything within 1.5 of it.
         let behaviours: [&[f64]; 6] = [&[0.0], &[1.4], &[5.0], &[1.6], &[-0.2], &[10.0]];
-        assert_eq!(j.spaced(behaviours, 64), vec![0, 2, 3, 5]);
-        assert_eq!(j.spaced(behaviours, 2), vec![0, 2]);
-        assert!(j.spaced(behaviours, 0).is_empty());
+        let spaced = |size| j.spaced(behaviours.iter().enumerate(), |(_, b)| b, size);
+        let kept = |size| spaced(size).into_iter().map(|(i, _)| i).collect::<Vec<_>>();
+        assert_eq!(kept(64), vec![0, 2, 3, 5]);
+        assert_eq!(kept(2), vec![0, 2]);
+        assert!(kept(0).is_empty());
     }
 
     #[test]
