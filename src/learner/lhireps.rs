@@ -5,14 +5,14 @@ use nalgebra::DMatrix;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::gating_step::{check_alpha, gating_update, GatingDual, GatingProblem};
+use super::gating_step::{check_alpha, gating_update, GatingDual, GatingProblem, GatingReport};
 use super::option_step::option_step;
 use super::reps::check_epsilon_feasible;
 use super::{
     check_positive, policy_kl, Batch, FitConfig, Learner, PreparedBatch, Update, UpdateReport,
 };
 use crate::math::weighted_least_squares;
-use crate::policy::MixedOptions;
+use crate::policy::{MixedOptions, SoftmaxGating};
 use crate::{Error, Result};
 
 /// The option step's treatment of the responsibilities.
@@ -197,8 +197,10 @@ impl Learner for LHiReps {
         // Construction does not check the settings: no invalid one may reach a dual.
         self.config.validate()?;
         check_alpha(self.config.alpha_for(policy.len()), policy.len())?; // fail fast
-        let prepared = PreparedBatch::new(policy, batch)?;
-        self.update_prepared(policy, batch, &prepared)
+        super::on_pool(|| {
+            let prepared = PreparedBatch::new(policy, batch)?;
+            self.update_prepared(policy, batch, &prepared)
+        })
     }
 }
 
@@ -216,65 +218,71 @@ impl LHiReps {
         let alpha = self.config.alpha_for(k);
         check_alpha(alpha, k)?;
         let kappa = self.option_kappa(prepared)?;
-        // Each option's step, refit and reward fit depend on that option alone: one task each.
+        // Each option's step and reward fit depend on that option alone: one task each.
         let targets = DMatrix::from_column_slice(prepared.n, 1, &prepared.rewards);
         let steps: Vec<_> = (0..k)
             .into_par_iter()
             .map(|j| {
                 let step = option_step(prepared, j, &self.config, kappa)?;
-                let (refit, theta) = if step.report.dead {
-                    (None, None)
+                // Option reward estimation (§4.3): weighted least squares of R on φ₂ with
+                // p(a,s|o). It counts only for an option whose refit succeeds (below).
+                let theta = if step.report.dead {
+                    None
                 } else {
-                    let refit = policy.options()[j].refit(
-                        &prepared.option_features,
-                        &batch.actions,
+                    weighted_least_squares(
+                        &prepared.gating_features,
+                        &targets,
                         &step.weights,
-                        self.config.fit.covariance_prior_weight,
-                        self.config.fit.covariance_floor,
-                    );
-                    // Option reward estimation (§4.3): weighted least squares of R on φ₂
-                    // with p(a,s|o).
-                    let theta = refit.as_ref().and_then(|_| {
-                        weighted_least_squares(
-                            &prepared.gating_features,
-                            &targets,
-                            &step.weights,
-                            1e-10,
-                        )
-                    });
-                    (refit, theta)
+                        1e-10,
+                    )
                 };
-                Ok((step.report, refit, theta))
+                Ok((step, theta))
             })
             .collect::<Result<_>>()?;
+        let refit = |j: usize, step: &super::option_step::OptionStep| {
+            if step.report.dead {
+                return None;
+            }
+            policy.options()[j].refit(
+                &prepared.option_features,
+                &batch.actions,
+                &step.weights,
+                self.config.fit.covariance_prior_weight,
+                self.config.fit.covariance_floor,
+            )
+        };
+        let thetas: Vec<Option<&DMatrix<f64>>> = steps.iter().map(|(_, t)| t.as_ref()).collect();
+        // The gating step needs only the option rewards, so it runs beside the refits (on a
+        // 2-core machine one thread takes the gating's dual, the other the ten refits),
+        // assuming every refit succeeds; when one fails (a singular fit) its option reward is
+        // dropped and the gating step is redone without it, as if run after the refits.
+        let (refits, gating) = rayon::join(
+            || {
+                steps
+                    .par_iter()
+                    .enumerate()
+                    .map(|(j, (step, _))| refit(j, step))
+                    .collect::<Vec<_>>()
+            },
+            || self.gating_step(policy, batch, prepared, &thetas),
+        );
+        let succeeded: Vec<bool> = refits.iter().map(Option::is_some).collect();
+        let gating = match kept_option_rewards(&succeeded, &thetas) {
+            Some(kept) => self.gating_step(policy, batch, prepared, &kept),
+            None => gating,
+        };
         let mut new = policy.clone();
         let mut report = UpdateReport {
             kappa,
             ..UpdateReport::default()
         };
-        let d2 = prepared.gating_features.ncols();
-        let min_reward = prepared
-            .rewards
-            .iter()
-            .copied()
-            .fold(f64::INFINITY, f64::min);
-        let mut option_reward = DMatrix::zeros(k, d2);
         let mut kl_sum = 0.0;
         let mut live = 0usize;
-        for (j, (mut r, refit, theta)) in steps.into_iter().enumerate() {
+        for (j, ((step, _), refit)) in steps.into_iter().zip(refits).enumerate() {
+            let mut r = step.report;
             match refit {
                 Some(option) => new.set_option(j, option)?,
                 None => r.dead = true,
-            }
-            match theta {
-                Some(t) => option_reward.row_mut(j).copy_from(&t.transpose()),
-                None => {
-                    // No sample speaks for the option: score it as the worst reward seen, so the
-                    // gating does not favour it (the entropy bound still keeps it alive).
-                    if prepared.gating_features.ncols() > 0 && policy.gating_features().has_bias() {
-                        option_reward[(j, 0)] = min_reward;
-                    }
-                }
             }
             if r.eta_at_bound {
                 report.at_bound.push(format!("eta[{j}]"));
@@ -300,17 +308,7 @@ impl LHiReps {
             report.options.push(r);
         }
         report.kl_weights = if live > 0 { kl_sum / live as f64 } else { 0.0 };
-        if k > 1 {
-            let step = GatingProblem {
-                option_reward: &option_reward,
-                features: &prepared.gating_features,
-                log_gating: &prepared.log_gating,
-                sampled_options: &batch.options,
-                epsilon: self.config.gating_epsilon,
-                alpha,
-                dual: self.config.gating_dual,
-            };
-            let (gating, g) = gating_update(policy.gating(), &step, prepared.reward_scale)?;
+        if let Some((gating, g)) = gating? {
             if g.kept_old_gating {
                 report.warnings.push(
                     "gating dual unsolvable (runaway β or no reward spread): gating kept".into(),
@@ -327,5 +325,86 @@ impl LHiReps {
             policy: new,
             report,
         })
+    }
+
+    /// The gating step (§4.4) on the option rewards `thetas` (`None` for an option without
+    /// one: it is scored as the worst reward seen, so the gating does not favour it, and the
+    /// entropy bound still keeps it alive). `None` for a single option.
+    fn gating_step(
+        &self,
+        policy: &MixedOptions,
+        batch: &Batch,
+        prepared: &PreparedBatch,
+        thetas: &[Option<&DMatrix<f64>>],
+    ) -> Result<Option<(SoftmaxGating, GatingReport)>> {
+        let k = policy.len();
+        if k < 2 {
+            return Ok(None);
+        }
+        let d2 = prepared.gating_features.ncols();
+        let min_reward = prepared
+            .rewards
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min);
+        let mut option_reward = DMatrix::zeros(k, d2);
+        for (j, theta) in thetas.iter().enumerate() {
+            match theta {
+                Some(t) => option_reward.row_mut(j).copy_from(&t.transpose()),
+                None => {
+                    if d2 > 0 && policy.gating_features().has_bias() {
+                        option_reward[(j, 0)] = min_reward;
+                    }
+                }
+            }
+        }
+        let step = GatingProblem {
+            option_reward: &option_reward,
+            features: &prepared.gating_features,
+            log_gating: &prepared.log_gating,
+            sampled_options: &batch.options,
+            epsilon: self.config.gating_epsilon,
+            alpha: self.config.alpha_for(k),
+            dual: self.config.gating_dual,
+        };
+        gating_update(policy.gating(), &step, prepared.reward_scale).map(Some)
+    }
+}
+
+/// The option rewards of the options whose refit succeeded (`None` for the others), or `None`
+/// when that drops none of `thetas`, so that the gating step run on `thetas` stands.
+fn kept_option_rewards<'t>(
+    succeeded: &[bool],
+    thetas: &[Option<&'t DMatrix<f64>>],
+) -> Option<Vec<Option<&'t DMatrix<f64>>>> {
+    let drops = succeeded
+        .iter()
+        .zip(thetas)
+        .any(|(ok, theta)| !ok && theta.is_some());
+    drops.then(|| {
+        succeeded
+            .iter()
+            .zip(thetas)
+            .map(|(ok, theta)| theta.filter(|_| *ok))
+            .collect()
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failed_refit_drops_its_option_reward_and_only_then_asks_for_a_new_gating_step() {
+        let (a, b) = (
+            DMatrix::from_element(1, 1, 1.0),
+            DMatrix::from_element(1, 1, 2.0),
+        );
+        let thetas = [Some(&a), None, Some(&b)];
+        assert!(kept_option_rewards(&[true, true, true], &thetas).is_none());
+        // A dead option (no θ) whose refit is also missing changes nothing.
+        assert!(kept_option_rewards(&[true, false, true], &thetas).is_none());
+        let kept = kept_option_rewards(&[true, true, false], &thetas).unwrap();
+        assert_eq!(kept, vec![Some(&a), None, None]);
     }
 }

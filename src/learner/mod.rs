@@ -375,6 +375,15 @@ pub(crate) fn check_positive(name: &'static str, value: f64) -> Result<()> {
     }
 }
 
+/// Runs `f` on a thread of rayon's pool (at once when already on one), so that the parallel
+/// sections inside it start there. Entered from outside the pool, each section hands all its
+/// work to the pool and blocks until it is back (two thread wake-ups per section); entered
+/// from a pool thread, a section starts its first half at once and leaves the rest to an idle
+/// thread, or runs it itself when none takes it.
+pub(crate) fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    rayon::scope(|_| f())
+}
+
 /// E_s KL(new(o, a|s) ‖ old(o, a|s)) = E_s [KL(π_new(o|s) ‖ π_old(o|s)) + Σ_o π_new(o|s) KL(π_new(a|s,o) ‖ π_old(a|s,o))].
 #[must_use]
 pub fn policy_kl(new: &MixedOptions, old: &MixedOptions, prepared: &PreparedBatch) -> f64 {

@@ -25,6 +25,8 @@
 //! exactly 0 in f64: λᵢ ≤ log(N + 1), so L − λ < −10⁴ needs L < −10⁴ + 8. Such entries carry
 //! no mass in any sum, so the structure is exact.)
 
+use std::cell::OnceCell;
+
 use super::PreparedBatch;
 use crate::math::{exp_in_place, simd};
 use crate::policy::LOG_PROBABILITY_FLOOR;
@@ -40,14 +42,22 @@ pub(crate) struct OptionContext<'a> {
     pub prior: f64,
     /// log q(o_j) + log N: turns the normalised log-weights into log p(a,s|o_j)q(o_j)·N.
     shift: f64,
-    /// LSE_{o≠j} log q(o|sᵢ,aᵢ).
-    others: Vec<f64>,
-    /// max_{o≠j} log q(o|sᵢ,aᵢ).
-    others_max: Vec<f64>,
+    /// The sums that only the non-EM alternations read, computed on their first use: EM's
+    /// step never needs them, and their K − 1 exponentials per sample were 9 % of an
+    /// LHiREPS-EM update's instructions.
+    others: OnceCell<Others>,
     /// Σ_{o≠j} q(o|sᵢ,aᵢ).
     others_mass: Vec<f64>,
     /// Σᵢ Σ_{o≠j} q(o|sᵢ,aᵢ) log q(o|sᵢ,aᵢ).
     others_entropy_term: f64,
+}
+
+/// Per sample, over the options o ≠ j.
+struct Others {
+    /// LSE_{o≠j} log q(o|sᵢ,aᵢ).
+    lse: Vec<f64>,
+    /// max_{o≠j} log q(o|sᵢ,aᵢ).
+    max: Vec<f64>,
 }
 
 impl<'a> OptionContext<'a> {
@@ -55,55 +65,61 @@ impl<'a> OptionContext<'a> {
         let (n, k) = (prepared.n, prepared.k);
         let log = prepared.log_responsibilities.as_slice();
         let q = prepared.responsibilities.as_slice();
-        let mut others_max = vec![f64::NEG_INFINITY; n];
         let mut others_mass = vec![0.0; n];
         let mut others_entropy_term = 0.0;
         for o in (0..k).filter(|&o| o != j) {
             let (lo, qo) = (&log[o * n..(o + 1) * n], &q[o * n..(o + 1) * n]);
-            for (m, l) in others_max.iter_mut().zip(lo) {
-                *m = m.max(*l);
-            }
             for (s, q) in others_mass.iter_mut().zip(qo) {
                 *s += q;
             }
             others_entropy_term += simd::dot(qo, lo);
         }
-        let others = simd::dispatch(
-            #[inline(always)]
-            || {
-                let mut total = vec![0.0; n];
-                let mut shifted = vec![0.0; n];
-                for o in (0..k).filter(|&o| o != j) {
-                    for ((s, l), m) in shifted
-                        .iter_mut()
-                        .zip(&log[o * n..(o + 1) * n])
-                        .zip(&others_max)
-                    {
-                        *s = l - m;
-                    }
-                    exp_in_place(&mut shifted);
-                    for (t, s) in total.iter_mut().zip(&shifted) {
-                        *t += s;
-                    }
-                }
-                others_max
-                    .iter()
-                    .zip(&total)
-                    .map(|(m, t)| if m.is_finite() { m + t.ln() } else { *m })
-                    .collect()
-            },
-        );
         let log_prior = prepared.log_prior(j);
         Self {
             prepared,
             j,
             prior: log_prior.exp(),
             shift: log_prior + (n as f64).ln(),
-            others,
-            others_max,
+            others: OnceCell::new(),
             others_mass,
             others_entropy_term,
         }
+    }
+
+    fn others(&self) -> &Others {
+        self.others.get_or_init(|| {
+            let (n, k, j) = (self.prepared.n, self.prepared.k, self.j);
+            let log = self.prepared.log_responsibilities.as_slice();
+            let mut max = vec![f64::NEG_INFINITY; n];
+            for o in (0..k).filter(|&o| o != j) {
+                for (m, l) in max.iter_mut().zip(&log[o * n..(o + 1) * n]) {
+                    *m = m.max(*l);
+                }
+            }
+            let lse = simd::dispatch(
+                #[inline(always)]
+                || {
+                    let mut total = vec![0.0; n];
+                    let mut shifted = vec![0.0; n];
+                    for o in (0..k).filter(|&o| o != j) {
+                        for ((s, l), m) in
+                            shifted.iter_mut().zip(&log[o * n..(o + 1) * n]).zip(&max)
+                        {
+                            *s = l - m;
+                        }
+                        exp_in_place(&mut shifted);
+                        for (t, s) in total.iter_mut().zip(&shifted) {
+                            *t += s;
+                        }
+                    }
+                    max.iter()
+                        .zip(&total)
+                        .map(|(m, t)| if m.is_finite() { m + t.ln() } else { *m })
+                        .collect()
+                },
+            );
+            Others { lse, max }
+        })
     }
 
     /// The responsibilities after option j's step, from its normalised log-weights.
@@ -115,7 +131,7 @@ impl<'a> OptionContext<'a> {
             .iter_mut()
             .zip(normaliser.iter_mut())
             .zip(log_weights)
-            .zip(&self.others)
+            .zip(&self.others().lse)
         {
             let a = l + self.shift;
             let (hi, lo) = if a > *o { (a, *o) } else { (*o, a) };
@@ -126,7 +142,7 @@ impl<'a> OptionContext<'a> {
             };
             *own = (a - *lse).max(LOG_PROBABILITY_FLOOR);
         }
-        Hat::new(self, own_log, normaliser)
+        Hat::new(own_log, normaliser)
     }
 
     /// The EM responsibilities p̂ = q(o|s,a).
@@ -137,7 +153,7 @@ impl<'a> OptionContext<'a> {
             .column(self.j)
             .as_slice()
             .to_vec();
-        Hat::new(self, own, vec![0.0; self.prepared.n])
+        Hat::new(own, vec![0.0; self.prepared.n])
     }
 
     /// `Σᵢ Σ_{o≠j} q(o|sᵢ,aᵢ) log p̂ᵢₒ`: the constant of ξ that the other options contribute.
@@ -151,10 +167,17 @@ impl<'a> OptionContext<'a> {
 pub(crate) struct Hat {
     /// log p̂ᵢⱼ.
     pub own_log: Vec<f64>,
-    /// p̂ᵢⱼ.
-    pub own: Vec<f64>,
     /// λᵢ: log p̂ᵢₒ = log q(o|sᵢ,aᵢ) − λᵢ for o ≠ j.
     normaliser: Vec<f64>,
+    /// The probabilities, computed on first use (the EM step reads only the logs).
+    probabilities: OnceCell<HatProbabilities>,
+}
+
+/// p̂ of one alternation as probabilities.
+#[derive(Clone)]
+pub(crate) struct HatProbabilities {
+    /// p̂ᵢⱼ.
+    pub own: Vec<f64>,
     /// Σ_{o≠j} p̂ᵢₒ.
     pub others: Vec<f64>,
     /// max_{o≠j} p̂ᵢₒ (for the change between alternations).
@@ -162,42 +185,53 @@ pub(crate) struct Hat {
 }
 
 impl Hat {
-    fn new(context: &OptionContext<'_>, own_log: Vec<f64>, normaliser: Vec<f64>) -> Self {
-        let mut own = own_log.clone();
-        let mut others: Vec<f64> = context
-            .others
-            .iter()
-            .zip(&normaliser)
-            .map(|(o, l)| o - l)
-            .collect();
-        let mut others_max: Vec<f64> = context
-            .others_max
-            .iter()
-            .zip(&normaliser)
-            .map(|(o, l)| (o - l).max(LOG_PROBABILITY_FLOOR))
-            .collect();
-        simd::dispatch(
-            #[inline(always)]
-            || {
-                exp_in_place(&mut own);
-                exp_in_place(&mut others);
-                exp_in_place(&mut others_max);
-            },
-        );
+    fn new(own_log: Vec<f64>, normaliser: Vec<f64>) -> Self {
         Self {
             own_log,
-            own,
             normaliser,
-            others,
-            others_max,
+            probabilities: OnceCell::new(),
         }
     }
 
-    /// The largest change of any p̂ᵢₒ from `previous`.
-    pub(crate) fn change_from(&self, previous: &Hat) -> f64 {
-        simd::max_abs_difference(&self.own, &previous.own).max(simd::max_abs_difference(
-            &self.others_max,
-            &previous.others_max,
+    /// p̂ as probabilities, for `context` (the option's context this p̂ was made with).
+    pub(crate) fn probabilities(&self, context: &OptionContext<'_>) -> &HatProbabilities {
+        self.probabilities.get_or_init(|| {
+            let others_of = context.others();
+            let mut own = self.own_log.clone();
+            let mut others: Vec<f64> = others_of
+                .lse
+                .iter()
+                .zip(&self.normaliser)
+                .map(|(o, l)| o - l)
+                .collect();
+            let mut others_max: Vec<f64> = others_of
+                .max
+                .iter()
+                .zip(&self.normaliser)
+                .map(|(o, l)| (o - l).max(LOG_PROBABILITY_FLOOR))
+                .collect();
+            simd::dispatch(
+                #[inline(always)]
+                || {
+                    exp_in_place(&mut own);
+                    exp_in_place(&mut others);
+                    exp_in_place(&mut others_max);
+                },
+            );
+            HatProbabilities {
+                own,
+                others,
+                others_max,
+            }
+        })
+    }
+
+    /// The largest change of any p̂ᵢₒ from `previous` (both made with `context`).
+    pub(crate) fn change_from(&self, previous: &Hat, context: &OptionContext<'_>) -> f64 {
+        let (now, before) = (self.probabilities(context), previous.probabilities(context));
+        simd::max_abs_difference(&now.own, &before.own).max(simd::max_abs_difference(
+            &now.others_max,
+            &before.others_max,
         ))
     }
 }
@@ -211,7 +245,8 @@ pub(crate) struct Zeta {
 
 impl Zeta {
     /// `Σ_o ζᵢₒ p̂ᵢₒ − ζᵢⱼ` per sample: the reward offset ζ adds to option j's samples (÷ q(o_j)).
-    pub(crate) fn reward_offset(&self, hat: &Hat) -> Vec<f64> {
+    pub(crate) fn reward_offset(&self, hat: &Hat, context: &OptionContext<'_>) -> Vec<f64> {
+        let hat = hat.probabilities(context);
         self.own
             .iter()
             .zip(&self.others)
@@ -319,10 +354,11 @@ pub(crate) fn zeta_and_hat_update(
         .collect();
     direction(&mut others, old_others);
     // Σ_o dᵢₒ p̂ᵢₒ per sample.
+    let p = hat.probabilities(context);
     let weighted: Vec<f64> = own
         .iter()
         .zip(&others)
-        .zip(hat.own.iter().zip(&hat.others))
+        .zip(p.own.iter().zip(&p.others))
         .map(|((d_own, d_other), (p_own, p_other))| d_own * p_own + d_other * p_other)
         .collect();
     let slope: Vec<f64> = weighted
@@ -359,7 +395,7 @@ pub(crate) fn zeta_and_hat_update(
     let lse = crate::math::log_sum_exp(&moved);
     moved.iter_mut().for_each(|l| *l -= lse);
     let new_hat = context.hat_from_log_weights(&moved);
-    let change = new_hat.change_from(hat);
+    let change = new_hat.change_from(hat, context);
     (new_zeta, new_hat, change)
 }
 
@@ -389,7 +425,7 @@ mod tests {
                     .filter(|&o| o != j)
                     .map(|o| probability[(i, o)])
                     .sum();
-                assert!((hat.others[i] - others).abs() < 1e-12);
+                assert!((hat.probabilities(&context).others[i] - others).abs() < 1e-12);
                 for o in (0..4).filter(|&o| o != j) {
                     let implied = p.log_responsibilities[(i, o)] - hat.normaliser[i];
                     assert!((implied - full[(i, o)]).abs() < 1e-12);

@@ -88,7 +88,7 @@ fn build(
     let mut reward = prepared.rewards.clone();
     if let Some(z) = zeta {
         // rᵢ + q(o_j) (Σ_o ζᵢₒ p̂ᵢₒ − ζᵢⱼ)
-        simd::axpy(qj, &z.reward_offset(hat), &mut reward);
+        simd::axpy(qj, &z.reward_offset(hat, context), &mut reward);
     }
     let mut columns = Vec::with_capacity(n * m);
     for c in 0..db {
@@ -339,7 +339,7 @@ pub(crate) fn option_step(
             let (new_zeta, new_hat, change) = match zeta_step {
                 ZetaStep::Frozen => {
                     let fresh = context.hat_from_log_weights(&log_weights);
-                    let change = fresh.change_from(&hat);
+                    let change = fresh.change_from(&hat, &context);
                     (None, fresh, change)
                 }
                 step => {
@@ -396,7 +396,9 @@ pub(crate) fn option_step(
             }
         }
         let (_, log_weights) = exponent_and_log_weights(&problem, &solved.x);
-        report.non_em_residual = context.hat_from_log_weights(&log_weights).change_from(&hat);
+        report.non_em_residual = context
+            .hat_from_log_weights(&log_weights)
+            .change_from(&hat, &context);
     }
     let x = &solved.x;
     let weights = problem.weights(x[0], &x[1..]);
