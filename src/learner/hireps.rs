@@ -172,6 +172,13 @@ impl Learner for HiReps {
     fn update(&self, policy: &MixedOptions, batch: &Batch) -> Result<Update> {
         // Construction does not check the settings: no invalid one may reach a dual.
         self.config.validate()?;
+        super::on_pool(|| self.update_on_pool(policy, batch))
+    }
+}
+
+impl HiReps {
+    /// [`Learner::update`] after the settings check, on a thread of rayon's pool.
+    fn update_on_pool(&self, policy: &MixedOptions, batch: &Batch) -> Result<Update> {
         let prepared = PreparedBatch::new(policy, batch)?;
         let (n, k) = (prepared.n, prepared.k);
         let (weights, x, kappa, bounds) = self.weights(&prepared)?;

@@ -501,6 +501,18 @@ impl Learner for LHiRepsPlus {
         memory: &mut LearnerMemory,
     ) -> Result<Update> {
         self.config.validate()?;
+        super::on_pool(|| self.update_on_pool(policy, batch, memory))
+    }
+}
+
+impl LHiRepsPlus {
+    /// [`Learner::update_with_memory`] after the settings check, on a thread of rayon's pool.
+    fn update_on_pool(
+        &self,
+        policy: &MixedOptions,
+        batch: &Batch,
+        memory: &mut LearnerMemory,
+    ) -> Result<Update> {
         let inner = LHiReps::new(self.config.lhireps);
         super::gating_step::check_alpha(self.config.lhireps.alpha_for(policy.len()), policy.len())?;
         let prepared = PreparedBatch::new(policy, batch)?;
