@@ -333,12 +333,23 @@ pub fn gating_update(
     };
     // When no state distinguishes the options there is nothing to learn: keep q.
     let rewards_so = option_rewards(option_reward, features);
-    let spread = (0..features.nrows())
-        .map(|i| {
-            let r = rewards_so.row(i);
-            r.iter().copied().fold(f64::NEG_INFINITY, f64::max)
-                - r.iter().copied().fold(f64::INFINITY, f64::min)
-        })
+    // Each state's largest minus smallest option reward, column by column (max and min are
+    // exact, so the order does not matter; NaN is skipped as `f64::max` skips it).
+    let (n, mut row_max, mut row_min) = (
+        rewards_so.nrows(),
+        vec![f64::NEG_INFINITY; rewards_so.nrows()],
+        vec![f64::INFINITY; rewards_so.nrows()],
+    );
+    for column in rewards_so.as_slice().chunks_exact(n.max(1)) {
+        for ((hi, lo), r) in row_max.iter_mut().zip(row_min.iter_mut()).zip(column) {
+            *hi = hi.max(*r);
+            *lo = lo.min(*r);
+        }
+    }
+    let spread = row_max
+        .iter()
+        .zip(&row_min)
+        .map(|(hi, lo)| hi - lo)
         .fold(0.0, f64::max);
     if spread.is_nan() || spread <= 1e-9 {
         let unchanged = DMatrix::zeros(option_reward.nrows(), option_reward.ncols());
@@ -368,20 +379,22 @@ pub fn gating_update(
     }
     // The entropy bound is active. If the KL bound is not (η = 0: π ∝ exp(R_so/β), whatever
     // q was), β alone decides; check that first, since η → 0 is a slow walk in log-coordinates.
+    // (η, β, η at its floor, and the update at that point when already made).
     let beta_only = solve_beta_only(&problem).and_then(|beta| {
-        let (_, kl, _) = directly_updated(old, option_reward, features, log_gating, 0.0, beta);
-        (kl <= epsilon).then_some((0.0, beta, true))
+        let updated = directly_updated(old, option_reward, features, log_gating, 0.0, beta);
+        (updated.1 <= epsilon).then_some((0.0, beta, true, Some(updated)))
     });
     let solution = beta_only.or_else(|| match solve(&problem, eta, 0.1 * eta, true) {
         Ok(out) if out.converged() && !out.at_bound[1] => {
-            Some((out.x[0], out.x[1], out.at_bound[0]))
+            Some((out.x[0], out.x[1], out.at_bound[0], None))
         }
         _ => None,
     });
     match solution {
-        Some((eta, beta, eta_zero)) => {
-            let (gating, kl, h) =
-                directly_updated(old, option_reward, features, log_gating, eta, beta);
+        Some((eta, beta, eta_zero, updated)) => {
+            let (gating, kl, h) = updated.unwrap_or_else(|| {
+                directly_updated(old, option_reward, features, log_gating, eta, beta)
+            });
             report.eta = eta * reward_scale;
             report.beta = beta * reward_scale;
             report.kl = kl;

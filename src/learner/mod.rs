@@ -387,17 +387,31 @@ pub(crate) fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
 /// E_s KL(new(o, a|s) ‖ old(o, a|s)) = E_s [KL(π_new(o|s) ‖ π_old(o|s)) + Σ_o π_new(o|s) KL(π_new(a|s,o) ‖ π_old(a|s,o))].
 #[must_use]
 pub fn policy_kl(new: &MixedOptions, old: &MixedOptions, prepared: &PreparedBatch) -> f64 {
-    let new_log = new
-        .gating()
-        .log_probabilities_batch(&prepared.gating_features);
-    let mut probability = new_log.clone();
-    crate::math::simd::dispatch(
-        #[inline(always)]
-        || crate::math::exp_in_place(probability.as_mut_slice()),
+    use rayon::prelude::*;
+    // The options' terms and the gating's probabilities on the pool's threads; the sum below
+    // runs in the same order whatever ran where.
+    let (option_kl, (new_log, probability)): (Vec<Vec<f64>>, _) = rayon::join(
+        || {
+            new.options()
+                .par_iter()
+                .zip(old.options())
+                .map(|(n, old)| n.kl_terms(old).at_batch(&prepared.option_features))
+                .collect()
+        },
+        || {
+            let new_log = new
+                .gating()
+                .log_probabilities_batch(&prepared.gating_features);
+            let mut probability = new_log.clone();
+            crate::math::simd::dispatch(
+                #[inline(always)]
+                || crate::math::exp_in_place(probability.as_mut_slice()),
+            );
+            (new_log, probability)
+        },
     );
     let mut total = 0.0;
-    for (o, (n, old)) in new.options().iter().zip(old.options()).enumerate() {
-        let option_kl = n.kl_terms(old).at_batch(&prepared.option_features);
+    for (o, option_kl) in option_kl.iter().enumerate() {
         // A floored log-probability has p = 0, so the term vanishes without a special case.
         let rows = o * prepared.n..(o + 1) * prepared.n;
         for (((kl, p), log_new), log_old) in option_kl
