@@ -54,7 +54,7 @@ fn run_counting(
 
 #[test]
 fn same_seed_gives_identical_metrics_whatever_the_thread_count() {
-    for algo in ["hireps", "lhireps-em", "lhireps"] {
+    for algo in ["hireps", "lhireps-em", "lhireps", "lhireps-plus"] {
         let a = tempfile::tempdir().unwrap();
         let b = tempfile::tempdir().unwrap();
         let one = run_in(a.path(), 1, algo, false, 3);
@@ -90,4 +90,37 @@ fn a_resumed_run_gives_the_same_metrics_as_an_uninterrupted_one() {
         reference == resumed,
         "resumed metrics differ: {differing:?}"
     );
+}
+
+// The batch of the learner benches: 10 options, 15-D actions, 1000 samples.
+#[path = "../benches/support/update_batch.rs"]
+mod update_batch;
+
+/// A learner's update called from a thread outside rayon's pool (as the benches and a user's
+/// own loop call it) is the same bits as inside a one-thread pool, where every parallel part
+/// runs in order: the update moves onto the pool once, and what runs beside what there (the
+/// gating step beside the refits, the options' KL terms) does not change a sum's order.
+#[test]
+fn an_update_is_the_same_bits_outside_the_pool_and_on_one_thread() {
+    use versatile::learner::Learner;
+    let (policy, batch) = update_batch::setup(10);
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    for algo in ["hireps", "lhireps-em", "lhireps", "lhireps-plus"] {
+        let learner = Algorithm::from_label(algo).unwrap();
+        let outside = learner.update(&policy, &batch).unwrap();
+        let inside = one.install(|| learner.update(&policy, &batch)).unwrap();
+        assert_eq!(
+            serde_json::to_string(&outside.policy).unwrap(),
+            serde_json::to_string(&inside.policy).unwrap(),
+            "{algo}: the policy differs"
+        );
+        assert_eq!(
+            outside.report.kl_policy.to_bits(),
+            inside.report.kl_policy.to_bits(),
+            "{algo}: the policy KL differs"
+        );
+    }
 }
