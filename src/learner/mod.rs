@@ -31,7 +31,7 @@ pub use reps::{Reps, RepsConfig};
 
 use serde::{Deserialize, Serialize};
 
-use crate::policy::MixedOptions;
+use crate::policy::{LinearGaussian, MixedOptions};
 use crate::Result;
 
 /// How a refitted option's covariance is regularised (our choice, docs/defaults.md: symmetrised, floored,
@@ -388,28 +388,40 @@ pub(crate) fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
 #[must_use]
 pub fn policy_kl(new: &MixedOptions, old: &MixedOptions, prepared: &PreparedBatch) -> f64 {
     use rayon::prelude::*;
-    // The options' terms and the gating's probabilities on the pool's threads; the sum below
-    // runs in the same order whatever ran where.
-    let (option_kl, (new_log, probability)): (Vec<Vec<f64>>, _) = rayon::join(
-        || {
-            new.options()
-                .par_iter()
-                .zip(old.options())
-                .map(|(n, old)| n.kl_terms(old).at_batch(&prepared.option_features))
-                .collect()
-        },
-        || {
-            let new_log = new
-                .gating()
-                .log_probabilities_batch(&prepared.gating_features);
-            let mut probability = new_log.clone();
-            crate::math::simd::dispatch(
-                #[inline(always)]
-                || crate::math::exp_in_place(probability.as_mut_slice()),
-            );
-            (new_log, probability)
-        },
-    );
+    let option_kl = |(n, old): (&LinearGaussian, &LinearGaussian)| {
+        n.kl_terms(old).at_batch(&prepared.option_features)
+    };
+    let gating = || {
+        let new_log = new
+            .gating()
+            .log_probabilities_batch(&prepared.gating_features);
+        let mut probability = new_log.clone();
+        crate::math::simd::dispatch(
+            #[inline(always)]
+            || crate::math::exp_in_place(probability.as_mut_slice()),
+        );
+        (new_log, probability)
+    };
+    // With several options and on the pool already (inside an update), the options' terms and
+    // the gating's probabilities run on the pool's threads; from outside it a hand-off would
+    // cost more than REPS's whole KL (measured: its update went from 0.09 to 0.17 ms). The sum
+    // below runs in the same order either way.
+    let pairs = || new.options().iter().zip(old.options());
+    let (option_kl, (new_log, probability)): (Vec<Vec<f64>>, _) =
+        if new.len() > 1 && rayon::current_thread_index().is_some() {
+            rayon::join(
+                || {
+                    new.options()
+                        .par_iter()
+                        .zip(old.options())
+                        .map(option_kl)
+                        .collect()
+                },
+                gating,
+            )
+        } else {
+            (pairs().map(option_kl).collect(), gating())
+        };
     let mut total = 0.0;
     for (o, option_kl) in option_kl.iter().enumerate() {
         // A floored log-probability has p = 0, so the term vanishes without a special case.
