@@ -3,8 +3,11 @@
 //!
 //! ```text
 //! cargo build --release --example update_cost
-//! valgrind --tool=callgrind --callgrind-out-file=/tmp/cg.%p target/release/examples/update_cost lhireps-plus 3
+//! RAYON_NUM_THREADS=1 valgrind --tool=callgrind --callgrind-out-file=/tmp/cg.%p target/release/examples/update_cost lhireps-plus 3
 //! ```
+//!
+//! One worker thread (`RAYON_NUM_THREADS=1`), because callgrind counts the instructions of a
+//! worker that spins while it waits for work; the update's results do not depend on it.
 //!
 //! The per-update count is the difference of two runs (`UPDATES` = 3 and 1) over 2, which
 //! removes the batch's construction. Arguments: `LABEL [UPDATES] [--behaviours]` (default 1
