@@ -6,7 +6,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::gating_step::{check_alpha, gating_update, GatingDual, GatingProblem, GatingReport};
-use super::option_step::option_step;
+use super::option_step::{option_step, OptionStep};
 use super::reps::check_epsilon_feasible;
 use super::{
     check_positive, policy_kl, Batch, FitConfig, Learner, PreparedBatch, Update, UpdateReport,
@@ -239,7 +239,7 @@ impl LHiReps {
                 Ok((step, theta))
             })
             .collect::<Result<_>>()?;
-        let refit = |j: usize, step: &super::option_step::OptionStep| {
+        let refit = |j: usize, step: &OptionStep| {
             if step.report.dead {
                 return None;
             }
