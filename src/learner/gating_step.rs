@@ -379,10 +379,10 @@ pub fn gating_update(
     }
     // The entropy bound is active. If the KL bound is not (η = 0: π ∝ exp(R_so/β), whatever
     // q was), β alone decides; check that first, since η → 0 is a slow walk in log-coordinates.
-    // (η, β, η at its floor, and the update at that point when already made).
+    // Each candidate: (η, β, η at its floor, the update there when already made).
     let beta_only = solve_beta_only(&problem).and_then(|beta| {
-        let updated = directly_updated(old, option_reward, features, log_gating, 0.0, beta);
-        (updated.1 <= epsilon).then_some((0.0, beta, true, Some(updated)))
+        let (gating, kl, h) = directly_updated(old, option_reward, features, log_gating, 0.0, beta);
+        (kl <= epsilon).then_some((0.0, beta, true, Some((gating, kl, h))))
     });
     let solution = beta_only.or_else(|| match solve(&problem, eta, 0.1 * eta, true) {
         Ok(out) if out.converged() && !out.at_bound[1] => {

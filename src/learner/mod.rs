@@ -406,7 +406,6 @@ pub fn policy_kl(new: &MixedOptions, old: &MixedOptions, prepared: &PreparedBatc
     // the gating's probabilities run on the pool's threads; from outside it a hand-off would
     // cost more than REPS's whole KL (measured: its update went from 0.09 to 0.17 ms). The sum
     // below runs in the same order either way.
-    let pairs = || new.options().iter().zip(old.options());
     let (option_kl, (new_log, probability)): (Vec<Vec<f64>>, _) =
         if new.len() > 1 && rayon::current_thread_index().is_some() {
             rayon::join(
@@ -420,7 +419,8 @@ pub fn policy_kl(new: &MixedOptions, old: &MixedOptions, prepared: &PreparedBatc
                 gating,
             )
         } else {
-            (pairs().map(option_kl).collect(), gating())
+            let terms = new.options().iter().zip(old.options()).map(option_kl);
+            (terms.collect(), gating())
         };
     let mut total = 0.0;
     for (o, option_kl) in option_kl.iter().enumerate() {
