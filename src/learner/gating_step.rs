@@ -335,11 +335,9 @@ pub fn gating_update(
     let rewards_so = option_rewards(option_reward, features);
     // Each state's largest minus smallest option reward, column by column (max and min are
     // exact, so the order does not matter; NaN is skipped as `f64::max` skips it).
-    let (n, mut row_max, mut row_min) = (
-        rewards_so.nrows(),
-        vec![f64::NEG_INFINITY; rewards_so.nrows()],
-        vec![f64::INFINITY; rewards_so.nrows()],
-    );
+    let n = rewards_so.nrows();
+    let mut row_max = vec![f64::NEG_INFINITY; n];
+    let mut row_min = vec![f64::INFINITY; n];
     for column in rewards_so.as_slice().chunks_exact(n.max(1)) {
         for ((hi, lo), r) in row_max.iter_mut().zip(row_min.iter_mut()).zip(column) {
             *hi = hi.max(*r);
