@@ -100,13 +100,11 @@ impl<'a> OptionContext<'a> {
                 #[inline(always)]
                 || {
                     let mut total = vec![0.0; n];
-                    let mut shifted = vec![0.0; n];
+                    let mut shifted = Vec::with_capacity(n);
                     for o in (0..k).filter(|&o| o != j) {
-                        for ((s, l), m) in
-                            shifted.iter_mut().zip(&log[o * n..(o + 1) * n]).zip(&max)
-                        {
-                            *s = l - m;
-                        }
+                        shifted.clear();
+                        shifted
+                            .extend(log[o * n..(o + 1) * n].iter().zip(&max).map(|(l, m)| l - m));
                         exp_in_place(&mut shifted);
                         for (t, s) in total.iter_mut().zip(&shifted) {
                             *t += s;
@@ -124,24 +122,18 @@ impl<'a> OptionContext<'a> {
 
     /// The responsibilities after option j's step, from its normalised log-weights.
     pub(crate) fn hat_from_log_weights(&self, log_weights: &[f64]) -> Hat {
-        let n = self.prepared.n;
-        let mut own_log = vec![0.0; n];
-        let mut normaliser = vec![0.0; n];
-        for (((own, lse), l), o) in own_log
-            .iter_mut()
-            .zip(normaliser.iter_mut())
-            .zip(log_weights)
+        // Collected from exact-size iterators, not zero-filled first and then written: two
+        // zeroed buffers per call were 3 % of a non-EM run's instructions.
+        let normaliser: Vec<f64> = log_weights
+            .iter()
             .zip(&self.others().lse)
-        {
-            let a = l + self.shift;
-            let (hi, lo) = if a > *o { (a, *o) } else { (*o, a) };
-            *lse = if lo == f64::NEG_INFINITY {
-                hi
-            } else {
-                hi + (lo - hi).exp().ln_1p()
-            };
-            *own = (a - *lse).max(LOG_PROBABILITY_FLOOR);
-        }
+            .map(|(l, o)| log_add_exp(l + self.shift, *o))
+            .collect();
+        let own_log = log_weights
+            .iter()
+            .zip(&normaliser)
+            .map(|(l, lse)| (l + self.shift - lse).max(LOG_PROBABILITY_FLOOR))
+            .collect();
         Hat::new(own_log, normaliser)
     }
 
@@ -160,6 +152,28 @@ impl<'a> OptionContext<'a> {
     pub(crate) fn others_log_hat(&self, hat: &Hat) -> f64 {
         self.others_entropy_term - simd::dot(&self.others_mass, &hat.normaliser)
     }
+}
+
+/// `log(eᵃ + eᵇ)` as `hi + ln_1p(exp(lo − hi))`, without the two libm calls where they cannot
+/// change the sum's bits.
+///
+/// With `|hi| ≥ 2ᵏ` (k from hi's exponent field), `lo − hi < (k − 56) ln 2` makes
+/// `ln_1p(exp(lo − hi))` below 2ᵏ⁻⁵⁵ even with both calls' rounding, under half the gap from
+/// hi to either neighbour, so `hi + it` rounds to hi. A zero or subnormal hi has k = −1023: the
+/// bound (below −748) is then past exp's underflow to exactly 0, and `hi + 0.0` is what the
+/// full expression gives. On peaked responsibilities about half the exponentials underflowed,
+/// each through libm's slow underflow path.
+fn log_add_exp(a: f64, b: f64) -> f64 {
+    let (hi, lo) = if a > b { (a, b) } else { (b, a) };
+    if lo == f64::NEG_INFINITY {
+        return hi;
+    }
+    let gap = lo - hi;
+    let exponent = ((hi.to_bits() >> 52) & 0x7ff) as i32 - 1023;
+    if gap < f64::from(exponent - 56) * std::f64::consts::LN_2 {
+        return hi + 0.0;
+    }
+    hi + gap.exp().ln_1p()
 }
 
 /// p̂(o|s,a) of one alternation: option j's entry and the shared normaliser of the others.
@@ -260,15 +274,14 @@ impl Zeta {
 /// `G(t) = η LSE(eᵢ + t sᵢ/η) + t c`, by Newton's method safeguarded with bisection
 /// (G'' = Var_w(s)/η ≥ 0).
 pub(crate) fn line_search(exponent: &[f64], slope: &[f64], eta: f64, constant_slope: f64) -> f64 {
-    let mut w = vec![0.0; exponent.len()];
+    let mut w = Vec::with_capacity(exponent.len());
     // (G'(t), G''(t)).
     let mut derivatives = |t: f64| -> (f64, f64) {
         simd::dispatch(
             #[inline(always)]
             || {
-                for ((w, e), s) in w.iter_mut().zip(exponent).zip(slope) {
-                    *w = e + t * s / eta;
-                }
+                w.clear();
+                w.extend(exponent.iter().zip(slope).map(|(e, s)| e + t * s / eta));
                 let max = simd::max(&w);
                 w.iter_mut().for_each(|w| *w -= max);
                 exp_in_place(&mut w);
@@ -326,8 +339,15 @@ pub(crate) fn zeta_and_hat_update(
 ) -> (Zeta, Hat, f64) {
     let n = context.prepared.n;
     let fresh = context.hat_from_log_weights(log_weights);
-    let zero = vec![0.0; n];
-    let (old_own, old_others) = zeta.map_or((&zero, &zero), |z| (&z.own, &z.others));
+    // The first alternation starts from ζ = 0 (allocated only then).
+    let zero;
+    let (old_own, old_others) = match zeta {
+        Some(z) => (&z.own[..], &z.others[..]),
+        None => {
+            zero = vec![0.0; n];
+            (&zero[..], &zero[..])
+        }
+    };
     // ζ* = −ξ p/p̂ and the direction d = ζ* − ζ, for option j and (shared) for the others.
     let direction = |ratio_log: &mut Vec<f64>, old: &[f64]| {
         ratio_log.iter_mut().for_each(|r| *r = r.min(MAX_LOG_RATIO));
@@ -441,6 +461,37 @@ mod tests {
                 })
                 .sum();
             assert!((context.others_log_hat(&hat) - direct).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn log_add_exp_has_the_bits_of_the_full_expression() {
+        let full = |a: f64, b: f64| {
+            let (hi, lo) = if a > b { (a, b) } else { (b, a) };
+            if lo == f64::NEG_INFINITY {
+                hi
+            } else {
+                hi + (lo - hi).exp().ln_1p()
+            }
+        };
+        let mut values = vec![0.0, -0.0, 1e-310, -1e-310, f64::NEG_INFINITY, f64::INFINITY];
+        // Every magnitude from 1e-300 to 1e3, both signs, and gaps around each threshold.
+        let mut x = 1e-300_f64;
+        while x < 1e3 {
+            values.extend([x, -x, x * 1.37, -x * 1.37]);
+            x *= 7.3;
+        }
+        for &hi in &values {
+            for gap in (0..4000).map(|i| -f64::from(i) * 0.25) {
+                for b in [hi + gap, hi + gap * (1.0 + 1e-9), hi + gap - 1e-12] {
+                    let (fast, slow) = (log_add_exp(hi, b), full(hi, b));
+                    assert!(
+                        fast.to_bits() == slow.to_bits() || (fast.is_nan() && slow.is_nan()),
+                        "log_add_exp({hi:e}, {b:e}) = {fast:e}, full {slow:e}"
+                    );
+                    assert_eq!(log_add_exp(b, hi).to_bits(), full(b, hi).to_bits());
+                }
+            }
         }
     }
 
