@@ -4,6 +4,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::DualProblem;
+use crate::math::lanes::{dispatch_lanes, Lanes4, WithLanes};
 use crate::math::{exp_in_place, simd};
 
 impl DualProblem {
@@ -171,10 +172,11 @@ struct GroupMoments<'a> {
 ///
 /// On entry `weight` holds the exponents eₖ; on exit the unnormalised weights
 /// wₖ = exp(eₖ − e_top). Returns (Σw, mean of c − c_ref, variance of c). Blocks of four atoms
-/// with four partial sums per moment keep the adds independent, so the compiler packs them
-/// into vectors.
-// Index loops over lanes and multipliers are the shape the vectoriser handles.
-#[allow(clippy::needless_range_loop)]
+/// with four partial sums per moment keep the adds independent; the partial sums are
+/// [`Lanes4`] values, so each block is one vector operation per moment (left to the
+/// vectoriser, the M = 3 kernel of HiREPS's dual ran lane by lane: four scalar operations per
+/// moment and block). Every lane runs the scalar expression's IEEE operations in its order, so
+/// the bits are those of the array loop.
 #[inline(always)]
 fn fused_moments<const M: usize>(
     weight: &mut [f64],
@@ -184,92 +186,179 @@ fn fused_moments<const M: usize>(
     columns: [&[f64]; M],
     out: GroupMoments<'_>,
 ) -> (f64, f64, f64) {
-    const W: usize = 4;
     let len = weight.len();
-    let offsets = &offsets[..len];
-    let columns: [&[f64]; M] = std::array::from_fn(|a| &columns[a][..len]);
     weight.iter_mut().for_each(|e| *e -= top_value);
     exp_in_place(weight);
-    let weight = &*weight;
-    let blocks = len / W;
-    let tail = blocks * W;
-    let mut s0 = [0.0; W];
-    let mut s1 = [0.0; W];
-    let mut sj = [[0.0; W]; M];
-    for b in 0..blocks {
-        let w: &[f64; W] = weight[b * W..b * W + W].try_into().expect("block");
-        let c: &[f64; W] = offsets[b * W..b * W + W].try_into().expect("block");
-        for l in 0..W {
-            s0[l] += w[l];
-            s1[l] += w[l] * (c[l] - reference);
-        }
-        for a in 0..M {
-            let j: &[f64; W] = columns[a][b * W..b * W + W].try_into().expect("block");
-            for l in 0..W {
-                sj[a][l] += w[l] * j[l];
+    dispatch_lanes(FusedMoments::<M> {
+        weight,
+        offsets: &offsets[..len],
+        reference,
+        columns: std::array::from_fn(|a| &columns[a][..len]),
+        out,
+    })
+}
+
+/// The two passes of [`fused_moments`] after the exponentials, generic over the lanes.
+struct FusedMoments<'a, const M: usize> {
+    weight: &'a [f64],
+    offsets: &'a [f64],
+    reference: f64,
+    columns: [&'a [f64]; M],
+    out: GroupMoments<'a>,
+}
+
+/// Lanes `4b..4b + 4` of `x`.
+#[inline(always)]
+fn block<V: Lanes4>(x: &[f64], b: usize) -> V {
+    V::from_array(x[b * W..b * W + W].try_into().expect("block"))
+}
+
+/// Atoms per block: the lanes of [`Lanes4`].
+const W: usize = 4;
+
+impl<const M: usize> WithLanes for FusedMoments<'_, M> {
+    type Output = (f64, f64, f64);
+
+    // Index loops over multipliers are the shape of the moments' formulas.
+    #[allow(clippy::needless_range_loop)]
+    #[inline(always)]
+    fn run<V: Lanes4>(self) -> (f64, f64, f64) {
+        let Self {
+            weight,
+            offsets,
+            reference,
+            columns,
+            out,
+        } = self;
+        let len = weight.len();
+        let blocks = len / W;
+        let tail = blocks * W;
+        let zero = V::splat(0.0);
+        let reference_lanes = V::splat(reference);
+        let (mut s0, mut s1, mut sj) = (zero, zero, [zero; M]);
+        for b in 0..blocks {
+            let (w, c) = (block::<V>(weight, b), block::<V>(offsets, b));
+            s0 = s0 + w;
+            s1 = s1 + w * (c - reference_lanes);
+            for a in 0..M {
+                sj[a] = sj[a] + w * block::<V>(columns[a], b);
             }
         }
-    }
-    for k in tail..len {
-        s0[0] += weight[k];
-        s1[0] += weight[k] * (offsets[k] - reference);
-        for a in 0..M {
-            sj[a][0] += weight[k] * columns[a][k];
-        }
-    }
-    let lanes = |x: [f64; W]| (x[0] + x[1]) + (x[2] + x[3]);
-    let total = lanes(s0);
-    let mean_d = lanes(s1) / total;
-    let mut mean_j = [0.0; M];
-    for a in 0..M {
-        mean_j[a] = lanes(sj[a]) / total;
-        out.mean_j[a] = mean_j[a];
-    }
-    let mut var = [0.0; W];
-    let mut cross = [[0.0; W]; M];
-    let mut second = [[[0.0; W]; M]; M];
-    for b in 0..blocks {
-        let w: &[f64; W] = weight[b * W..b * W + W].try_into().expect("block");
-        let c: &[f64; W] = offsets[b * W..b * W + W].try_into().expect("block");
-        let mut wd = [0.0; W];
-        for l in 0..W {
-            let dc = c[l] - reference - mean_d;
-            wd[l] = w[l] * dc;
-            var[l] += wd[l] * dc;
-        }
-        let mut cj = [[0.0; W]; M];
-        for a in 0..M {
-            let j: &[f64; W] = columns[a][b * W..b * W + W].try_into().expect("block");
-            for l in 0..W {
-                cj[a][l] = j[l] - mean_j[a];
-                cross[a][l] += wd[l] * cj[a][l];
+        let (mut s0, mut s1) = (s0.to_array(), s1.to_array());
+        let mut sj = sj.map(V::to_array);
+        for k in tail..len {
+            s0[0] += weight[k];
+            s1[0] += weight[k] * (offsets[k] - reference);
+            for a in 0..M {
+                sj[a][0] += weight[k] * columns[a][k];
             }
         }
+        let lanes = |x: [f64; W]| (x[0] + x[1]) + (x[2] + x[3]);
+        let total = lanes(s0);
+        let mean_d = lanes(s1) / total;
+        let mut mean_j = [0.0; M];
         for a in 0..M {
-            for bb in a..M {
-                for l in 0..W {
-                    second[a][bb][l] += w[l] * cj[a][l] * cj[bb][l];
+            mean_j[a] = lanes(sj[a]) / total;
+            out.mean_j[a] = mean_j[a];
+        }
+        let mean_d_lanes = V::splat(mean_d);
+        let mean_j_lanes = mean_j.map(V::splat);
+        let (mut var, mut cross, mut second) = (zero, [zero; M], [[zero; M]; M]);
+        for b in 0..blocks {
+            let (w, c) = (block::<V>(weight, b), block::<V>(offsets, b));
+            let dc = c - reference_lanes - mean_d_lanes;
+            let wd = w * dc;
+            var = var + wd * dc;
+            let cj: [V; M] = std::array::from_fn(|a| block::<V>(columns[a], b) - mean_j_lanes[a]);
+            for a in 0..M {
+                cross[a] = cross[a] + wd * cj[a];
+            }
+            for a in 0..M {
+                for bb in a..M {
+                    second[a][bb] = second[a][bb] + w * cj[a] * cj[bb];
                 }
             }
         }
-    }
-    for k in tail..len {
-        let w = weight[k];
-        let dc = offsets[k] - reference - mean_d;
-        var[0] += w * dc * dc;
-        let cj: [f64; M] = std::array::from_fn(|a| columns[a][k] - mean_j[a]);
-        for a in 0..M {
-            cross[a][0] += w * dc * cj[a];
-            for bb in a..M {
-                second[a][bb][0] += w * cj[a] * cj[bb];
+        let mut var = var.to_array();
+        let mut cross = cross.map(V::to_array);
+        let mut second = second.map(|row| row.map(V::to_array));
+        for k in tail..len {
+            let w = weight[k];
+            let dc = offsets[k] - reference - mean_d;
+            var[0] += w * dc * dc;
+            let cj: [f64; M] = std::array::from_fn(|a| columns[a][k] - mean_j[a]);
+            for a in 0..M {
+                cross[a][0] += w * dc * cj[a];
+                for bb in a..M {
+                    second[a][bb][0] += w * cj[a] * cj[bb];
+                }
             }
         }
+        for a in 0..M {
+            out.cov_cj[a] = lanes(cross[a]) / total;
+            for b in a..M {
+                out.cov_jj[a * M + b] = lanes(second[a][b]) / total;
+            }
+        }
+        (total, mean_d, lanes(var) / total)
     }
-    for a in 0..M {
-        out.cov_cj[a] = lanes(cross[a]) / total;
-        for b in a..M {
-            out.cov_jj[a * M + b] = lanes(second[a][b]) / total;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::lanes::Array4;
+
+    /// The moments of `len` atoms with M columns, on the lanes `dispatch_lanes` picks and on
+    /// arrays: the two must agree bit for bit (the AVX path is the array loop's arithmetic).
+    fn both<const M: usize>(len: usize) -> [Vec<u64>; 2] {
+        let values = |seed: f64| -> Vec<f64> {
+            (0..len)
+                .map(|i| ((i as f64 + seed) * 0.618_033_988_75).fract() * 3.0 - 1.5)
+                .collect()
+        };
+        let weight: Vec<f64> = values(0.1).iter().map(|e| e.exp()).collect();
+        let offsets = values(0.2);
+        let data: Vec<Vec<f64>> = (0..M).map(|a| values(0.3 + a as f64)).collect();
+        let run = |avx: bool| {
+            let (mut mean_j, mut cov_cj, mut cov_jj) =
+                (vec![0.0; M], vec![0.0; M], vec![0.0; M * M]);
+            let moments = FusedMoments::<M> {
+                weight: &weight,
+                offsets: &offsets,
+                reference: offsets[0],
+                columns: std::array::from_fn(|a| &data[a][..]),
+                out: GroupMoments {
+                    mean_j: &mut mean_j,
+                    cov_cj: &mut cov_cj,
+                    cov_jj: &mut cov_jj,
+                },
+            };
+            let (total, mean_d, var) = if avx {
+                dispatch_lanes(moments)
+            } else {
+                moments.run::<Array4>()
+            };
+            [total, mean_d, var]
+                .into_iter()
+                .chain(mean_j)
+                .chain(cov_cj)
+                .chain(cov_jj)
+                .map(f64::to_bits)
+                .collect::<Vec<u64>>()
+        };
+        [run(true), run(false)]
+    }
+
+    #[test]
+    fn fused_moments_have_the_same_bits_on_every_lane_implementation() {
+        for len in [1, 3, 4, 10, 37, 1000] {
+            let check = |[a, b]: [Vec<u64>; 2]| assert_eq!(a, b, "{len} atoms");
+            check(both::<0>(len));
+            check(both::<1>(len));
+            check(both::<2>(len));
+            check(both::<3>(len));
+            check(both::<4>(len));
         }
     }
-    (total, mean_d, lanes(var) / total)
 }
