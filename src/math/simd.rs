@@ -6,6 +6,8 @@
 //! `dispatch` runs a closure compiled for AVX2 when the CPU has it; no fused multiply-add is
 //! enabled, so both paths give the same bits (tested).
 
+use crate::math::lanes::{dispatch_lanes, Lanes4, WithLanes};
+
 /// Runs `f`, compiled for AVX2 where the CPU supports it. Hot loops inside `f` (inlined into
 /// it) then use 256-bit vectors; results are identical either way.
 #[inline(always)]
@@ -30,6 +32,82 @@ unsafe fn run_avx2<R>(f: impl FnOnce() -> R) -> R {
 
 const LANES: usize = 16;
 
+/// Sixteen consecutive entries from `x[16c..]` as four [`Lanes4`] values.
+#[inline(always)]
+fn load16<V: Lanes4>(x: &[f64]) -> [V; 4] {
+    std::array::from_fn(|q| V::from_array(x[4 * q..4 * q + 4].try_into().expect("four lanes")))
+}
+
+/// Four [`Lanes4`] values as the sixteen partial sums, lane `4q + l` from value q's lane l.
+#[inline(always)]
+fn store16<V: Lanes4>(acc: [V; 4]) -> [f64; LANES] {
+    let parts = acc.map(V::to_array);
+    std::array::from_fn(|l| parts[l / 4][l % 4])
+}
+
+// The reductions' sixteen partial sums as four `Lanes4` values: left to the vectoriser, the
+// sixteen-entry arrays were compiled to 128-bit operations (half an AVX2 register). Each
+// partial sum runs the array loop's IEEE operations in its order, so the bits are the same.
+
+/// The partial sums of `Σ aᵢ bᵢ` over whole chunks of sixteen.
+struct Dot<'a>(&'a [f64], &'a [f64]);
+
+impl WithLanes for Dot<'_> {
+    type Output = [f64; LANES];
+    #[inline(always)]
+    fn run<V: Lanes4>(self) -> [f64; LANES] {
+        let mut acc = [V::splat(0.0); 4];
+        for (x, y) in self.0.chunks_exact(LANES).zip(self.1.chunks_exact(LANES)) {
+            let (x, y) = (load16::<V>(x), load16::<V>(y));
+            for q in 0..4 {
+                acc[q] = acc[q] + x[q] * y[q];
+            }
+        }
+        store16(acc)
+    }
+}
+
+/// The partial sums of `Σ wᵢ aᵢ bᵢ` over whole chunks of sixteen.
+struct WeightedDot<'a>(&'a [f64], &'a [f64], &'a [f64]);
+
+impl WithLanes for WeightedDot<'_> {
+    type Output = [f64; LANES];
+    #[inline(always)]
+    fn run<V: Lanes4>(self) -> [f64; LANES] {
+        let mut acc = [V::splat(0.0); 4];
+        for ((w, x), y) in self
+            .0
+            .chunks_exact(LANES)
+            .zip(self.1.chunks_exact(LANES))
+            .zip(self.2.chunks_exact(LANES))
+        {
+            let (w, x, y) = (load16::<V>(w), load16::<V>(x), load16::<V>(y));
+            for q in 0..4 {
+                acc[q] = acc[q] + w[q] * x[q] * y[q];
+            }
+        }
+        store16(acc)
+    }
+}
+
+/// The partial sums of `Σ aᵢ` over whole chunks of sixteen.
+struct Sum<'a>(&'a [f64]);
+
+impl WithLanes for Sum<'_> {
+    type Output = [f64; LANES];
+    #[inline(always)]
+    fn run<V: Lanes4>(self) -> [f64; LANES] {
+        let mut acc = [V::splat(0.0); 4];
+        for x in self.0.chunks_exact(LANES) {
+            let x = load16::<V>(x);
+            for q in 0..4 {
+                acc[q] = acc[q] + x[q];
+            }
+        }
+        store16(acc)
+    }
+}
+
 /// Pairwise sum of the partial sums (a fixed order).
 #[inline(always)]
 fn fold_lanes(acc: [f64; LANES]) -> f64 {
@@ -53,12 +131,7 @@ fn fold_lanes(acc: [f64; LANES]) -> f64 {
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
     assert_eq!(a.len(), b.len(), "simd::dot: slices of different lengths");
     let n = a.len();
-    let mut acc = [0.0; LANES];
-    for (x, y) in a.chunks_exact(LANES).zip(b.chunks_exact(LANES)) {
-        for l in 0..LANES {
-            acc[l] += x[l] * y[l];
-        }
-    }
+    let acc = dispatch_lanes(Dot(a, b));
     let tail = n - n % LANES;
     let mut rest = 0.0;
     for i in tail..n {
@@ -79,16 +152,7 @@ pub fn weighted_dot(w: &[f64], a: &[f64], b: &[f64]) -> f64 {
         "simd::weighted_dot: slices of different lengths"
     );
     let n = w.len();
-    let mut acc = [0.0; LANES];
-    for ((w, x), y) in w
-        .chunks_exact(LANES)
-        .zip(a.chunks_exact(LANES))
-        .zip(b.chunks_exact(LANES))
-    {
-        for l in 0..LANES {
-            acc[l] += w[l] * x[l] * y[l];
-        }
-    }
+    let acc = dispatch_lanes(WeightedDot(w, a, b));
     let tail = n - n % LANES;
     let mut rest = 0.0;
     for i in tail..n {
@@ -101,12 +165,7 @@ pub fn weighted_dot(w: &[f64], a: &[f64], b: &[f64]) -> f64 {
 #[inline(always)]
 #[must_use]
 pub fn sum(a: &[f64]) -> f64 {
-    let mut acc = [0.0; LANES];
-    for x in a.chunks_exact(LANES) {
-        for l in 0..LANES {
-            acc[l] += x[l];
-        }
-    }
+    let acc = dispatch_lanes(Sum(a));
     let rest: f64 = a[a.len() - a.len() % LANES..].iter().sum();
     fold_lanes(acc) + rest
 }
@@ -226,6 +285,39 @@ mod tests {
                 .zip(&b)
                 .all(|((y, a), b)| *y == b + 2.0 * a));
         }
+    }
+
+    #[test]
+    fn reductions_have_the_same_bits_on_every_lane_implementation() {
+        use crate::math::lanes::Array4;
+        let v = |seed: f64| -> Vec<f64> {
+            (0..1003)
+                .map(|i| ((i as f64 + seed) * 0.618_033_988_75).fract() * 2.0 - 1.0)
+                .collect()
+        };
+        let (w, a, b) = (v(0.1), v(0.2), v(0.3));
+        let bits = |x: [f64; LANES]| x.map(f64::to_bits);
+        assert_eq!(
+            bits(dispatch_lanes(Dot(&a, &b))),
+            bits(Dot(&a, &b).run::<Array4>())
+        );
+        assert_eq!(
+            bits(dispatch_lanes(WeightedDot(&w, &a, &b))),
+            bits(WeightedDot(&w, &a, &b).run::<Array4>())
+        );
+        assert_eq!(bits(dispatch_lanes(Sum(&a))), bits(Sum(&a).run::<Array4>()));
+        // The array lanes are the sixteen-entry loop the reductions were written as.
+        let mut acc = [0.0; LANES];
+        for ((w, x), y) in w
+            .chunks_exact(LANES)
+            .zip(a.chunks_exact(LANES))
+            .zip(b.chunks_exact(LANES))
+        {
+            for l in 0..LANES {
+                acc[l] += w[l] * x[l] * y[l];
+            }
+        }
+        assert_eq!(bits(acc), bits(WeightedDot(&w, &a, &b).run::<Array4>()));
     }
 
     #[test]
