@@ -1,8 +1,9 @@
 //! Small dense kernels written so that the compiler vectorises them, and a run-time switch to
 //! AVX2 for the hot loops.
 //!
-//! Reductions keep sixteen partial sums in a fixed order (four AVX2 registers, so that the adds
-//! do not wait on each other), so they vectorise without changing results between runs.
+//! Reductions keep sixteen partial sums in a fixed order, so that the adds do not wait on each
+//! other: `dot`, `weighted_dot` and `sum` as four four-lane values (AVX2 registers where the
+//! CPU has AVX2), the others as arrays left to the vectoriser.
 //! `dispatch` runs a closure compiled for AVX2 when the CPU has it; no fused multiply-add is
 //! enabled, so both paths give the same bits (tested).
 
