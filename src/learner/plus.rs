@@ -374,6 +374,7 @@ impl LHiRepsPlus {
         // 5. Births, in index order.
         surplus.sort_by_key(|(o, _, _)| *o);
         let mut rng: Option<ChaCha8Rng> = None;
+        let mut uniform_box: Option<UniformBox> = None;
         for (o, why, dominated) in surplus {
             let (gain, covariance) = &state.initial[o];
             let explained = explained_in(&state.archive, &kept_floors, &kept_fits);
@@ -399,10 +400,23 @@ impl LHiRepsPlus {
                     let rng = rng.get_or_insert_with(|| {
                         ChaCha8Rng::seed_from_u64(batch_seed(&batch.rewards, state.updates))
                     });
+                    // The batch's action box and mean features, once per update: per birth
+                    // they were a third of LHiREPS-plus's own cost.
+                    let UniformBox { ranges, mean } =
+                        uniform_box.get_or_insert_with(|| UniformBox {
+                            ranges: batch
+                                .actions
+                                .column_iter()
+                                .map(|c| (c.min(), c.max()))
+                                .collect(),
+                            mean: DVector::from_iterator(
+                                features.ncols(),
+                                features.column_iter().map(|c| c.mean()),
+                            ),
+                        });
                     let action = DVector::from_iterator(
-                        batch.actions.ncols(),
-                        batch.actions.column_iter().map(|c| {
-                            let (lo, hi) = (c.min(), c.max());
+                        ranges.len(),
+                        ranges.iter().map(|&(lo, hi)| {
                             if hi > lo {
                                 rng.random_range(lo..hi)
                             } else {
@@ -410,12 +424,8 @@ impl LHiRepsPlus {
                             }
                         }),
                     );
-                    let mean = DVector::from_iterator(
-                        features.ncols(),
-                        features.column_iter().map(|c| c.mean()),
-                    );
                     (
-                        mean,
+                        mean.clone(),
                         action,
                         "a uniform draw (no unexplained sample)".into(),
                     )
@@ -464,6 +474,15 @@ impl LHiRepsPlus {
         state.updates += 1;
         Ok(())
     }
+}
+
+/// Where a birth without an unexplained sample lands: uniformly in the batch's action box, at
+/// its mean features.
+struct UniformBox {
+    /// (min, max) of each action coordinate over the batch.
+    ranges: Vec<(f64, f64)>,
+    /// The batch's mean option features.
+    mean: DVector<f64>,
 }
 
 /// Relative excess over the option bound ε at which the LHiREPS step is redone with κ raised.

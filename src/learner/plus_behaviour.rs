@@ -56,15 +56,29 @@ impl BehaviourFit {
         if total.is_nan() || total <= 1e-12 {
             return None;
         }
-        let d = behaviours.ncols();
+        let (n, d) = behaviours.shape();
+        // Entry by entry, the arithmetic of `mean += row · w/T` and
+        // `Σ += (gap gapᵀ) · w/T` without a vector or matrix allocated per row (that was a fifth
+        // of an LHiREPS-plus update with behaviours).
+        let column = |j: usize| &behaviours.as_slice()[j * n..(j + 1) * n];
         let mut mean = DVector::zeros(d);
-        for (row, w) in behaviours.row_iter().zip(weights) {
-            mean += row.transpose() * (*w / total);
+        for (j, m) in mean.iter_mut().enumerate() {
+            for (b, w) in column(j).iter().zip(weights) {
+                *m += b * (*w / total);
+            }
         }
         let mut covariance = DMatrix::zeros(d, d);
-        for (row, w) in behaviours.row_iter().zip(weights) {
-            let gap = row.transpose() - &mean;
-            covariance += &gap * gap.transpose() * (*w / total);
+        let mut gap = vec![0.0; d];
+        for (i, w) in weights.iter().enumerate() {
+            let share = *w / total;
+            for (j, g) in gap.iter_mut().enumerate() {
+                *g = behaviours[(i, j)] - mean[j];
+            }
+            for b in 0..d {
+                for a in 0..d {
+                    covariance[(a, b)] += gap[a] * gap[b] * share;
+                }
+            }
         }
         Self::with_covariance(mean, &covariance, floor)
     }
@@ -229,6 +243,32 @@ mod tests {
         assert!(f[(1, 1)] > 0.0 && f[(1, 1)] < 1e-12, "{f}");
         let constant = behaviour_floor(&DMatrix::from_element(3, 1, 7.0), 0.5);
         assert!((constant[(0, 0)] - 0.25).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_weighted_fit_has_the_bits_of_the_matrix_expressions() {
+        let (n, d) = (57, 4);
+        let value = |i: usize| ((i as f64 + 0.3) * 0.618_033_988_75).fract() * 4.0 - 2.0;
+        let b = DMatrix::from_fn(n, d, |i, j| value(i * d + j));
+        let weights: Vec<f64> = (0..n).map(|i| value(1000 + i).abs()).collect();
+        let total: f64 = weights.iter().sum();
+        let mut mean = DVector::zeros(d);
+        for (row, w) in b.row_iter().zip(&weights) {
+            mean += row.transpose() * (*w / total);
+        }
+        let mut covariance = DMatrix::zeros(d, d);
+        for (row, w) in b.row_iter().zip(&weights) {
+            let gap = row.transpose() - &mean;
+            covariance += &gap * gap.transpose() * (*w / total);
+        }
+        let floor = DMatrix::from_diagonal_element(d, d, 1e-3);
+        let expected = BehaviourFit::with_covariance(mean, &covariance, &floor).unwrap();
+        let fit = BehaviourFit::weighted(&b, &weights, &floor).unwrap();
+        let bits = |m: &DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&fit.covariance), bits(&expected.covariance));
+        assert_eq!(bits(&fit.inverse), bits(&expected.inverse));
+        let mean_bits = |f: &BehaviourFit| f.mean.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(mean_bits(&fit), mean_bits(&expected));
     }
 
     #[test]
