@@ -313,9 +313,8 @@ impl LHiRepsPlus {
         // 4. The archive: the best samples seen that no kept option explains.
         let limit = self.config.explained_radius.powi(2) * d;
         let new_dim = new.action_dim();
-        let mut kept_floors: Vec<LinearGaussian> =
-            kept.iter().map(|&o| floors[o].clone()).collect();
-        let mut kept_fits: Vec<BehaviourFit> =
+        let kept_floors: Vec<LinearGaussian> = kept.iter().map(|&o| floors[o].clone()).collect();
+        let kept_fits: Vec<BehaviourFit> =
             judge.as_ref().map_or_else(Vec::new, |j| j.fits_of(&kept));
         let mut candidates = std::mem::take(&mut state.archive);
         candidates.extend((0..batch.len()).map(|i| {
@@ -375,15 +374,24 @@ impl LHiRepsPlus {
         surplus.sort_by_key(|(o, _, _)| *o);
         let mut rng: Option<ChaCha8Rng> = None;
         let mut uniform_box: Option<UniformBox> = None;
+        // Which archived samples the kept options explain, kept up to date birth by birth: the
+        // test is an "or" over the kept options, so a birth only adds its own.
+        let mut explained = explained_in(&state.archive, &kept_floors, &kept_fits);
         for (o, why, dominated) in surplus {
             let (gain, covariance) = &state.initial[o];
-            let explained = explained_in(&state.archive, &kept_floors, &kept_fits);
             let (mean_features, action, origin) = match explained.iter().position(|e| !e) {
                 Some(i) => {
                     let a = state.archive.remove(i);
+                    explained.remove(i);
                     let origin = format!("the best unexplained sample (reward {:.4})", a.reward);
                     if let (Some(judge), Some(b)) = (&judge, &a.behaviour) {
-                        kept_fits.extend(judge.fit_at(b));
+                        let born_fit: Vec<BehaviourFit> = judge.fit_at(b).into_iter().collect();
+                        for (e, c) in explained.iter_mut().zip(&state.archive) {
+                            *e = *e
+                                || c.behaviour
+                                    .as_ref()
+                                    .is_none_or(|b| judge.explains(&born_fit, b));
+                        }
                     }
                     (DVector::from_vec(a.features), a.action, origin)
                 }
@@ -463,11 +471,18 @@ impl LHiRepsPlus {
             ));
             // Later births test "explained" against it floored, as against every kept option:
             // a restart at Σ₀ is its own floor, a dominated one is narrower.
-            kept_floors.push(if dominated {
-                floored(&born, covariance)?
-            } else {
-                born.clone()
-            });
+            if judge.is_none() {
+                let born_floor = if dominated {
+                    floored(&born, covariance)?
+                } else {
+                    born.clone()
+                };
+                let (cf, ca) = stack(&state.archive, features.ncols(), new_dim);
+                let by_born = Self::explained(std::slice::from_ref(&born_floor), &cf, &ca, limit);
+                for (e, b) in explained.iter_mut().zip(by_born) {
+                    *e = *e || b;
+                }
+            }
             new.set_option(o, born)?;
             state.dominated_for[o] = 0;
         }

@@ -5,6 +5,7 @@
 //! (explained).
 
 use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
 
 use super::plus_rule::floored_covariance;
 
@@ -163,9 +164,12 @@ impl BehaviourJudge {
         radius: f64,
     ) -> Self {
         let d = behaviours.ncols() as f64;
-        let fits = responsibilities
-            .column_iter()
-            .map(|q| BehaviourFit::weighted(behaviours, q.as_slice(), &floor))
+        // One task per option: each fit reads only its own column.
+        let fits = (0..responsibilities.ncols())
+            .into_par_iter()
+            .map(|o| {
+                BehaviourFit::weighted(behaviours, responsibilities.column(o).as_slice(), &floor)
+            })
             .collect();
         Self {
             fits,
