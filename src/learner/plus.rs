@@ -409,7 +409,7 @@ impl LHiRepsPlus {
                         ChaCha8Rng::seed_from_u64(batch_seed(&batch.rewards, state.updates))
                     });
                     // The batch's action box and mean features, once per update: per birth
-                    // they were a third of LHiREPS-plus's own cost.
+                    // they were about a quarter of what plus adds to an LHiREPS-EM update.
                     let UniformBox { ranges, mean } =
                         uniform_box.get_or_insert_with(|| UniformBox {
                             ranges: batch

@@ -59,7 +59,7 @@ impl BehaviourFit {
         }
         let (n, d) = behaviours.shape();
         // Entry by entry, the arithmetic of `mean += row · w/T` and
-        // `Σ += (gap gapᵀ) · w/T` without a vector or matrix allocated per row (that was a fifth
+        // `Σ += (gap gapᵀ) · w/T` without a vector or matrix allocated per row (that was a sixth
         // of an LHiREPS-plus update with behaviours).
         let column = |j: usize| &behaviours.as_slice()[j * n..(j + 1) * n];
         let mut mean = DVector::zeros(d);
