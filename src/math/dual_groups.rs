@@ -210,7 +210,7 @@ struct FusedMoments<'a, const M: usize> {
 /// Lanes `4b..4b + 4` of `x`.
 #[inline(always)]
 fn block<V: Lanes4>(x: &[f64], b: usize) -> V {
-    V::from_array(x[b * W..b * W + W].try_into().expect("block"))
+    V::from_slice(&x[b * W..])
 }
 
 /// Atoms per block: the lanes of [`Lanes4`].

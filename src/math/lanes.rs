@@ -29,6 +29,14 @@ pub(crate) trait Lanes4:
     fn from_array(a: [f64; 4]) -> Self;
     /// The lanes as an array.
     fn to_array(self) -> [f64; 4];
+    /// Lane `l` from `x[l]`: the first four entries of `x`.
+    ///
+    /// # Panics
+    /// When `x` has fewer than four entries.
+    #[inline(always)]
+    fn from_slice(x: &[f64]) -> Self {
+        Self::from_array(x[..4].try_into().expect("four lanes"))
+    }
     /// `|x|` (the sign bit cleared, as `f64::abs`).
     fn abs(self) -> Self;
     /// `⌊x⌋`, as `f64::floor`.

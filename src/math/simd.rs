@@ -33,10 +33,10 @@ unsafe fn run_avx2<R>(f: impl FnOnce() -> R) -> R {
 
 const LANES: usize = 16;
 
-/// Sixteen consecutive entries from `x[16c..]` as four [`Lanes4`] values.
+/// The sixteen entries of a chunk as four [`Lanes4`] values, value q from entries 4q..4q + 4.
 #[inline(always)]
-fn load16<V: Lanes4>(x: &[f64]) -> [V; 4] {
-    std::array::from_fn(|q| V::from_array(x[4 * q..4 * q + 4].try_into().expect("four lanes")))
+fn load16<V: Lanes4>(chunk: &[f64]) -> [V; 4] {
+    std::array::from_fn(|q| V::from_slice(&chunk[4 * q..]))
 }
 
 /// Four [`Lanes4`] values as the sixteen partial sums, lane `4q + l` from value q's lane l.
