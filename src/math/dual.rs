@@ -174,6 +174,23 @@ impl DualProblem {
     /// η far below 1: starting there saves the Newton solver its unit steps in log η.
     #[must_use]
     pub fn initial_eta(&self, v: &[f64]) -> f64 {
+        let variance = match &self.small_groups {
+            Some(transposed) if transposed.sums_are_sequential() => simd::dispatch(
+                #[inline(always)]
+                || self.small_groups_variance(transposed, v),
+            ),
+            _ => self.weighted_variance(v),
+        };
+        let eta = variance.sqrt() / (2.0 * self.epsilon).sqrt();
+        if eta.is_finite() && eta > 0.0 {
+            eta.clamp(1e-12, 1e12)
+        } else {
+            1.0
+        }
+    }
+
+    /// `Σ_g π_g Var_g(c)`, the variance of [`DualProblem::initial_eta`], group by group.
+    fn weighted_variance(&self, v: &[f64]) -> f64 {
         let offsets = self.offsets(v);
         let mut variance = 0.0;
         let mut buffer = Vec::new(); // one allocation for every group
@@ -196,12 +213,7 @@ impl DualProblem {
                 .sum();
             variance += g.weight * spread / total;
         }
-        let eta = variance.sqrt() / (2.0 * self.epsilon).sqrt();
-        if eta.is_finite() && eta > 0.0 {
-            eta.clamp(1e-12, 1e12)
-        } else {
-            1.0
-        }
+        variance
     }
 
     /// The normalised weights `w_k` at (η, v), each group summing to one (or to zero when the

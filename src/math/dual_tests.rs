@@ -58,6 +58,103 @@ fn gradient_and_hessian_match_finite_differences() {
 }
 
 #[test]
+fn small_groups_give_the_same_bits_split_in_two_tasks_or_not() {
+    // 1,001 states × 7 options (above the split threshold, an odd count so the halves differ),
+    // three multipliers, a state without mass and a lone massless atom.
+    let (groups, k, m) = (1001, 7, 3);
+    let n = groups * k;
+    let f = |i: usize, a: f64| ((i as f64 * a).sin() * 1e4).fract();
+    let mut base: Vec<f64> = (0..n).map(|i| f(i, 1.3) - 1.0).collect();
+    base[11] = f64::NEG_INFINITY;
+    for b in &mut base[600 * k..601 * k] {
+        *b = f64::NEG_INFINITY;
+    }
+    let reward: Vec<f64> = (0..n).map(|i| 3.0 * f(i, 0.7)).collect();
+    let design: Vec<f64> = (0..m * n).map(|i| f(i, 2.9)).collect();
+    let group_list: Vec<Group> = (0..groups)
+        .map(|g| Group {
+            start: g * k,
+            end: (g + 1) * k,
+            weight: 1.0 / groups as f64,
+            log_norm: 0.1,
+        })
+        .collect();
+    let problem = DualProblem::single_group(0.4, vec![0.2, -0.1, 0.05], base, reward, design)
+        .unwrap()
+        .with_groups(group_list)
+        .unwrap();
+    assert!(problem.small_groups.is_some());
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    for (eta, v) in [
+        (0.8, [0.4, -0.3, 0.1]),
+        (0.05, [1.5, 0.2, -2.0]),
+        (7.0, [0.0; 3]),
+    ] {
+        assert!(rayon::current_thread_index().is_none());
+        let alone = problem.evaluate(eta, &v).unwrap();
+        let split = pool.install(|| {
+            assert!(rayon::current_thread_index().is_some());
+            problem.evaluate(eta, &v).unwrap()
+        });
+        assert_eq!(alone.value.to_bits(), split.value.to_bits());
+        for (a, b) in alone.gradient.iter().zip(split.gradient.iter()) {
+            assert_eq!(a.to_bits(), b.to_bits());
+        }
+        for (a, b) in alone.hessian.iter().zip(split.hessian.iter()) {
+            assert_eq!(a.to_bits(), b.to_bits());
+        }
+    }
+}
+
+#[test]
+fn small_groups_initial_eta_has_the_bits_of_the_group_by_group_loop() {
+    let f = |i: usize, a: f64| ((i as f64 * a).sin() * 1e4).fract();
+    for k in [2, 7, 15, 16] {
+        let groups = 300;
+        let n = groups * k;
+        let mut base: Vec<f64> = (0..n).map(|i| 3.0 * f(i, 1.3) - 1.0).collect();
+        base[1] = f64::NEG_INFINITY;
+        for b in &mut base[40 * k..41 * k] {
+            *b = f64::NEG_INFINITY;
+        }
+        // Rewards with exact zeros and negative zeros, so that the sums' starting values count.
+        let reward: Vec<f64> = (0..n)
+            .map(|i| match i % 5 {
+                0 => 0.0,
+                1 => -0.0,
+                _ => 2.0 * f(i, 0.7),
+            })
+            .collect();
+        let design: Vec<f64> = (0..2 * n).map(|i| f(i, 2.9)).collect();
+        let group_list: Vec<Group> = (0..groups)
+            .map(|g| Group {
+                start: g * k,
+                end: (g + 1) * k,
+                weight: 1.0 / groups as f64 + 1e-4 * g as f64,
+                log_norm: 0.0,
+            })
+            .collect();
+        let problem = DualProblem::single_group(0.4, vec![0.2, -0.1], base, reward, design)
+            .unwrap()
+            .with_groups(group_list)
+            .unwrap();
+        let transposed = problem.small_groups.as_ref().unwrap();
+        assert_eq!(transposed.sums_are_sequential(), k < 16);
+        for v in [[0.0, 0.0], [-0.0, 0.0], [0.4, -0.3], [1.5, 2.0]] {
+            let across = simd::dispatch(|| problem.small_groups_variance(transposed, &v));
+            let by_group = problem.weighted_variance(&v);
+            if k < 16 {
+                assert_eq!(across.to_bits(), by_group.to_bits(), "K = {k}, v = {v:?}");
+            }
+            assert!((across - by_group).abs() <= 1e-12 * by_group.abs());
+        }
+    }
+}
+
+#[test]
 fn many_small_groups_take_the_cross_group_path_with_the_same_result() {
     // 40 states × 5 options, two multipliers, atoms and one whole group without mass.
     let (groups, k) = (40, 5);
