@@ -3,10 +3,10 @@
 //!
 //! On a rayon thread, many groups are split into two halves that run as two tasks: the gating
 //! step runs beside the options' refits, and once those are done the second thread takes half
-//! of each dual evaluation instead of waiting (LHiREPS-EM's update went from 2.23 / 2.63 ms to
-//! 1.80 / 2.51 ms in `cargo bench --bench learners`, two runs alternating with the previous
-//! code on a busy 2-vCPU VM). Every pass before the sums over groups is entry by entry and
-//! those sums run in group order on one thread, so the bits are the same (tested).
+//! of each dual evaluation instead of waiting (measured in the learners bench, alternating with
+//! the previous code on a busy 2-vCPU VM: LHiREPS-EM's update about 0.89× the time over four
+//! runs, 2.30–2.56 ms against 2.41–2.75 ms). Every pass before the sums over groups is entry by
+//! entry and those sums run in group order on one thread, so the bits are the same (tested).
 
 use nalgebra::{DMatrix, DVector};
 
