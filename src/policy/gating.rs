@@ -153,7 +153,6 @@ impl SoftmaxGating {
         // Per-sample total weight; a sample without weight contributes nothing below.
         let sample_weight: Vec<f64> = (0..n).map(|i| weights.row(i).sum()).collect();
         let columns: Vec<&[f64]> = features.as_slice().chunks_exact(n.max(1)).take(d).collect();
-        let mut c = vec![0.0; n];
         for _ in 0..50 {
             let mut p = Self {
                 parameters: theta.clone(),
@@ -165,46 +164,40 @@ impl SoftmaxGating {
             );
             let mut grad = DVector::<f64>::zeros(dim);
             let mut hess = DMatrix::<f64>::zeros(dim, dim);
-            // ∇ = Σᵢ (wᵢₒ − wᵢ pᵢₒ) φᵢ and ∇² = Σᵢ wᵢ (diag p − p pᵀ)ᵢ ⊗ φᵢφᵢᵀ, one weighted dot
-            // product over the batch per entry.
-            crate::math::simd::dispatch(
-                #[inline(always)]
-                || {
-                    for o in 0..k {
-                        let po = &p.as_slice()[o * n..(o + 1) * n];
-                        for ((r, w), (wi, p)) in c
-                            .iter_mut()
-                            .zip(&weights.as_slice()[o * n..(o + 1) * n])
-                            .zip(sample_weight.iter().zip(po))
-                        {
-                            *r = w - wi * p;
-                        }
-                        for a in 0..d {
-                            grad[o * d + a] = crate::math::simd::dot(&c, columns[a]);
-                        }
-                        for o2 in o..k {
-                            let p2 = &p.as_slice()[o2 * n..(o2 + 1) * n];
-                            for ((x, wi), (p, q)) in
-                                c.iter_mut().zip(&sample_weight).zip(po.iter().zip(p2))
-                            {
-                                let delta = if o == o2 { 1.0 } else { 0.0 };
-                                *x = wi * p * (delta - q);
+            let rows = NewtonRows {
+                p: p.as_slice(),
+                weights: weights.as_slice(),
+                sample_weight: &sample_weight,
+                columns: &columns,
+                n,
+                k,
+            };
+            // One task per option row of ∇ and ∇² inside an update (on the pool), where the
+            // other core is free once the option refits beside this one are done; every entry
+            // is the same sum either way.
+            let blocks: Vec<RowBlock> = if k > 1 && rayon::current_thread_index().is_some() {
+                use rayon::prelude::*;
+                (0..k).into_par_iter().map(|o| rows.row(o)).collect()
+            } else {
+                (0..k).map(|o| rows.row(o)).collect()
+            };
+            for (o, block) in blocks.iter().enumerate() {
+                for a in 0..d {
+                    grad[o * d + a] = block.gradient[a];
+                }
+                for (i, o2) in (o..k).enumerate() {
+                    for a in 0..d {
+                        for b in 0..d {
+                            if o == o2 && b < a {
+                                continue;
                             }
-                            for a in 0..d {
-                                for b in 0..d {
-                                    if o == o2 && b < a {
-                                        continue;
-                                    }
-                                    let v =
-                                        crate::math::simd::weighted_dot(&c, columns[a], columns[b]);
-                                    hess[(o * d + a, o2 * d + b)] = v;
-                                    hess[(o2 * d + b, o * d + a)] = v;
-                                }
-                            }
+                            let v = block.hessian[(i * d + a) * d + b];
+                            hess[(o * d + a, o2 * d + b)] = v;
+                            hess[(o2 * d + b, o * d + a)] = v;
                         }
                     }
-                },
-            );
+                }
+            }
             for j in 0..dim {
                 grad[j] -= ridge * theta[(j / d, j % d)];
                 hess[(j, j)] += ridge;
@@ -235,6 +228,70 @@ impl SoftmaxGating {
             theta.column_mut(a).add_scalar_mut(-mean);
         }
         Self { parameters: theta }
+    }
+}
+
+/// The data of one Newton step of [`SoftmaxGating::refit`]: p (N × K, by columns), the weights
+/// (N × K), each sample's total weight and the feature columns.
+struct NewtonRows<'a> {
+    p: &'a [f64],
+    weights: &'a [f64],
+    sample_weight: &'a [f64],
+    columns: &'a [&'a [f64]],
+    n: usize,
+    k: usize,
+}
+
+/// Option o's row of the gradient (d entries) and of the Hessian, the blocks (o, o2) for
+/// o2 = o … K − 1, entry (a, b) of block i at `(i·d + a)·d + b` (below the diagonal of the
+/// (o, o) block unset).
+struct RowBlock {
+    gradient: Vec<f64>,
+    hessian: Vec<f64>,
+}
+
+impl NewtonRows<'_> {
+    /// ∇ₒ = Σᵢ (wᵢₒ − wᵢ pᵢₒ) φᵢ and ∇²ₒₒ₂ = Σᵢ wᵢ pᵢₒ (δₒₒ₂ − pᵢₒ₂) φᵢφᵢᵀ, one weighted dot
+    /// product over the batch per entry.
+    fn row(&self, o: usize) -> RowBlock {
+        crate::math::simd::dispatch(
+            #[inline(always)]
+            || {
+                let (n, k, d) = (self.n, self.k, self.columns.len());
+                let po = &self.p[o * n..(o + 1) * n];
+                let mut c: Vec<f64> = self.weights[o * n..(o + 1) * n]
+                    .iter()
+                    .zip(self.sample_weight.iter().zip(po))
+                    .map(|(w, (wi, p))| w - wi * p)
+                    .collect();
+                let gradient = (0..d)
+                    .map(|a| crate::math::simd::dot(&c, self.columns[a]))
+                    .collect();
+                let mut hessian = vec![0.0; (k - o) * d * d];
+                for (i, o2) in (o..k).enumerate() {
+                    let p2 = &self.p[o2 * n..(o2 + 1) * n];
+                    for ((x, wi), (p, q)) in
+                        c.iter_mut().zip(self.sample_weight).zip(po.iter().zip(p2))
+                    {
+                        let delta = if o == o2 { 1.0 } else { 0.0 };
+                        *x = wi * p * (delta - q);
+                    }
+                    for a in 0..d {
+                        for b in 0..d {
+                            if o == o2 && b < a {
+                                continue;
+                            }
+                            hessian[(i * d + a) * d + b] = crate::math::simd::weighted_dot(
+                                &c,
+                                self.columns[a],
+                                self.columns[b],
+                            );
+                        }
+                    }
+                }
+                RowBlock { gradient, hessian }
+            },
+        )
     }
 }
 
@@ -275,6 +332,32 @@ mod tests {
             let p = g.log_probabilities(&phi);
             assert!(p[2].exp() < 1e-10, "state {i}: p = {}", p[2].exp());
             assert!((p[0].exp() - 0.5).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn refit_gives_the_same_bits_with_its_rows_as_tasks_or_not() {
+        let (n, k) = (300, 5);
+        let f = DMatrix::from_fn(n, 3, |i, c| {
+            let s = -0.5 + i as f64 / n as f64;
+            [1.0, s, (3.0 * s).sin()][c]
+        });
+        let w = DMatrix::from_fn(n, k, |i, o| {
+            (((i * 7 + o * 13) as f64 * 0.37).sin() * 1e3).fract().abs() / n as f64
+        });
+        let old = SoftmaxGating::uniform(k, 3);
+        assert!(rayon::current_thread_index().is_none());
+        let alone = old.refit(&f, &w);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let tasks = pool.install(|| {
+            assert!(rayon::current_thread_index().is_some());
+            old.refit(&f, &w)
+        });
+        for (a, b) in alone.parameters.iter().zip(tasks.parameters.iter()) {
+            assert_eq!(a.to_bits(), b.to_bits());
         }
     }
 
