@@ -184,25 +184,24 @@ impl HiReps {
         let (weights, x, kappa, bounds) = self.weights(&prepared)?;
         let xi = *x.last().expect("ξ is the last multiplier");
         // Realised KL(p(a,s,o) ‖ q(a,s) p̃(o|s,a)).
-        let mut kl = 0.0;
-        for i in 0..n {
-            for o in 0..k {
-                let w = weights[(i, o)];
-                if w > 0.0 {
-                    kl += w * (w.ln() + (n as f64).ln() - prepared.log_responsibilities[(i, o)]);
+        let realised_kl = || {
+            let mut kl = 0.0;
+            for i in 0..n {
+                for o in 0..k {
+                    let w = weights[(i, o)];
+                    if w > 0.0 {
+                        kl +=
+                            w * (w.ln() + (n as f64).ln() - prepared.log_responsibilities[(i, o)]);
+                    }
                 }
             }
-        }
-        let mut new = policy.clone();
-        let mut report = UpdateReport {
-            kl_weights: kl,
-            kappa,
-            ..UpdateReport::default()
+            kl
         };
-        // The option refits and the gating refit are independent: one task each.
-        let (refits, gating): (Vec<_>, _) = rayon::join(
+        // The option refits, the gating refit and the realised KL are independent: the gating
+        // refit, the longest, on one side, the rest on the other.
+        let ((refits, kl), gating): ((Vec<_>, f64), _) = rayon::join(
             || {
-                (0..k)
+                let refits = (0..k)
                     .into_par_iter()
                     .map(|o| {
                         let column: Vec<f64> = weights.column(o).iter().copied().collect();
@@ -221,10 +220,17 @@ impl HiReps {
                         };
                         (refit, effective)
                     })
-                    .collect()
+                    .collect();
+                (refits, realised_kl())
             },
             || policy.gating().refit(&prepared.gating_features, &weights),
         );
+        let mut new = policy.clone();
+        let mut report = UpdateReport {
+            kl_weights: kl,
+            kappa,
+            ..UpdateReport::default()
+        };
         for (o, (refit, effective)) in refits.into_iter().enumerate() {
             let dead = refit.is_none();
             if let Some(option) = refit {
