@@ -28,8 +28,8 @@ pub(super) struct Transposed {
 
 impl Transposed {
     /// Whether `simd::sum` and `simd::dot` over one group's K entries are plain sequential
-    /// sums (fewer entries than their sixteen partial sums), as [`DualProblem::small_groups_variance`]
-    /// computes them.
+    /// sums (fewer entries than their sixteen partial sums), as
+    /// [`DualProblem::small_groups_variance`] computes them.
     pub(super) fn sums_are_sequential(&self) -> bool {
         self.k < 16
     }
