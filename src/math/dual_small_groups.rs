@@ -38,7 +38,7 @@ impl Transposed {
 impl DualProblem {
     /// The weighted variance of [`DualProblem::initial_eta`] across groups, in the bits of
     /// the group-by-group loop (which calls `simd::sum` and `simd::dot` on each group's K < 16
-    /// entries: their sixteen partial sums are then zero and the rest is summed in order).
+    /// entries: their sixteen partial sums are then zero and the entries are summed in order).
     #[inline(always)]
     pub(super) fn small_groups_variance(&self, transposed: &Transposed, v: &[f64]) -> f64 {
         let k = transposed.k;
@@ -62,14 +62,14 @@ impl DualProblem {
             mass.extend(b[row(o)].iter().zip(&shift).map(|(m, t)| m - t));
         }
         exp_in_place(&mut mass);
-        // Σ mass and Σ mass·c from the first entry on (the dot's `rest` starts at 0.0), each
-        // then added to the zero partial sums; the masses are never −0, so where a sum starts
-        // from −0 or 0 does not matter.
+        // Σ mass and Σ mass·c in entry order, from the first entry on: the group loop's sums
+        // start from a zero and add their zero partial sums, which can change only the sign of
+        // a zero sum, and neither the masses (≥ +0) nor (x − mean)² below can see that sign.
         let mut total = mass[row(0)].to_vec();
         let mut dot: Vec<f64> = mass[row(0)]
             .iter()
             .zip(&c[row(0)])
-            .map(|(w, x)| 0.0 + w * x)
+            .map(|(w, x)| w * x)
             .collect();
         for o in 1..k {
             for ((t, d), (w, x)) in total
@@ -81,12 +81,8 @@ impl DualProblem {
                 *d += w * x;
             }
         }
-        let mean: Vec<f64> = total
-            .iter()
-            .zip(&dot)
-            .map(|(t, d)| (0.0 + d) / (0.0 + t))
-            .collect();
-        // w (x − mean)² is never −0 either (w ≥ 0), so the spread's start does not matter.
+        let mean: Vec<f64> = total.iter().zip(&dot).map(|(t, d)| d / t).collect();
+        // w (x − mean)² is never −0 (w ≥ 0), so the spread's start does not matter either.
         let mut spread = vec![0.0; groups];
         for o in 0..k {
             for ((s, m), (w, x)) in spread
@@ -102,7 +98,7 @@ impl DualProblem {
             if top[g] == f64::NEG_INFINITY {
                 continue;
             }
-            variance += group.weight * spread[g] / (0.0 + total[g]);
+            variance += group.weight * spread[g] / total[g];
         }
         variance
     }
