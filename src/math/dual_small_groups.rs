@@ -4,7 +4,7 @@
 //! On a rayon thread, many groups are split into two halves that run as two tasks: the gating
 //! step runs beside the options' refits, and once those are done the second thread takes half
 //! of each dual evaluation instead of waiting (measured in the learners bench, alternating with
-//! the previous code on a busy 2-vCPU VM: LHiREPS-EM's update about 0.89× the time over four
+//! the previous code on a busy 2-vCPU VM: LHiREPS-EM's update 0.91× the time in mean over four
 //! runs, 2.30–2.56 ms against 2.41–2.75 ms). Every pass before the sums over groups is entry by
 //! entry and those sums run in group order on one thread, so the bits are the same (tested).
 
@@ -217,9 +217,9 @@ impl DualProblem {
     }
 }
 
-/// Below twice this many groups the small-groups terms run as one task: a task of fewer
-/// groups costs less than handing it to another thread (our choice, about 40 µs of work at
-/// K = 10, against a few µs for the hand-over).
+/// Below twice this many groups the small-groups terms run as one task (our choice, not tuned:
+/// a whole evaluation of 1,000 states × 10 options is about 0.64 M instructions under
+/// callgrind, so a half of at least 256 states is still some 0.16 M, far more than a hand-over).
 const GROUPS_PER_TASK: usize = 256;
 
 /// The per-group quantities of a range of groups (index 0 is the range's first group).
