@@ -3,7 +3,9 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::math::{minimize, DualEvaluation, DualProblem, NewtonOptions, NewtonOutcome};
+use crate::math::{
+    minimize_staged, DualEvaluation, DualProblem, DualValue, NewtonOptions, NewtonOutcome, Staged,
+};
 use crate::{DualFailure, Error, Result};
 
 /// A solve that stalled with every gradient entry below this is used: ∂g/∂η = ε − KL, so the
@@ -65,32 +67,21 @@ pub(crate) fn solve_dual_with(
     let mut full = start.to_vec();
     let x0: Vec<f64> = idx.iter().map(|&i| start[i]).collect();
     let pos: Vec<bool> = idx.iter().map(|&i| positive[i]).collect();
-    let mut last: Option<(Vec<f64>, DualEvaluation)> = None;
-    let outcome = minimize(
-        |x| {
-            let mut point = start.to_vec();
-            for (k, &i) in idx.iter().enumerate() {
-                point[i] = x[k];
-            }
-            let e = problem.evaluate(point[0], &point[1..])?;
-            let g = DVector::from_iterator(idx.len(), idx.iter().map(|&i| e.gradient[i]));
-            let h = DMatrix::from_fn(idx.len(), idx.len(), |a, b| e.hessian[(idx[a], idx[b])]);
-            let value = e.value;
-            last = Some((point, e));
-            Some((value, g, h))
-        },
-        &x0,
-        &pos,
-        options,
-    )
-    .map_err(|_| Error::DualFailed {
-        dual: name.to_string(),
-        reason: DualFailure::NotFiniteAtStart,
-    })?;
+    let mut objective = FreeVariables {
+        problem,
+        start,
+        idx: &idx,
+        last: None,
+    };
+    let outcome =
+        minimize_staged(&mut objective, &x0, &pos, options).map_err(|_| Error::DualFailed {
+            dual: name.to_string(),
+            reason: DualFailure::NotFiniteAtStart,
+        })?;
     for (k, &i) in idx.iter().enumerate() {
         full[i] = outcome.x[k];
     }
-    let at_minimum = match last {
+    let at_minimum = match objective.last {
         Some((point, e)) if point == full => Some(e),
         _ => problem.evaluate(full[0], &full[1..]),
     };
@@ -99,6 +90,61 @@ pub(crate) fn solve_dual_with(
         outcome,
         at_minimum,
     })
+}
+
+/// The dual over its free variables `idx` (the others held at `start`), in two stages: the
+/// line search's rejected trials pay only for the value.
+struct FreeVariables<'a> {
+    problem: &'a DualProblem,
+    start: &'a [f64],
+    idx: &'a [usize],
+    /// The last full evaluation and its point, fixed entries included.
+    last: Option<(Vec<f64>, DualEvaluation)>,
+}
+
+impl FreeVariables<'_> {
+    fn point(&self, x: &[f64]) -> Vec<f64> {
+        let mut point = self.start.to_vec();
+        for (k, &i) in self.idx.iter().enumerate() {
+            point[i] = x[k];
+        }
+        point
+    }
+}
+
+impl Staged for &mut FreeVariables<'_> {
+    type Value = DualValue;
+
+    fn value(&mut self, x: &[f64]) -> Option<(f64, DualValue)> {
+        let point = self.point(x);
+        let value = self.problem.evaluate_value(point[0], &point[1..])?;
+        Some((value.value(), value))
+    }
+
+    fn derivatives(&mut self, x: &[f64], stage: DualValue) -> (DVector<f64>, DMatrix<f64>) {
+        let e = self.problem.finish(stage);
+        self.keep(x, e).1
+    }
+
+    fn full(&mut self, x: &[f64]) -> Option<(f64, DVector<f64>, DMatrix<f64>)> {
+        let point = self.point(x);
+        let e = self.problem.evaluate(point[0], &point[1..])?;
+        let (value, (g, h)) = self.keep(x, e);
+        Some((value, g, h))
+    }
+}
+
+impl FreeVariables<'_> {
+    /// Keeps the full evaluation `e` at `x` as the last one and returns its value and its
+    /// gradient and Hessian over the free variables.
+    fn keep(&mut self, x: &[f64], e: DualEvaluation) -> (f64, (DVector<f64>, DMatrix<f64>)) {
+        let idx = self.idx;
+        let g = DVector::from_iterator(idx.len(), idx.iter().map(|&i| e.gradient[i]));
+        let h = DMatrix::from_fn(idx.len(), idx.len(), |a, b| e.hessian[(idx[a], idx[b])]);
+        let value = e.value;
+        self.last = Some((self.point(x), e));
+        (value, (g, h))
+    }
 }
 
 /// Where the solve with multiplier `freed` free starts, from the solution `x` with it held at 0
@@ -179,6 +225,82 @@ pub(crate) fn check_converged(outcome: &NewtonOutcome, name: &str) -> Result<()>
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::math::minimize;
+
+    /// An option's dual late in training: most atoms carry a sliver of its mass and higher
+    /// rewards, so the line search backtracks through their kinks (the Gaussian Task's case).
+    fn narrow_option_dual() -> DualProblem {
+        let n = 400;
+        let f = |i: usize, a: f64| ((i as f64 * a).sin() * 1e4).fract().abs();
+        let log_mass: Vec<f64> = (0..n)
+            .map(|i| if i < 3 { 0.0 } else { -5.0 - 200.0 * f(i, 1.1) })
+            .collect();
+        // Base masses that average to one, as q(o|s,a)/q(o) do.
+        let total: f64 = log_mass.iter().map(|l| l.exp()).sum();
+        let base: Vec<f64> = log_mass
+            .iter()
+            .map(|l| l + (n as f64).ln() - total.ln())
+            .collect();
+        let reward: Vec<f64> = (0..n)
+            .map(|i| {
+                if i < 3 {
+                    1e-3 * i as f64
+                } else {
+                    0.5 * f(i, 0.7)
+                }
+            })
+            .collect();
+        let design: Vec<f64> = log_mass.iter().map(|l| 0.01 * l).collect();
+        DualProblem::single_group(1.5, vec![0.3], base, reward, design).unwrap()
+    }
+
+    /// The solve with its short trials evaluated value first takes the one-stage solve's
+    /// iterates, bit for bit, and skips the moments of the trials it rejects.
+    #[test]
+    fn the_staged_solve_has_the_bits_of_the_one_stage_solve() {
+        let problem = narrow_option_dual();
+        let start = [problem.initial_eta(&[0.0]), 0.05];
+        let positive = [true, true];
+        let staged = solve_dual(&problem, &start, &[true, true], &positive, "option").unwrap();
+        let one_stage = minimize(
+            |x| {
+                let e = problem.evaluate(x[0], &x[1..])?;
+                Some((e.value, e.gradient, e.hessian))
+            },
+            &start,
+            &positive,
+            NewtonOptions::default(),
+        )
+        .unwrap();
+        let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&staged.x), bits(&one_stage.x));
+        assert_eq!(staged.outcome.value.to_bits(), one_stage.value.to_bits());
+        assert_eq!(
+            (
+                staged.outcome.iterations,
+                staged.outcome.evaluations,
+                staged.outcome.stop
+            ),
+            (one_stage.iterations, one_stage.evaluations, one_stage.stop)
+        );
+        // The staged solve asked for the moments of no more points than the one-stage solve used,
+        // and skipped them at the trials it rejected.
+        assert_eq!(
+            staged.outcome.derivative_evaluations,
+            one_stage.derivative_evaluations
+        );
+        assert!(
+            staged.outcome.derivative_evaluations < staged.outcome.evaluations,
+            "{:?}",
+            staged.outcome
+        );
+        // The evaluation kept at the minimiser is the dual's there.
+        let at = problem.evaluate(staged.x[0], &staged.x[1..]).unwrap();
+        assert_eq!(
+            staged.at_minimum.unwrap().value.to_bits(),
+            at.value.to_bits()
+        );
+    }
 
     /// A solve capped before it converges is a `DualFailed` that says the cap stopped it.
     #[test]

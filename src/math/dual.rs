@@ -72,6 +72,36 @@ pub struct Group {
     pub log_norm: f64,
 }
 
+/// The first stage of an evaluation ([`DualProblem::evaluate_value`]): the dual's value at one
+/// point and what its gradient and Hessian there need from the value's pass over the atoms
+/// ([`DualProblem::finish`]): the weights' exponentials, the largest so far.
+#[derive(Debug, Clone)]
+pub struct DualValue {
+    value: f64,
+    eta: f64,
+    v: Vec<f64>,
+    stage: Stage,
+}
+
+#[derive(Debug, Clone)]
+enum Stage {
+    /// The small-groups path computes every term in one pass.
+    Done {
+        gradient: DVector<f64>,
+        hessian: DMatrix<f64>,
+    },
+    /// The group-by-group path's weights, for its moments.
+    Groups(groups::GroupsValue),
+}
+
+impl DualValue {
+    /// g(η, v).
+    #[must_use]
+    pub fn value(&self) -> f64 {
+        self.value
+    }
+}
+
 /// Value and derivatives of the dual at one point, in the natural coordinates (η, v).
 #[derive(Debug, Clone)]
 pub struct DualEvaluation {
@@ -278,17 +308,8 @@ impl DualProblem {
 
     #[inline(always)]
     fn evaluate_inner(&self, eta: f64, v: &[f64]) -> Option<DualEvaluation> {
-        let m = self.multipliers();
-        let dim = m + 1;
-        let mut value = eta * self.epsilon;
-        let mut gradient = DVector::zeros(dim);
-        let mut hessian = DMatrix::zeros(dim, dim);
-        gradient[0] = self.epsilon;
-        for i in 0..m {
-            value += self.linear[i] * v[i] + 0.5 * self.ridge[i] * v[i] * v[i];
-            gradient[i + 1] = self.linear[i] + self.ridge[i] * v[i];
-            hessian[(i + 1, i + 1)] = self.ridge[i];
-        }
+        let mut value = self.fixed_value(eta, v);
+        let (mut gradient, mut hessian) = self.fixed_derivatives(v);
         if let Some(transposed) = &self.small_groups {
             self.accumulate_small_groups(
                 eta,
@@ -299,26 +320,123 @@ impl DualProblem {
                 &mut hessian,
             )?;
         } else {
-            // Without multipliers the offsets are the rewards: read them, do not copy them.
-            let owned;
-            let offsets: &[f64] = if m == 0 {
-                &self.reward
-            } else {
-                owned = self.offsets(v);
-                &owned
-            };
-            self.accumulate_groups(eta, offsets, &mut value, &mut gradient, &mut hessian)?;
+            self.accumulate_groups(eta, v, &mut value, &mut gradient, &mut hessian)?;
         }
-        for a in 0..dim {
-            for b in 0..a {
-                hessian[(a, b)] = hessian[(b, a)];
-            }
-        }
+        symmetrise(&mut hessian);
         value.is_finite().then_some(DualEvaluation {
             value,
             gradient,
             hessian,
         })
+    }
+
+    /// The value stage of [`DualProblem::evaluate`]: g at (η, v), with what
+    /// [`DualProblem::finish`] needs for ∇g and ∇²g. `None` when the value is not finite. The
+    /// two stages give the bits of `evaluate` (tested); a line search that rejects the point
+    /// has paid only for the value (the exponentials, not the moments).
+    #[must_use]
+    pub fn evaluate_value(&self, eta: f64, v: &[f64]) -> Option<DualValue> {
+        simd::dispatch(
+            #[inline(always)]
+            || self.value_inner(eta, v),
+        )
+    }
+
+    /// The evaluation at the point of `value` ([`DualProblem::evaluate_value`] of this
+    /// problem).
+    #[must_use]
+    pub fn finish(&self, value: DualValue) -> DualEvaluation {
+        simd::dispatch(
+            #[inline(always)]
+            || self.finish_inner(value),
+        )
+    }
+
+    #[inline(always)]
+    fn value_inner(&self, eta: f64, v: &[f64]) -> Option<DualValue> {
+        let m = self.multipliers();
+        let mut value = self.fixed_value(eta, v);
+        let stage = if let Some(transposed) = &self.small_groups {
+            let (mut gradient, mut hessian) = self.fixed_derivatives(v);
+            self.accumulate_small_groups(
+                eta,
+                transposed,
+                v,
+                &mut value,
+                &mut gradient,
+                &mut hessian,
+            )?;
+            Stage::Done { gradient, hessian }
+        } else {
+            Stage::Groups(self.group_values(eta, v, &mut value)?)
+        };
+        value.is_finite().then(|| DualValue {
+            value,
+            eta,
+            v: v[..m].to_vec(),
+            stage,
+        })
+    }
+
+    #[inline(always)]
+    fn finish_inner(&self, value: DualValue) -> DualEvaluation {
+        let DualValue {
+            value,
+            eta,
+            v,
+            stage,
+        } = value;
+        let (gradient, mut hessian) = match stage {
+            Stage::Done { gradient, hessian } => (gradient, hessian),
+            Stage::Groups(groups) => {
+                let (mut gradient, mut hessian) = self.fixed_derivatives(&v);
+                self.group_derivatives(eta, groups, &mut gradient, &mut hessian);
+                (gradient, hessian)
+            }
+        };
+        symmetrise(&mut hessian);
+        DualEvaluation {
+            value,
+            gradient,
+            hessian,
+        }
+    }
+
+    /// The terms outside the groups: `ηε + bᵀv + ½ vᵀ diag(ρ) v`.
+    // An index loop: the formula's shape, over three slices of one length.
+    #[allow(clippy::needless_range_loop)]
+    #[inline(always)]
+    fn fixed_value(&self, eta: f64, v: &[f64]) -> f64 {
+        let mut value = eta * self.epsilon;
+        for i in 0..self.multipliers() {
+            value += self.linear[i] * v[i] + 0.5 * self.ridge[i] * v[i] * v[i];
+        }
+        value
+    }
+
+    /// The gradient and Hessian of the terms outside the groups: ηε, bᵀv and the ridge.
+    #[inline(always)]
+    fn fixed_derivatives(&self, v: &[f64]) -> (DVector<f64>, DMatrix<f64>) {
+        let m = self.multipliers();
+        let mut gradient = DVector::zeros(m + 1);
+        let mut hessian = DMatrix::zeros(m + 1, m + 1);
+        gradient[0] = self.epsilon;
+        for i in 0..m {
+            gradient[i + 1] = self.linear[i] + self.ridge[i] * v[i];
+            hessian[(i + 1, i + 1)] = self.ridge[i];
+        }
+        (gradient, hessian)
+    }
+}
+
+/// Copies the upper triangle onto the lower one.
+#[inline(always)]
+fn symmetrise(hessian: &mut DMatrix<f64>) {
+    let dim = hessian.nrows();
+    for a in 0..dim {
+        for b in 0..a {
+            hessian[(a, b)] = hessian[(b, a)];
+        }
     }
 }
 

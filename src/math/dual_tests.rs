@@ -511,3 +511,103 @@ fn a_constant_term_is_raised_only_in_range_and_finite() {
         "a rejected raise leaves the term"
     );
 }
+
+/// The bits of a value, gradient and Hessian.
+fn bits(e: &DualEvaluation) -> Vec<u64> {
+    std::iter::once(e.value)
+        .chain(e.gradient.iter().copied())
+        .chain(e.hessian.iter().copied())
+        .map(f64::to_bits)
+        .collect()
+}
+
+#[test]
+fn the_two_stages_give_the_bits_of_one_evaluation_on_every_path() {
+    let f = |i: usize, a: f64| ((i as f64 * a).sin() * 1e4).fract();
+    // 0 to 5 multipliers (the fused kernels and the general passes), 37 atoms in three groups
+    // of unequal sizes (tails of every length), a massless atom and a massless group.
+    let n = 37;
+    let groups = vec![
+        Group {
+            start: 0,
+            end: 13,
+            weight: 0.2,
+            log_norm: 0.3,
+        },
+        Group {
+            start: 13,
+            end: 18,
+            weight: 0.3,
+            log_norm: 0.0,
+        },
+        Group {
+            start: 18,
+            end: n,
+            weight: 0.5,
+            log_norm: 19f64.ln(),
+        },
+    ];
+    let mut problems: Vec<DualProblem> = (0..=5)
+        .map(|m| {
+            let mut base: Vec<f64> = (0..n).map(|i| 3.0 * f(i, 0.9) - 1.0).collect();
+            base[4] = f64::NEG_INFINITY;
+            for b in &mut base[13..18] {
+                *b = f64::NEG_INFINITY;
+            }
+            let reward: Vec<f64> = (0..n).map(|i| f(i, 1.7)).collect();
+            let design: Vec<f64> = (0..n * m).map(|i| f(i, 2.3)).collect();
+            let linear = (0..m).map(|a| 0.1 * a as f64 - 0.2).collect();
+            DualProblem::single_group(0.3, linear, base, reward, design)
+                .unwrap()
+                .with_ridge(vec![0.01; m])
+                .unwrap()
+                .with_groups(groups.clone())
+                .unwrap()
+        })
+        .collect();
+    // And the small-groups path (the exact gating dual), which evaluates in one stage.
+    problems.push(problem_of_small_groups());
+    for p in &problems {
+        let m = p.multipliers();
+        for eta in [1e-3, 0.4, 20.0] {
+            let v: Vec<f64> = (0..m).map(|a| 0.3 - 0.2 * a as f64).collect();
+            let one = p.evaluate(eta, &v).unwrap();
+            let value = p.evaluate_value(eta, &v).unwrap();
+            assert_eq!(
+                value.value().to_bits(),
+                one.value.to_bits(),
+                "m = {m}, η = {eta}"
+            );
+            assert_eq!(bits(&p.finish(value)), bits(&one), "m = {m}, η = {eta}");
+        }
+    }
+    // A value that is not finite is `None` at the first stage too.
+    let p = &problems[1];
+    assert!(p.evaluate(1e-300, &[1e300]).is_none());
+    assert!(p.evaluate_value(1e-300, &[1e300]).is_none());
+}
+
+/// 40 states × 3 options, one multiplier: the exact gating dual's layout.
+fn problem_of_small_groups() -> DualProblem {
+    let (groups, k) = (40, 3);
+    let n = groups * k;
+    let f = |i: usize, a: f64| ((i as f64 * a).sin() * 1e4).fract();
+    let base: Vec<f64> = (0..n).map(|i| f(i, 1.3) - 1.0).collect();
+    let reward: Vec<f64> = (0..n).map(|i| 2.0 * f(i, 0.7)).collect();
+    let design: Vec<f64> = (0..n).map(|i| f(i, 2.9)).collect();
+    let p = DualProblem::single_group(0.3, vec![0.2], base, reward, design)
+        .unwrap()
+        .with_groups(
+            (0..groups)
+                .map(|g| Group {
+                    start: g * k,
+                    end: (g + 1) * k,
+                    weight: 1.0 / groups as f64,
+                    log_norm: 0.0,
+                })
+                .collect(),
+        )
+        .unwrap();
+    assert!(p.small_groups.is_some());
+    p
+}

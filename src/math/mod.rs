@@ -8,9 +8,11 @@ mod newton;
 mod regression;
 pub mod simd;
 
-pub use dual::{DualEvaluation, DualProblem, Group};
+pub use dual::{DualEvaluation, DualProblem, DualValue, Group};
 pub use exp::{exp, exp_in_place, EXP_OVERFLOW, EXP_UNDERFLOW};
-pub use newton::{minimize, NewtonOptions, NewtonOutcome, NotFiniteAtStart, StopReason};
+pub use newton::{
+    minimize, minimize_staged, NewtonOptions, NewtonOutcome, NotFiniteAtStart, Staged, StopReason,
+};
 pub use regression::{weighted_gaussian_fit, weighted_least_squares, GaussianFit};
 
 /// `log Σ exp(xᵢ)`, computed with the maximum subtracted. `-inf` for an empty slice or all `-inf`.

@@ -9,10 +9,23 @@
 //! ([`damped_direction`]), a jump of a variable walking to zero to the bottom of its box
 //! ([`jump_to_floor`]), and a backtracking line search ([`backtrack`]).
 //!
+//! An objective may be evaluated in two stages ([`Staged`], [`minimize_staged`]): the start
+//! and each full step in one go, every shorter trial of the line search by its value first,
+//! with the gradient and Hessian only where the solver keeps the point (or needs the gradient
+//! to decide). The iterates are those of one-stage evaluation, bit for bit; a rejected short
+//! trial costs only its value. On the Gaussian Task's option duals, whose options own a narrow
+//! slice of the batch, about two thirds of the evaluations were rejected trials; on the
+//! learners bench's batch almost every full step is kept, so it takes the one-stage path.
+//!
 //! The tolerances below are our choices, each for the reason given; they are fixed (not
 //! options) because the published results depend on them bit for bit.
 
 use nalgebra::{DMatrix, DVector};
+
+#[path = "newton_staged.rs"]
+mod staged;
+pub use staged::Staged;
+use staged::{Evaluator, OneStage};
 
 /// How many e-folds a positive variable falls between two tries of the bottom of its box:
 /// our choice, because it bounds the extra evaluations of a slow walk to zero to one per 7
@@ -164,9 +177,14 @@ pub struct NewtonOutcome {
     pub gradient_norm: f64,
     /// Newton iterations used.
     pub iterations: usize,
-    /// Evaluations of the objective (value, gradient and Hessian), the start included: each
-    /// costs a pass over the dual's atoms, so this, not the iterations, is the solve's cost.
+    /// Evaluations of the objective's value, the start included: each costs a pass over the
+    /// dual's atoms, so this, not the iterations, is the solve's cost.
     pub evaluations: usize,
+    /// Of those, the evaluations whose gradient and Hessian the solver asked for: the start,
+    /// the full steps, the points it kept and the trials whose acceptance needed the gradient.
+    /// [`minimize_staged`] computes the moments only there; [`minimize`]'s objective computes
+    /// them at every evaluation.
+    pub derivative_evaluations: usize,
     /// Why the solve ended.
     pub stop: StopReason,
     /// Per variable: whether a positive variable ended at its log-box.
@@ -183,6 +201,7 @@ impl NewtonOutcome {
 
 /// Value, gradient and Hessian at one point.
 type Evaluation = (f64, DVector<f64>, DMatrix<f64>);
+
 /// A point in the solver's coordinates with its [`Evaluation`].
 type Point = (Vec<f64>, f64, DVector<f64>, DMatrix<f64>);
 
@@ -241,7 +260,7 @@ impl Coordinates<'_> {
 /// the function is not finite; the line search then backs off. `x0` must be a point where the
 /// objective is finite (positive entries > 0); otherwise the result is [`NotFiniteAtStart`].
 pub fn minimize<F>(
-    mut objective: F,
+    objective: F,
     x0: &[f64],
     positive: &[bool],
     options: NewtonOptions,
@@ -249,37 +268,33 @@ pub fn minimize<F>(
 where
     F: FnMut(&[f64]) -> Option<Evaluation>,
 {
+    minimize_staged(OneStage(objective), x0, positive, options)
+}
+
+/// [`minimize`] for an objective evaluated in two stages: the same iterates, bit for bit, with
+/// the gradient and Hessian computed only at the points kept and at the trials whose
+/// acceptance needs the gradient.
+pub fn minimize_staged<S: Staged>(
+    objective: S,
+    x0: &[f64],
+    positive: &[bool],
+    options: NewtonOptions,
+) -> Result<NewtonOutcome, NotFiniteAtStart> {
     let n = x0.len();
     let (lo, hi) = options.log_bounds;
     let coords = Coordinates { positive, lo, hi };
-    let mut evaluations = 0;
-    // Value, gradient and Hessian in the solver's coordinates u.
-    let mut eval_u = |u: &[f64]| -> Option<Evaluation> {
-        evaluations += 1;
-        let x = coords.to_natural(u);
-        let (f, g, h) = objective(&x)?;
-        if !f.is_finite() || g.iter().any(|v| !v.is_finite()) || h.iter().any(|v| !v.is_finite()) {
-            return None;
-        }
-        let scale = DVector::from_iterator(n, (0..n).map(|i| if positive[i] { x[i] } else { 1.0 }));
-        let gu = g.component_mul(&scale);
-        let mut hu = h;
-        for i in 0..n {
-            for j in 0..n {
-                hu[(i, j)] *= scale[i] * scale[j];
-            }
-            if positive[i] {
-                hu[(i, i)] += gu[i];
-            }
-        }
-        Some((f, gu, hu))
+    let mut evaluator = Evaluator {
+        objective,
+        coords: Coordinates { positive, lo, hi },
+        evaluations: 0,
+        derivative_evaluations: 0,
     };
     let mut u: Vec<f64> = x0
         .iter()
         .zip(positive)
         .map(|(x, p)| if *p { x.ln().clamp(lo, hi) } else { *x })
         .collect();
-    let (mut f, mut g, mut h) = eval_u(&u).ok_or(NotFiniteAtStart)?;
+    let (mut f, mut g, mut h) = evaluator.full(&u).ok_or(NotFiniteAtStart)?;
     let mut damping = 0.0_f64;
     // Per positive variable: the log-coordinate below which the next jump to the box is tried.
     let mut jump_below = vec![-JUMP_EVERY; n];
@@ -315,10 +330,10 @@ where
             d: &d,
             slope,
         };
-        let mut accepted =
-            jump_to_floor(&coords, &current, &mut jump_below, &mut eval_u).map(|step| (step, 1.0));
+        let mut accepted = jump_to_floor(&coords, &current, &mut jump_below, &mut evaluator)
+            .map(|step| (step, 1.0));
         if accepted.is_none() {
-            accepted = backtrack(&coords, &current, &mut eval_u);
+            accepted = backtrack(&coords, &current, &mut evaluator);
         }
         match accepted {
             Some(((trial, ft, gt, ht), t)) => {
@@ -357,7 +372,8 @@ where
         value: f,
         gradient_norm,
         iterations,
-        evaluations,
+        evaluations: evaluator.evaluations,
+        derivative_evaluations: evaluator.derivative_evaluations,
         stop,
         at_bound,
     })
@@ -406,7 +422,7 @@ fn jump_to_floor(
     coords: &Coordinates<'_>,
     current: &Current<'_>,
     jump_below: &mut [f64],
-    eval_u: &mut impl FnMut(&[f64]) -> Option<Evaluation>,
+    evaluator: &mut Evaluator<'_, impl Staged>,
 ) -> Option<Point> {
     let Current { u, f, g, d, .. } = *current;
     for i in 0..u.len() {
@@ -421,9 +437,13 @@ fn jump_to_floor(
         jump_below[i] = u[i] - JUMP_EVERY;
         let mut trial = u.to_vec();
         trial[i] = coords.lo;
-        if let Some((ft, gt, ht)) = eval_u(&trial) {
-            if ft <= f && gt[i] > 0.0 {
-                return Some((trial, ft, gt, ht));
+        if let Some((ft, stage)) = evaluator.value(&trial) {
+            if ft <= f {
+                if let Some((gt, ht)) = evaluator.derivatives(&trial, stage) {
+                    if gt[i] > 0.0 {
+                        return Some((trial, ft, gt, ht));
+                    }
+                }
             }
         }
     }
@@ -435,7 +455,7 @@ fn jump_to_floor(
 fn backtrack(
     coords: &Coordinates<'_>,
     current: &Current<'_>,
-    eval_u: &mut impl FnMut(&[f64]) -> Option<Evaluation>,
+    evaluator: &mut Evaluator<'_, impl Staged>,
 ) -> Option<(Point, f64)> {
     let Current {
         u, f, g, d, slope, ..
@@ -457,16 +477,34 @@ fn backtrack(
                 }
             })
             .collect();
-        if let Some((ft, gt, ht)) = eval_u(&trial) {
-            // Near the optimum of a dual with a large constant part, f stops resolving the
-            // progress: then a step that shrinks the gradient is accepted as well.
+        // Near the optimum of a dual with a large constant part, f stops resolving the
+        // progress: then a step that shrinks the gradient is accepted as well. Only that test
+        // needs the trial's gradient before the trial is kept.
+        let accepts = |ft: f64, gt: Option<&DVector<f64>>| {
             let within_noise = (ft - f).abs() <= VALUE_NOISE * (1.0 + f.abs());
-            let armijo = ft <= f + ARMIJO * t * slope;
-            if armijo
-                || (ft < f && t < SMALL_STEP)
-                || (within_noise && coords.free_norm(&trial, &gt) < coords.free_norm(u, g))
-            {
-                return Some(((trial, ft, gt, ht), t));
+            if ft <= f + ARMIJO * t * slope || (ft < f && t < SMALL_STEP) {
+                Some(true)
+            } else if within_noise {
+                gt.map(|gt| coords.free_norm(&trial, gt) < coords.free_norm(u, g))
+            } else {
+                Some(false)
+            }
+        };
+        if t == 1.0 {
+            // The full step is usually kept: evaluate it in one go.
+            if let Some((ft, gt, ht)) = evaluator.full(&trial) {
+                if accepts(ft, Some(&gt)) == Some(true) {
+                    return Some(((trial, ft, gt, ht), t));
+                }
+            }
+        } else if let Some((ft, stage)) = evaluator.value(&trial) {
+            let verdict = accepts(ft, None);
+            if verdict != Some(false) {
+                if let Some((gt, ht)) = evaluator.derivatives(&trial, stage) {
+                    if verdict == Some(true) || accepts(ft, Some(&gt)) == Some(true) {
+                        return Some(((trial, ft, gt, ht), t));
+                    }
+                }
             }
         }
         t *= BACKTRACK_FACTOR;
