@@ -85,7 +85,7 @@ pub struct DualValue {
 
 #[derive(Debug, Clone)]
 enum Stage {
-    /// The small-groups path computes every term in one pass.
+    /// The small-groups path computes every term in one pass: the whole evaluation.
     Done {
         gradient: DVector<f64>,
         hessian: DMatrix<f64>,
@@ -355,21 +355,20 @@ impl DualProblem {
     #[inline(always)]
     fn value_inner(&self, eta: f64, v: &[f64]) -> Option<DualValue> {
         let m = self.multipliers();
-        let mut value = self.fixed_value(eta, v);
-        let stage = if let Some(transposed) = &self.small_groups {
-            let (mut gradient, mut hessian) = self.fixed_derivatives(v);
-            self.accumulate_small_groups(
+        if self.small_groups.is_some() {
+            let e = self.evaluate_inner(eta, v)?;
+            return Some(DualValue {
+                value: e.value,
                 eta,
-                transposed,
-                v,
-                &mut value,
-                &mut gradient,
-                &mut hessian,
-            )?;
-            Stage::Done { gradient, hessian }
-        } else {
-            Stage::Groups(self.group_values(eta, v, &mut value)?)
-        };
+                v: v[..m].to_vec(),
+                stage: Stage::Done {
+                    gradient: e.gradient,
+                    hessian: e.hessian,
+                },
+            });
+        }
+        let mut value = self.fixed_value(eta, v);
+        let stage = Stage::Groups(self.group_values(eta, v, &mut value)?);
         value.is_finite().then(|| DualValue {
             value,
             eta,
@@ -386,15 +385,15 @@ impl DualProblem {
             v,
             stage,
         } = value;
-        let (gradient, mut hessian) = match stage {
+        let (gradient, hessian) = match stage {
             Stage::Done { gradient, hessian } => (gradient, hessian),
             Stage::Groups(groups) => {
                 let (mut gradient, mut hessian) = self.fixed_derivatives(&v);
                 self.group_derivatives(eta, groups, &mut gradient, &mut hessian);
+                symmetrise(&mut hessian);
                 (gradient, hessian)
             }
         };
-        symmetrise(&mut hessian);
         DualEvaluation {
             value,
             gradient,
