@@ -123,26 +123,26 @@ impl Staged for &mut FreeVariables<'_> {
 
     fn derivatives(&mut self, x: &[f64], stage: DualValue) -> (DVector<f64>, DMatrix<f64>) {
         let e = self.problem.finish(stage);
-        self.keep(x, e).1
+        self.keep(self.point(x), e).1
     }
 
     fn full(&mut self, x: &[f64]) -> Option<(f64, DVector<f64>, DMatrix<f64>)> {
         let point = self.point(x);
         let e = self.problem.evaluate(point[0], &point[1..])?;
-        let (value, (g, h)) = self.keep(x, e);
+        let (value, (g, h)) = self.keep(point, e);
         Some((value, g, h))
     }
 }
 
 impl FreeVariables<'_> {
-    /// Keeps the full evaluation `e` at `x` as the last one and returns its value and its
-    /// gradient and Hessian over the free variables.
-    fn keep(&mut self, x: &[f64], e: DualEvaluation) -> (f64, (DVector<f64>, DMatrix<f64>)) {
+    /// Keeps the full evaluation `e` at `point` (fixed entries included) as the last one and
+    /// returns its value and its gradient and Hessian over the free variables.
+    fn keep(&mut self, point: Vec<f64>, e: DualEvaluation) -> (f64, (DVector<f64>, DMatrix<f64>)) {
         let idx = self.idx;
         let g = DVector::from_iterator(idx.len(), idx.iter().map(|&i| e.gradient[i]));
         let h = DMatrix::from_fn(idx.len(), idx.len(), |a, b| e.hessian[(idx[a], idx[b])]);
         let value = e.value;
-        self.last = Some((self.point(x), e));
+        self.last = Some((point, e));
         (value, (g, h))
     }
 }

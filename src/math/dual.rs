@@ -74,9 +74,10 @@ pub struct Group {
 
 /// The first stage of an evaluation ([`DualProblem::evaluate_value`]): the dual's value at one
 /// point and what its gradient and Hessian there need from the value's pass over the atoms
-/// ([`DualProblem::finish`]): the weights' exponentials, the largest so far.
+/// ([`DualProblem::finish`]): the weights' exponentials and their sums. Crate-internal, so that
+/// a stage can only be finished by the problem that made it.
 #[derive(Debug, Clone)]
-pub struct DualValue {
+pub(crate) struct DualValue {
     value: f64,
     eta: f64,
     v: Vec<f64>,
@@ -97,7 +98,7 @@ enum Stage {
 impl DualValue {
     /// g(η, v).
     #[must_use]
-    pub fn value(&self) -> f64 {
+    pub(crate) fn value(&self) -> f64 {
         self.value
     }
 }
@@ -335,7 +336,7 @@ impl DualProblem {
     /// two stages give the bits of `evaluate` (tested); a line search that rejects the point
     /// has paid only for the value (the exponentials, not the moments).
     #[must_use]
-    pub fn evaluate_value(&self, eta: f64, v: &[f64]) -> Option<DualValue> {
+    pub(crate) fn evaluate_value(&self, eta: f64, v: &[f64]) -> Option<DualValue> {
         simd::dispatch(
             #[inline(always)]
             || self.value_inner(eta, v),
@@ -345,7 +346,7 @@ impl DualProblem {
     /// The evaluation at the point of `value` ([`DualProblem::evaluate_value`] of this
     /// problem).
     #[must_use]
-    pub fn finish(&self, value: DualValue) -> DualEvaluation {
+    pub(crate) fn finish(&self, value: DualValue) -> DualEvaluation {
         simd::dispatch(
             #[inline(always)]
             || self.finish_inner(value),

@@ -8,7 +8,8 @@ mod newton;
 mod regression;
 pub mod simd;
 
-pub use dual::{DualEvaluation, DualProblem, DualValue, Group};
+pub(crate) use dual::DualValue;
+pub use dual::{DualEvaluation, DualProblem, Group};
 pub use exp::{exp, exp_in_place, EXP_OVERFLOW, EXP_UNDERFLOW};
 pub use newton::{
     minimize, minimize_staged, NewtonOptions, NewtonOutcome, NotFiniteAtStart, Staged, StopReason,
