@@ -285,7 +285,7 @@ pub fn minimize_staged<S: Staged>(
     let coords = Coordinates { positive, lo, hi };
     let mut evaluator = Evaluator {
         objective,
-        coords: Coordinates { positive, lo, hi },
+        coords: &coords,
         evaluations: 0,
         derivative_evaluations: 0,
     };
@@ -330,10 +330,10 @@ pub fn minimize_staged<S: Staged>(
             d: &d,
             slope,
         };
-        let mut accepted = jump_to_floor(&coords, &current, &mut jump_below, &mut evaluator)
-            .map(|step| (step, 1.0));
+        let mut accepted =
+            jump_to_floor(&current, &mut jump_below, &mut evaluator).map(|step| (step, 1.0));
         if accepted.is_none() {
-            accepted = backtrack(&coords, &current, &mut evaluator);
+            accepted = backtrack(&current, &mut evaluator);
         }
         match accepted {
             Some(((trial, ft, gt, ht), t)) => {
@@ -419,11 +419,11 @@ fn damped_direction(
 /// if f is no larger there and the gradient still points out of the box, i.e. the minimiser is
 /// at x = 0 (f is convex in the natural coordinates).
 fn jump_to_floor(
-    coords: &Coordinates<'_>,
     current: &Current<'_>,
     jump_below: &mut [f64],
     evaluator: &mut Evaluator<'_, impl Staged>,
 ) -> Option<Point> {
+    let coords = evaluator.coords;
     let Current { u, f, g, d, .. } = *current;
     for i in 0..u.len() {
         if !(coords.positive[i]
@@ -453,10 +453,10 @@ fn jump_to_floor(
 /// Backtracks from the full step until a step is accepted or below what u can resolve.
 /// Returns the accepted point and its step length.
 fn backtrack(
-    coords: &Coordinates<'_>,
     current: &Current<'_>,
     evaluator: &mut Evaluator<'_, impl Staged>,
 ) -> Option<(Point, f64)> {
+    let coords = evaluator.coords;
     let Current {
         u, f, g, d, slope, ..
     } = *current;

@@ -5,8 +5,9 @@ use nalgebra::{DMatrix, DVector};
 
 use super::{Coordinates, Evaluation};
 
-/// An objective evaluated in two stages, for [`minimize_staged`](super::minimize_staged): the value, then, at the
-/// points the solver keeps, the gradient and Hessian from what the value's pass left.
+/// An objective evaluated in two stages, for [`minimize_staged`](super::minimize_staged): the
+/// value, then, at the points the solver keeps, the gradient and Hessian from what the value's
+/// pass left.
 pub trait Staged {
     /// What the value's stage leaves for the derivatives' stage.
     type Value;
@@ -50,7 +51,7 @@ where
 /// The objective in the solver's coordinates u, counting its evaluations.
 pub(super) struct Evaluator<'a, S> {
     pub(super) objective: S,
-    pub(super) coords: Coordinates<'a>,
+    pub(super) coords: &'a Coordinates<'a>,
     pub(super) evaluations: usize,
     pub(super) derivative_evaluations: usize,
 }
